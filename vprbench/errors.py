@@ -1,0 +1,19 @@
+"""Errors the CLI turns into one clear line and a non-zero exit code."""
+
+
+class VPRBenchError(Exception):
+    """Base class for user-facing errors (bad input, unknown names, missing files)."""
+
+    exit_code = 1
+
+
+class ProtocolError(VPRBenchError):
+    """A protocol file (or an override) is invalid; raised before any work starts."""
+
+    exit_code = 2
+
+
+class RegistryError(VPRBenchError):
+    """An unknown or colliding plug-in name."""
+
+    exit_code = 2
