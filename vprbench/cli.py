@@ -1,0 +1,155 @@
+"""The ``vprbench`` command line: a thin layer over plain functions.
+
+Errors the user can fix (bad protocol, unknown names, missing files) print one line
+and exit non-zero (2 for protocol and usage errors) without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from vprbench.errors import VPRBenchError
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from vprbench.protocol import load_protocol
+
+    protocol = load_protocol(args.protocol, args.set)
+    cells = ", ".join(c.cell_id for c in protocol.describers)
+    print(
+        f"ok: {args.protocol}: protocol '{protocol.name}' (hash {protocol.hash()[:12]}), "
+        f"{protocol.dataset.adapter}/{protocol.dataset.environment}, "
+        f"{protocol.localization.mode}, {len(protocol.describers)} cells: {cells}"
+    )
+    return 0
+
+
+def _cmd_run(args: argparse.Namespace) -> int:
+    from vprbench.protocol import load_protocol
+    from vprbench.report import condition_table
+    from vprbench.run import run_protocol
+
+    protocol = load_protocol(args.protocol, args.set)
+    result = run_protocol(
+        protocol,
+        overrides=args.set,
+        results_root=Path(args.results) if args.results else None,
+        progress=not args.no_progress,
+        source=str(args.protocol),
+    )
+    conditions = protocol.queries.conditions
+    print()
+    if protocol.localization.mode == "hierarchical":
+        print("Room retrieval accuracy (%)")
+        print(condition_table(result.summary, "room_accuracy", conditions).round(2).to_string())
+        print()
+    print(f"Recall@1 (%) within d = {protocol.localization.d:g} m")
+    print(condition_table(result.summary, "recall_at_1", conditions).round(2).to_string())
+    if result.skipped_cells:
+        print(f"\nresumed {len(result.skipped_cells)} finished cells: {', '.join(result.skipped_cells)}")
+    print(f"\nresults in {result.out_dir}/")
+    for path in result.files:
+        print(f"  {path}")
+    return 0
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    from vprbench.data import ADAPTERS
+    from vprbench.describe import DESCRIBERS
+    from vprbench.world import ENVIRONMENTS
+
+    print("datasets (adapters):")
+    for name in ADAPTERS.names():
+        adapter = ADAPTERS.get(name)
+        print(f"  {name}: environments {', '.join(adapter.environments())}")
+    print("environments (synthetic):")
+    for name in ENVIRONMENTS.names():
+        spec = ENVIRONMENTS.get(name)
+        rooms = "rooms" if spec.has_rooms else "no rooms (global localization)"
+        print(f"  {name}: conditions {', '.join(spec.conditions)}; {rooms}. {spec.description}")
+    print("describers:")
+    for name in DESCRIBERS.names():
+        cls = DESCRIBERS.get(name)
+        conf = ", ".join(f"{k}={v}" for k, v in cls.default_conf.items())
+        print(f"  {name}: {conf}")
+    return 0
+
+
+def _cmd_render(args: argparse.Namespace) -> int:
+    from vprbench.data.synthetic import world_params
+    from vprbench.protocol import apply_overrides
+    from vprbench.world import get_world
+    from vprbench.world.export import write_cold_layout, write_preview
+
+    params = world_params(apply_overrides({}, args.set, "--set"))
+    world = get_world(args.environment, params)
+    out = Path(args.out)
+    root = write_cold_layout(world, out, progress=not args.no_progress)
+    print(f"wrote {len(world.records())} panoramas of {world.name} in the COLD layout under {root}")
+    if args.preview:
+        for path in write_preview(world, out):
+            print(f"preview: {path}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="vprbench",
+        description="Robustness benchmark for omnidirectional visual place recognition.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def overrides(p: argparse.ArgumentParser) -> None:
+        p.add_argument(
+            "--set",
+            action="append",
+            default=[],
+            metavar="KEY.PATH=VALUE",
+            help="override a protocol key (value parsed as YAML); may repeat",
+        )
+
+    p = sub.add_parser("run", help="run a protocol and write its results folder")
+    p.add_argument("protocol", help="protocol YAML file")
+    overrides(p)
+    p.add_argument("--results", help="results root (default: the protocol's outputs.dir)")
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.set_defaults(func=_cmd_run)
+
+    p = sub.add_parser("validate", help="check a protocol without running it")
+    p.add_argument("protocol", help="protocol YAML file")
+    overrides(p)
+    p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("list", help="list registered datasets, environments and describers")
+    p.set_defaults(func=_cmd_list)
+
+    p = sub.add_parser("render", help="write a synthetic environment to disk (COLD layout)")
+    p.add_argument("environment", help="synthetic environment name (see 'vprbench list')")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--preview", action="store_true", help="also write a contact sheet and floor plan")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="PARAM=VALUE", help="world parameter"
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.set_defaults(func=_cmd_render)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except VPRBenchError as exc:
+        print(f"vprbench: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("vprbench: interrupted; finished cells are kept and a rerun resumes", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,31 @@
+"""The adapter base class and registry; adapters turn a data layout into a PlaceSet."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, ClassVar
+
+from vprbench.data.places import EnvironmentInfo, PlaceSet
+from vprbench.registry import Registry
+
+
+class Adapter:
+    """Base class: list environments, describe one cheaply, load one as a PlaceSet."""
+
+    name: ClassVar[str]
+
+    def environments(self) -> list[str]:
+        raise NotImplementedError
+
+    def describe_environment(self, environment: str, params: dict[str, Any]) -> EnvironmentInfo:
+        """Validate ``environment`` and ``params`` without loading images."""
+        raise NotImplementedError
+
+    def load(
+        self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
+    ) -> PlaceSet:
+        raise NotImplementedError
+
+
+ADAPTERS: Registry[Adapter] = Registry("dataset")
+ADAPTERS.register("synthetic", "vprbench.data.synthetic:SYNTHETIC")
