@@ -61,17 +61,40 @@ def test_run_writes_every_output(tmp_path, root, capsys):
 
     queries = pd.read_csv(out_dir / "queries.csv", keep_default_na=False)
     assert len(queries) == summary["n_queries"].sum()
-    for col in ("room_true", "room_pred", "room_pred2", "n_rooms_fine", "x_est", "y_est",
-                "error_m", "correct", "first_correct_rank", "search_ms"):
+    for col in (
+        "room_true",
+        "room_pred",
+        "room_pred2",
+        "n_rooms_fine",
+        "x_est",
+        "y_est",
+        "error_m",
+        "correct",
+        "first_correct_rank",
+        "search_ms",
+    ):
         assert col in queries.columns
     # summary numbers come from the per-query records
     raw_night = queries[(queries["cell"] == "raw") & (queries["condition"] == "night")]
     row = summary[(summary["cell"] == "raw") & (summary["condition"] == "night")].iloc[0]
-    assert row["recall_at_1"] == pytest.approx(raw_night["correct"].astype(str).eq("True").mean() * 100)
+    assert row["recall_at_1"] == pytest.approx(
+        raw_night["correct"].astype(str).eq("True").mean() * 100
+    )
 
     manifest = json.loads((out_dir / "manifest.json").read_text())
-    for key in ("protocol", "protocol_hash", "seeds", "versions", "git", "dataset", "started",
-                "finished", "stage_seconds", "peak_memory", "describers"):
+    for key in (
+        "protocol",
+        "protocol_hash",
+        "seeds",
+        "versions",
+        "git",
+        "dataset",
+        "started",
+        "finished",
+        "stage_seconds",
+        "peak_memory",
+        "describers",
+    ):
         assert key in manifest
     assert manifest["versions"]["torch"] and manifest["dataset"]["fingerprint"]
     md = (out_dir / "summary.md").read_text()
@@ -90,8 +113,10 @@ def test_rerun_resumes_and_gives_the_same_tables(tmp_path, root):
     )
     assert result.skipped_cells == sorted(CELLS)
     after = pd.read_csv(root / "tiny" / "summary.csv")
-    pd.testing.assert_frame_equal(before.drop(columns=[c for c in before if "ms" in c]),
-                                  after.drop(columns=[c for c in after if "ms" in c]))
+    pd.testing.assert_frame_equal(
+        before.drop(columns=[c for c in before if "ms" in c]),
+        after.drop(columns=[c for c in after if "ms" in c]),
+    )
 
 
 def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, monkeypatch):
@@ -118,14 +143,18 @@ def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, m
     reference = pd.read_csv(root / "tiny" / "queries.csv")
     assert len(resumed) == len(reference)
     assert not resumed.duplicated(["cell", "query_id"]).any()
-    pd.testing.assert_frame_equal(resumed.drop(columns="search_ms"), reference.drop(columns="search_ms"))
+    pd.testing.assert_frame_equal(
+        resumed.drop(columns="search_ms"), reference.drop(columns="search_ms")
+    )
     manifest = json.loads((out_dir / "manifest.json").read_text())
     assert manifest["cells_resumed"] == ["raw"]
 
 
 def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
-    assert run_cli("run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0") == 0
+    assert (
+        run_cli("run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0") == 0
+    )
     summary = pd.read_csv(root / "tiny" / "summary.csv")
     manifest = json.loads((root / "tiny" / "manifest.json").read_text())
     assert manifest["cells_resumed"] == [] and manifest["overrides"] == ["localization.d=2.0"]
@@ -155,8 +184,15 @@ def test_validate_and_list(tmp_path, capsys):
     assert "ok:" in capsys.readouterr().out
     assert run_cli("list") == 0
     out = capsys.readouterr().out
-    for name in ("synthetic", "synth-office-a", "synth-courtyard", "raw", "hog", "fourier",
-                 "efficientnet-lite0"):
+    for name in (
+        "synthetic",
+        "synth-office-a",
+        "synth-courtyard",
+        "raw",
+        "hog",
+        "fourier",
+        "efficientnet-lite0",
+    ):
         assert name in out
 
 
@@ -190,9 +226,22 @@ def test_global_mode_on_the_room_less_world(tmp_path, root):
 
 def test_render_writes_cold_layout_and_preview(tmp_path, capsys):
     out = tmp_path / "world"
-    args = ["render", "synth-office-a", "--out", out, "--preview", "--no-progress",
-            "--set", "height=16", "--set", "width=64", "--set", "map_spacing=2.0",
-            "--set", "query_spacing=3.0"]
+    args = [
+        "render",
+        "synth-office-a",
+        "--out",
+        out,
+        "--preview",
+        "--no-progress",
+        "--set",
+        "height=16",
+        "--set",
+        "width=64",
+        "--set",
+        "map_spacing=2.0",
+        "--set",
+        "query_spacing=3.0",
+    ]
     assert run_cli(*args) == 0
     printed = capsys.readouterr().out
     assert "preview:" in printed

@@ -44,4 +44,9 @@ def test_select_empty_is_a_protocol_error():
 def test_placeset_rejects_duplicate_ids():
     df = pd.concat([_table(), _table().iloc[:1]])
     with pytest.raises(VPRBenchError, match="appears twice"):
-        PlaceSet(df, lambda rows: np.zeros((len(rows), 2, 2, 3), np.uint8), "f", EnvironmentInfo("e", ("cloudy",), True))
+        PlaceSet(
+            df,
+            lambda rows: np.zeros((len(rows), 2, 2, 3), np.uint8),
+            "f",
+            EnvironmentInfo("e", ("cloudy",), True),
+        )

@@ -49,16 +49,42 @@ def test_valid_protocol_and_cells(tmp_path):
         (with_(localization__d="far"), "localization.d: Input should be a valid number"),
         (with_(localization__d=-1), "localization.d: Input should be greater than 0"),
         (with_(localization__h1=1.5), "localization.h1: Input should be less than or equal to 1"),
-        (with_(localization__h2=-0.1), "localization.h2: Input should be greater than or equal to 0"),
-        (with_(localization__mode="local"), "localization.mode: Input should be 'hierarchical' or 'global'"),
+        (
+            with_(localization__h2=-0.1),
+            "localization.h2: Input should be greater than or equal to 0",
+        ),
+        (
+            with_(localization__mode="local"),
+            "localization.mode: Input should be 'hierarchical' or 'global'",
+        ),
         (with_(queries={"conditions": []}), "queries.conditions: List should have at least 1 item"),
         (with_(describers=[]), "describers: List should have at least 1 item"),
-        (with_(describers=["fourir"]), "describers.0.coarse.name: unknown describer 'fourir'; did you mean 'fourier'?"),
-        (with_(dataset__environment="synth-ofice-a"), "dataset.environment: unknown environment 'synth-ofice-a'; did you mean"),
-        (with_(dataset__adapter="synthetik"), "dataset.adapter: unknown dataset 'synthetik'; did you mean 'synthetic'?"),
+        (
+            with_(describers=["fourir"]),
+            "describers.0.coarse.name: unknown describer 'fourir'; did you mean 'fourier'?",
+        ),
+        (
+            with_(dataset__environment="synth-ofice-a"),
+            "dataset.environment: unknown environment 'synth-ofice-a'; did you mean",
+        ),
+        (
+            with_(dataset__adapter="synthetik"),
+            "dataset.adapter: unknown dataset 'synthetik'; did you mean 'synthetic'?",
+        ),
         (with_(dataset__params={"heigth": 64}), "dataset.params: heigth: unknown world parameter"),
-        (with_(queries={"conditions": ["nigth"]}), "queries.conditions: environment 'synth-office-a' has no condition 'nigth'; did you mean 'night'?"),
-        (with_(dataset__environment="synth-courtyard", map={"conditions": ["day"]}, queries={"conditions": ["day"]}), "localization.mode: hierarchical localization needs rooms"),
+        (
+            with_(queries={"conditions": ["nigth"]}),
+            "queries.conditions: environment 'synth-office-a' has no condition 'nigth'; "
+            "did you mean 'night'?",
+        ),
+        (
+            with_(
+                dataset__environment="synth-courtyard",
+                map={"conditions": ["day"]},
+                queries={"conditions": ["day"]},
+            ),
+            "localization.mode: hierarchical localization needs rooms",
+        ),
         (with_(describers=["raw", "raw"]), "describers: duplicate cell 'raw'"),
         (with_(name="bad name/with slash"), "name: String should match pattern"),
     ],

@@ -1,3 +1,3 @@
-"""vprbench: robustness benchmark and evaluation harness for omnidirectional visual place recognition."""
+"""vprbench: robustness benchmark and harness for omnidirectional visual place recognition."""
 
 __version__ = "0.1.0"

@@ -11,7 +11,7 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from vprbench.errors import VPRBenchError
+from vprbench.errors import UsageError, VPRBenchError
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
@@ -37,6 +37,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         protocol,
         overrides=args.set,
         results_root=Path(args.results) if args.results else None,
+        cache_dir=Path(args.cache) if args.cache else None,
         progress=not args.no_progress,
         source=str(args.protocol),
     )
@@ -49,7 +50,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"Recall@1 (%) within d = {protocol.localization.d:g} m")
     print(condition_table(result.summary, "recall_at_1", conditions).round(2).to_string())
     if result.skipped_cells:
-        print(f"\nresumed {len(result.skipped_cells)} finished cells: {', '.join(result.skipped_cells)}")
+        resumed = ", ".join(result.skipped_cells)
+        print(f"\nresumed {len(result.skipped_cells)} finished cells: {resumed}")
     print(f"\nresults in {result.out_dir}/")
     for path in result.files:
         print(f"  {path}")
@@ -95,6 +97,39 @@ def _cmd_render(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_gate(args: argparse.Namespace) -> int:
+    from vprbench.gate import compare, load_run, markdown, rules_from, write_reports
+
+    current, baseline = load_run(Path(args.results_dir)), load_run(Path(args.baseline))
+    overrides = {"max_drop": args.max_drop, "alpha": args.alpha, "require": args.require}
+    if args.metrics:
+        overrides["metrics"] = args.metrics.split(",")
+    try:
+        rules = rules_from(current.manifest, overrides)
+    except ValueError as exc:
+        raise UsageError(f"gate rules: {str(exc).splitlines()[-1].strip()}") from None
+    result = compare(baseline, current, rules, allow_mismatch=args.allow_mismatch)
+    report_dir = Path(args.report) if args.report else Path(args.results_dir) / "gate"
+    print(markdown(result, rules))
+    for path in write_reports(result, rules, report_dir):
+        print(f"wrote {path}")
+    if result.failed:
+        failed = result.table[result.table["verdict"] == "FAIL"]
+        print(f"regression in {len(failed)} comparisons:", file=sys.stderr)
+        for row in failed.itertuples():
+            print(f"  {row.cell}: {row.metric} {row.difference:+.2f} points", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _cmd_bless(args: argparse.Namespace) -> int:
+    from vprbench.gate import bless
+
+    path = bless(Path(args.results_dir), Path(args.to))
+    print(f"blessed {args.results_dir} as the baseline in {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vprbench",
@@ -115,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
     p.add_argument("--results", help="results root (default: the protocol's outputs.dir)")
+    p.add_argument("--cache", help="render/descriptor cache folder (default: RESULTS/cache)")
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=_cmd_run)
 
@@ -123,13 +159,31 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(p)
     p.set_defaults(func=_cmd_validate)
 
+    p = sub.add_parser("gate", help="compare a run with a baseline; exit 1 on a regression")
+    p.add_argument("results_dir", help="results folder of the current run")
+    p.add_argument("--baseline", required=True, help="baseline folder (see 'vprbench bless')")
+    p.add_argument("--max-drop", type=float, help="largest allowed drop in points")
+    p.add_argument("--alpha", type=float, help="significance level (McNemar, Holm corrected)")
+    p.add_argument("--require", choices=["all", "any"], help="fail when all / any criterion holds")
+    p.add_argument("--metrics", help="comma-separated: room_accuracy,recall_at_1,recall_at_5")
+    p.add_argument("--allow-mismatch", action="store_true", help="compare shared queries anyway")
+    p.add_argument("--report", help="where gate.md and junit.xml go (default RESULTS_DIR/gate)")
+    p.set_defaults(func=_cmd_gate)
+
+    p = sub.add_parser("bless", help="store a run as the new baseline")
+    p.add_argument("results_dir", help="results folder to bless")
+    p.add_argument("--to", required=True, help="baseline folder to (re)write")
+    p.set_defaults(func=_cmd_bless)
+
     p = sub.add_parser("list", help="list registered datasets, environments and describers")
     p.set_defaults(func=_cmd_list)
 
     p = sub.add_parser("render", help="write a synthetic environment to disk (COLD layout)")
     p.add_argument("environment", help="synthetic environment name (see 'vprbench list')")
     p.add_argument("--out", required=True, help="output folder")
-    p.add_argument("--preview", action="store_true", help="also write a contact sheet and floor plan")
+    p.add_argument(
+        "--preview", action="store_true", help="also write a contact sheet and floor plan"
+    )
     p.add_argument(
         "--set", action="append", default=[], metavar="PARAM=VALUE", help="world parameter"
     )

@@ -17,3 +17,9 @@ class RegistryError(VPRBenchError):
     """An unknown or colliding plug-in name."""
 
     exit_code = 2
+
+
+class UsageError(VPRBenchError):
+    """A command-line option has an impossible value."""
+
+    exit_code = 2

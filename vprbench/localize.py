@@ -31,7 +31,9 @@ def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(2.0 - 2.0 * sim, 0.0, None))
 
 
-def room_confidences(dist: np.ndarray, kind: str = "softmax", temperature: float = 0.05) -> np.ndarray:
+def room_confidences(
+    dist: np.ndarray, kind: str = "softmax", temperature: float = 0.05
+) -> np.ndarray:
     """Turn distances to room representatives (Q, R) into confidences (Q, R) summing to 1."""
     if kind == "softmax":
         logits = -dist / temperature

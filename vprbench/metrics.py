@@ -17,6 +17,33 @@ import pandas as pd
 
 from vprbench.localize import Prediction
 
+#: Text columns of per-query records; empty strings must survive a CSV round trip.
+STRING_COLUMNS = [
+    "cell",
+    "describer_coarse",
+    "describer_fine",
+    "loss_coarse",
+    "loss_fine",
+    "perturbation",
+    "train_size",
+    "environment",
+    "query_id",
+    "sequence",
+    "condition",
+    "room_true",
+    "room_pred",
+    "room_pred2",
+    "map_id",
+]
+
+
+def restore_strings(records: pd.DataFrame) -> pd.DataFrame:
+    """Undo what CSV does to text columns (empty -> NaN, "all" vs numbers)."""
+    for col in STRING_COLUMNS:
+        if col in records:
+            records[col] = records[col].fillna("").astype(str)
+    return records
+
 
 def score_queries(
     queries: pd.DataFrame, map_table: pd.DataFrame, prediction: Prediction, d: float
@@ -55,7 +82,9 @@ def score_queries(
         records["room_correct"] = pd.NA
         records["room_in_fine"] = pd.NA
     records["map_id"] = map_table["id"].to_numpy()[pred["map_index"].to_numpy()]
-    records["error_m"] = np.hypot(records["x_est"] - query_xy[:, 0], records["y_est"] - query_xy[:, 1])
+    records["error_m"] = np.hypot(
+        records["x_est"] - query_xy[:, 0], records["y_est"] - query_xy[:, 1]
+    )
     records["correct"] = records["error_m"] <= d
     records["first_correct_rank"] = first
     return records
@@ -73,7 +102,9 @@ def summarize(records: pd.DataFrame, by: Sequence[str], k: int = 5) -> pd.DataFr
         rank = group["first_correct_rank"].to_numpy()
         row = {"n_queries": len(group)}
         room = group["room_correct"]
-        row["room_accuracy"] = float(room.astype(float).mean() * 100) if room.notna().all() else np.nan
+        row["room_accuracy"] = (
+            float(room.astype(float).mean() * 100) if room.notna().all() else np.nan
+        )
         for cut in recall_columns(k):
             row[f"recall_at_{cut}"] = float(((rank >= 1) & (rank <= cut)).mean() * 100)
         row["mean_error_m"] = float(group["error_m"].mean())

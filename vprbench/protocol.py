@@ -19,6 +19,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from vprbench.errors import ProtocolError, RegistryError
+from vprbench.gate import GateRules
 
 
 class _Strict(BaseModel):
@@ -111,21 +112,33 @@ class Protocol(_Strict):
     describers: list[CellConf] = Field(min_length=1)
     localization: LocalizationConf = Field(default_factory=LocalizationConf)
     outputs: OutputsConf = Field(default_factory=OutputsConf)
+    gate: GateRules | None = None
 
     @field_validator("describers", mode="before")
     @classmethod
     def _cells(cls, value: Any) -> Any:
         if not isinstance(value, list):
             return value
-        return [{"coarse": v, "fine": v} if isinstance(v, (str, dict)) and _bare(v) else v for v in value]
+        return [_as_cell(v) if isinstance(v, (str, dict)) and _bare(v) else v for v in value]
 
     def hash(self) -> str:
-        """sha256 of everything that can change a result (outputs settings excluded)."""
-        payload = self.model_dump(mode="json", exclude={"outputs", "description"})
+        """sha256 of everything that can change a result (outputs and gate rules excluded)."""
+        payload = self.model_dump(mode="json", exclude={"outputs", "description", "gate"})
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def results_dir(self, root: Path | None = None) -> Path:
         return (root or Path(self.outputs.dir)) / self.name
+
+
+def _as_cell(value: str | dict[str, Any]) -> dict[str, Any]:
+    """One describer for both stages; a ``label`` names the cell, not the describer."""
+    if isinstance(value, str):
+        return {"coarse": value, "fine": value}
+    describer = {k: v for k, v in value.items() if k != "label"}
+    cell = {"coarse": describer, "fine": describer}
+    if "label" in value:
+        cell["label"] = value["label"]
+    return cell
 
 
 def _bare(value: Any) -> bool:
@@ -162,7 +175,8 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str], source: str) -> d
         elif isinstance(node, dict):
             node[last] = value
         else:
-            raise ProtocolError(f"--set {item!r}: cannot set '{key}' in {source}")
+            parent = ".".join(parts[:-1])
+            raise ProtocolError(f"--set {item!r}: '{parent}' is not a mapping in {source}")
     return raw
 
 

@@ -71,7 +71,9 @@ def read_table(path: Path) -> pd.DataFrame:
 
 
 def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
-    return write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight"))
+    return write_atomic(
+        path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
+    )
 
 
 def package_versions() -> dict[str, str]:
@@ -89,7 +91,10 @@ def git_commit() -> dict[str, Any] | None:
     root = Path(__file__).resolve().parent.parent
     try:
         commit = subprocess.run(
-            ["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+            ["git", "-C", str(root), "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=10,
         )
         if commit.returncode != 0:
             return None

@@ -24,7 +24,7 @@ import pandas as pd
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import build_describer, describe_images
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
-from vprbench.metrics import score_queries, summarize
+from vprbench.metrics import restore_strings, score_queries, summarize
 from vprbench.protocol import CellConf, DescriberConf, Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
 from vprbench.results import (
@@ -35,6 +35,19 @@ from vprbench.results import (
     write_table,
     write_text,
 )
+
+#: What identifies a cell of the run matrix; per-query records and summary rows carry them.
+CELL_KEYS = [
+    "cell",
+    "describer_coarse",
+    "describer_fine",
+    "loss_coarse",
+    "loss_fine",
+    "perturbation",
+    "level",
+    "train_size",
+    "environment",
+]
 
 SUMMARY_COLUMNS = [
     "protocol",
@@ -107,7 +120,7 @@ def _finished_cell(path: Path, tag: dict[str, str]) -> pd.DataFrame | None:
     try:
         if json.loads(meta.read_text()).get("tag") != tag:
             return None
-        return read_table(path)
+        return restore_strings(read_table(path))
     except (OSError, ValueError, pd.errors.ParserError):
         return None  # unreadable: recompute the cell
 
@@ -173,10 +186,18 @@ def _localize_cell(
             prediction = localize_global(fine[q_index], fine[:n_map], map_xy, k=depth)
         parts.append(score_queries(queries, map_rows, prediction, loc.d))
     records = pd.concat(parts, ignore_index=True)
-    records.insert(0, "cell", cell.cell_id)
-    records.insert(1, "describer_coarse", cell.coarse.label)
-    records.insert(2, "describer_fine", cell.fine.label)
-    return records
+    keys = {
+        "cell": cell.cell_id,
+        "describer_coarse": cell.coarse.label,
+        "describer_fine": cell.fine.label,
+        "loss_coarse": "none",
+        "loss_fine": "none",
+        "perturbation": "none",
+        "level": 0,
+        "train_size": "all",
+        "environment": places.info.name,
+    }
+    return pd.concat([pd.DataFrame(keys, index=records.index), records], axis=1)
 
 
 def run_protocol(
@@ -200,9 +221,15 @@ def run_protocol(
         places = adapter.load(
             protocol.dataset.environment, protocol.dataset.params, cache_dir, progress=progress
         )
-        map_rows = select(places.table, "map", protocol.map.conditions, protocol.map.sequences, "map")
+        map_rows = select(
+            places.table, "map", protocol.map.conditions, protocol.map.sequences, "map"
+        )
         query_rows = select(
-            places.table, "query", protocol.queries.conditions, protocol.queries.sequences, "queries"
+            places.table,
+            "query",
+            protocol.queries.conditions,
+            protocol.queries.sequences,
+            "queries",
         )
     tag = {"protocol_hash": protocol_hash, "dataset": places.fingerprint}
 
@@ -239,7 +266,6 @@ def run_protocol(
 
     with timer("report"):
         records = pd.concat([done[c.cell_id] for c in protocol.describers], ignore_index=True)
-        records.insert(0, "environment", places.info.name)
         summary = _summary(protocol, records, describer_info)
         files = _write_outputs(protocol, out_dir, summary, records, places, map_rows)
 
@@ -248,13 +274,18 @@ def run_protocol(
         "protocol_hash": protocol_hash,
         "protocol_source": source,
         "overrides": list(overrides or []),
-        "seeds": {"protocol": protocol.seed, "world": places.meta.get("world_params", {}).get("seed")},
+        "seeds": {
+            "protocol": protocol.seed,
+            "world": places.meta.get("world_params", {}).get("seed"),
+        },
         "dataset": {
             "adapter": protocol.dataset.adapter,
             "environment": places.info.name,
             "fingerprint": places.fingerprint,
             "n_map": len(map_rows),
-            "n_queries": {c: int((query_rows["condition"] == c).sum()) for c in protocol.queries.conditions},
+            "n_queries": {
+                c: int((query_rows["condition"] == c).sum()) for c in protocol.queries.conditions
+            },
             **places.meta,
         },
         "describers": describer_info,
@@ -270,15 +301,11 @@ def run_protocol(
     return RunResult(out_dir, summary, records, files, manifest["cells_resumed"])
 
 
-def _summary(protocol: Protocol, records: pd.DataFrame, describer_info: dict[str, Any]) -> pd.DataFrame:
-    keys = ["cell", "describer_coarse", "describer_fine", "environment", "condition"]
-    summary = summarize(records, keys, k=protocol.localization.k)
+def _summary(
+    protocol: Protocol, records: pd.DataFrame, describer_info: dict[str, Any]
+) -> pd.DataFrame:
+    summary = summarize(records, [*CELL_KEYS, "condition"], k=protocol.localization.k)
     summary.insert(0, "protocol", protocol.name)
-    summary["loss_coarse"] = "none"
-    summary["loss_fine"] = "none"
-    summary["perturbation"] = "none"
-    summary["level"] = 0
-    summary["train_size"] = "all"
 
     def ms(label: str) -> float:
         return describer_info.get(label, {}).get("ms_per_image", np.nan)
@@ -289,7 +316,9 @@ def _summary(protocol: Protocol, records: pd.DataFrame, describer_info: dict[str
         for c, f in zip(summary["describer_coarse"], summary["describer_fine"], strict=True)
     ]
     summary["describe_ms_per_query"] = describe_ms
-    summary["localization_ms_per_query"] = summary["describe_ms_per_query"] + summary["search_ms_per_query"]
+    summary["localization_ms_per_query"] = (
+        summary["describe_ms_per_query"] + summary["search_ms_per_query"]
+    )
     extra = [c for c in summary.columns if c not in SUMMARY_COLUMNS]
     return summary[SUMMARY_COLUMNS + extra]
 
@@ -310,7 +339,11 @@ def _write_outputs(
         write_text(
             out_dir / "summary.md",
             summary_markdown(
-                summary, conditions, protocol.localization.d, hierarchical, f"{protocol.name} results"
+                summary,
+                conditions,
+                protocol.localization.d,
+                hierarchical,
+                f"{protocol.name} results",
             ),
         ),
     ]
@@ -318,11 +351,15 @@ def _write_outputs(
         metrics = [("recall_at_1", f"Recall@1 (%) within {protocol.localization.d:g} m")]
         if hierarchical:
             metrics.insert(0, ("room_accuracy", "room retrieval accuracy (%)"))
-        files.append(plot_condition_bars(summary, metrics, conditions, out_dir / "plots" / "bars.png"))
+        files.append(
+            plot_condition_bars(summary, metrics, conditions, out_dir / "plots" / "bars.png")
+        )
         for cell in protocol.describers:
             rows = records[records["cell"] == cell.cell_id]
             path = out_dir / "plots" / f"map_{cell_slug(cell.cell_id)}.png"
             files.append(
-                plot_qualitative_maps(rows, map_rows, conditions, path, cell.cell_id, places.draw_plan)
+                plot_qualitative_maps(
+                    rows, map_rows, conditions, path, cell.cell_id, places.draw_plan
+                )
             )
     return files

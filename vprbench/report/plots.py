@@ -9,11 +9,11 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import pandas as pd  # noqa: E402
-import seaborn as sns  # noqa: E402
+import matplotlib.pyplot as plt
+import pandas as pd
+import seaborn as sns
 
-from vprbench.results import save_figure  # noqa: E402
+from vprbench.results import save_figure
 
 
 def plot_condition_bars(
@@ -48,7 +48,10 @@ def plot_qualitative_maps(
     rooms = sorted(map_table["room"].unique())
     palette = dict(zip(rooms, sns.color_palette("tab20", len(rooms)), strict=True))
     fig, axes = plt.subplots(
-        len(stages), len(conditions), figsize=(4.2 * len(conditions), 3.8 * len(stages)), squeeze=False
+        len(stages),
+        len(conditions),
+        figsize=(4.2 * len(conditions), 3.8 * len(stages)),
+        squeeze=False,
     )
     for col, condition in enumerate(conditions):
         rows = records[records["condition"] == condition]
@@ -65,7 +68,9 @@ def plot_qualitative_maps(
             else:
                 colors = ["tab:green" if ok else "tab:red" for ok in rows["correct"]]
                 ax.scatter(rows["x_true"], rows["y_true"], s=6, c=colors)
-                ax.set_title(f"{condition}: fine, R@1 = {rows['correct'].mean() * 100:.1f}%", fontsize=9)
+                ax.set_title(
+                    f"{condition}: fine, R@1 = {rows['correct'].mean() * 100:.1f}%", fontsize=9
+                )
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])

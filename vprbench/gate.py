@@ -1,0 +1,315 @@
+"""Regression gating: compare a run with a blessed baseline, cell by cell, on the same queries.
+
+For every cell (describer pair, loss, perturbation, level, train size, environment,
+condition) and metric, the per-query outcomes of both runs are paired by query id:
+
+- difference = current - baseline, in percentage points, with a paired bootstrap CI;
+- McNemar's exact one-sided test for a drop (``vprbench.stats.mcnemar_exact``), Holm
+  corrected over all (cell, metric) comparisons of the gate;
+- a comparison FAILS only when the rule says so: by default ``require: all`` of the
+  configured criteria (drop larger than ``max_drop`` points AND Holm-adjusted p below
+  ``alpha``), which absorbs the handful of flipped queries another CPU can produce.
+  Improvements are reported, never failures.
+
+Runs whose protocol hash, dataset fingerprint or query sets differ are refused
+(``GateMismatch``, exit 2) unless ``allow_mismatch`` is set, in which case only the
+shared queries are compared.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import tempfile
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import pandas as pd
+from pydantic import BaseModel, ConfigDict, Field
+
+from vprbench.errors import VPRBenchError
+from vprbench.metrics import restore_strings
+from vprbench.results import read_table, write_json, write_table, write_text
+from vprbench.stats import holm, mcnemar_exact, paired_bootstrap_diff_ci
+
+#: Per-query outcome behind each gated metric.
+OUTCOMES = {"room_accuracy": "room_correct", "recall_at_1": "correct", "recall_at_5": "top5"}
+CELL_COLUMNS = [
+    "cell",
+    "describer_coarse",
+    "describer_fine",
+    "loss_coarse",
+    "loss_fine",
+    "perturbation",
+    "level",
+    "train_size",
+    "environment",
+    "condition",
+]
+BASELINE_COLUMNS = [*CELL_COLUMNS, "query_id", "room_correct", "correct", "first_correct_rank"]
+
+
+class GateMismatch(VPRBenchError):
+    """The two runs are not comparable (exit code 2)."""
+
+    exit_code = 2
+
+
+class GateRules(BaseModel):
+    """When a cell fails. A protocol's ``gate:`` block; command-line flags override it."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+    metrics: list[Literal["room_accuracy", "recall_at_1", "recall_at_5"]] = Field(
+        default_factory=lambda: ["room_accuracy", "recall_at_1"], min_length=1
+    )
+    max_drop: float | None = Field(default=2.0, ge=0, description="largest allowed drop (points)")
+    alpha: float | None = Field(default=0.05, gt=0, lt=1, description="McNemar + Holm level")
+    require: Literal["all", "any"] = "all"
+    n_boot: int = Field(default=2000, ge=100)
+    seed: int = 0
+
+
+@dataclass
+class Run:
+    """What the gate needs from a results folder (or a blessed baseline)."""
+
+    path: Path
+    manifest: dict[str, Any]
+    queries: pd.DataFrame
+
+
+@dataclass
+class GateResult:
+    table: pd.DataFrame
+    missing: list[str] = field(default_factory=list)
+    mismatches: list[str] = field(default_factory=list)
+
+    @property
+    def failed(self) -> bool:
+        return bool((self.table["verdict"] == "FAIL").any())
+
+
+def load_run(path: Path) -> Run:
+    """Read a results folder's manifest and per-query records."""
+    path = Path(path)
+    manifest_path, queries_path = path / "manifest.json", path / "queries.csv"
+    for needed in (manifest_path, queries_path):
+        if not needed.exists():
+            raise GateMismatch(f"{path}: not a results folder ({needed.name} missing)")
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except ValueError:
+        raise GateMismatch(f"{manifest_path}: not valid JSON") from None
+    queries = restore_strings(read_table(queries_path))
+    missing = [c for c in BASELINE_COLUMNS if c not in queries.columns]
+    if missing:
+        raise GateMismatch(f"{queries_path}: missing columns {missing}")
+    queries["top5"] = queries["first_correct_rank"].between(1, 5)
+    return Run(path, manifest, queries)
+
+
+def _cell_name(key: tuple[Any, ...]) -> str:
+    parts = dict(zip(CELL_COLUMNS, key, strict=True))
+    name = f"{parts['cell']} / {parts['environment']} / {parts['condition']}"
+    extras = [
+        f"{k}={parts[k]}"
+        for k, default in (("loss_coarse", "none"), ("loss_fine", "none"), ("perturbation", "none"))
+        if str(parts[k]) != default
+    ]
+    if str(parts["perturbation"]) != "none":
+        extras.append(f"level={parts['level']}")
+    if str(parts["train_size"]) != "all":
+        extras.append(f"train_size={parts['train_size']}")
+    return name + (f" ({', '.join(extras)})" if extras else "")
+
+
+def _check_comparable(baseline: Run, current: Run) -> list[str]:
+    problems = []
+    for key, what in (("protocol_hash", "protocol hash"),):
+        if baseline.manifest.get(key) != current.manifest.get(key):
+            problems.append(
+                f"{what} differs (baseline {str(baseline.manifest.get(key))[:12]}, "
+                f"current {str(current.manifest.get(key))[:12]})"
+            )
+    fb = baseline.manifest.get("dataset", {}).get("fingerprint")
+    fc = current.manifest.get("dataset", {}).get("fingerprint")
+    if fb != fc:
+        problems.append(
+            f"dataset fingerprint differs (baseline {str(fb)[:12]}, current {str(fc)[:12]})"
+        )
+    return problems
+
+
+def compare(
+    baseline: Run, current: Run, rules: GateRules, allow_mismatch: bool = False
+) -> GateResult:
+    """Compare two runs cell by cell; raise GateMismatch when they are not comparable."""
+    mismatches = _check_comparable(baseline, current)
+    base_cells = dict(tuple(baseline.queries.groupby(CELL_COLUMNS, sort=True)))
+    cur_cells = dict(tuple(current.queries.groupby(CELL_COLUMNS, sort=True)))
+    missing = [f"only in baseline: {_cell_name(k)}" for k in base_cells if k not in cur_cells]
+    missing += [f"only in current: {_cell_name(k)}" for k in cur_cells if k not in base_cells]
+    rows = []
+    for key in sorted(set(base_cells) & set(cur_cells)):
+        b = base_cells[key].set_index("query_id")
+        c = cur_cells[key].set_index("query_id")
+        if set(b.index) != set(c.index):
+            mismatches.append(f"{_cell_name(key)}: query sets differ")
+        shared = b.index.intersection(c.index).sort_values()
+        for metric in rules.metrics:
+            column = OUTCOMES[metric]
+            base_out, cur_out = b.loc[shared, column], c.loc[shared, column]
+            if base_out.isna().any() or cur_out.isna().any() or len(shared) == 0:
+                continue  # e.g. room accuracy in global mode
+            base_arr = base_out.astype(bool).to_numpy()
+            cur_arr = cur_out.astype(bool).to_numpy()
+            test = mcnemar_exact(base_arr, cur_arr, alternative="worse")
+            low, high = paired_bootstrap_diff_ci(base_arr, cur_arr, rules.n_boot, seed=rules.seed)
+            rows.append(
+                {
+                    "cell": _cell_name(key),
+                    "metric": metric,
+                    "n_queries": len(shared),
+                    "baseline": base_arr.mean() * 100,
+                    "current": cur_arr.mean() * 100,
+                    "difference": (cur_arr.mean() - base_arr.mean()) * 100,
+                    "ci_low": low,
+                    "ci_high": high,
+                    "worse": test.b,
+                    "better": test.c,
+                    "p_value": test.p_value,
+                }
+            )
+    if mismatches and not allow_mismatch:
+        raise GateMismatch(
+            f"runs are not comparable: {mismatches[0]}"
+            + (f" (and {len(mismatches) - 1} more)" if len(mismatches) > 1 else "")
+            + "; use --allow-mismatch to compare the shared queries anyway"
+        )
+    table = pd.DataFrame(rows)
+    if table.empty:
+        raise GateMismatch("the runs share no cell to compare")
+    table["p_holm"] = holm(table["p_value"].tolist())
+    table["verdict"] = [_verdict(row, rules) for row in table.itertuples()]
+    return GateResult(table, missing, mismatches)
+
+
+def _verdict(row: Any, rules: GateRules) -> str:
+    if row.difference > 0:
+        return "improved"
+    criteria = []
+    if rules.max_drop is not None:
+        criteria.append(-row.difference > rules.max_drop)
+    if rules.alpha is not None:
+        criteria.append(row.p_holm < rules.alpha)
+    if not criteria:
+        return "pass"
+    failed = all(criteria) if rules.require == "all" else any(criteria)
+    return "FAIL" if failed else "pass"
+
+
+def rules_text(rules: GateRules) -> str:
+    parts = []
+    if rules.max_drop is not None:
+        parts.append(f"drop > {rules.max_drop:g} points")
+    if rules.alpha is not None:
+        parts.append(f"McNemar one-sided p (Holm) < {rules.alpha:g}")
+    joiner = " and " if rules.require == "all" else " or "
+    return joiner.join(parts) or "never (no criterion set)"
+
+
+def markdown(result: GateResult, rules: GateRules) -> str:
+    """The gate report: one row per (cell, metric), then missing cells and mismatches."""
+    lines = [
+        "# vprbench gate",
+        "",
+        f"A comparison fails when: {rules_text(rules)}.",
+        "",
+        "| cell | metric | baseline | current | difference | 95% CI | p (Holm) | verdict |",
+        "|:--|:--|--:|--:|--:|:--:|--:|:--|",
+    ]
+    for row in result.table.itertuples():
+        verdict = f"**{row.verdict}**" if row.verdict == "FAIL" else row.verdict
+        lines.append(
+            f"| {row.cell} | {row.metric} | {row.baseline:.2f} | {row.current:.2f} | "
+            f"{row.difference:+.2f} | [{row.ci_low:+.2f}, {row.ci_high:+.2f}] | "
+            f"{row.p_holm:.3g} | {verdict} |"
+        )
+    failed = int((result.table["verdict"] == "FAIL").sum())
+    lines += ["", f"{failed} of {len(result.table)} comparisons failed."]
+    for title, items in (("Missing cells", result.missing), ("Mismatches", result.mismatches)):
+        if items:
+            lines += ["", f"## {title}", "", *[f"- {item}" for item in items]]
+    return "\n".join(lines) + "\n"
+
+
+def junit_xml(result: GateResult, rules: GateRules) -> str:
+    """One JUnit test case per (cell, metric), for CI systems that display them."""
+    failures = int((result.table["verdict"] == "FAIL").sum())
+    suite = ET.Element(
+        "testsuite", name="vprbench-gate", tests=str(len(result.table)), failures=str(failures)
+    )
+    for row in result.table.itertuples():
+        case = ET.SubElement(suite, "testcase", classname=row.cell, name=row.metric)
+        if row.verdict == "FAIL":
+            failure = ET.SubElement(
+                case, "failure", message=f"{row.metric} dropped {-row.difference:.2f} points"
+            )
+            failure.text = (
+                f"baseline {row.baseline:.2f}, current {row.current:.2f}, 95% CI of the "
+                f"difference [{row.ci_low:+.2f}, {row.ci_high:+.2f}], p (Holm) {row.p_holm:.3g}; "
+                f"rule: {rules_text(rules)}"
+            )
+    return ET.tostring(suite, encoding="unicode", xml_declaration=True) + "\n"
+
+
+def write_reports(result: GateResult, rules: GateRules, out_dir: Path) -> list[Path]:
+    return [
+        write_text(out_dir / "gate.md", markdown(result, rules)),
+        write_text(out_dir / "junit.xml", junit_xml(result, rules)),
+        write_table(out_dir / "gate.csv", result.table),
+    ]
+
+
+def bless(results_dir: Path, baseline_dir: Path) -> Path:
+    """Store a run as the new baseline: the per-query outcomes and the manifest.
+
+    The new baseline is assembled in a temporary folder beside the target and swapped
+    in with renames, so an interrupted bless leaves the old baseline intact.
+    """
+    run = load_run(results_dir)
+    baseline_dir = Path(baseline_dir)
+    baseline_dir.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=baseline_dir.parent, prefix=f".{baseline_dir.name}."))
+    try:
+        write_table(staging / "queries.csv", run.queries[BASELINE_COLUMNS])
+        write_json(staging / "manifest.json", run.manifest)
+        summary = Path(results_dir) / "summary.csv"
+        if summary.exists():
+            shutil.copyfile(summary, staging / "summary.csv")
+        old = None
+        if baseline_dir.exists():
+            old = baseline_dir.with_name(f".{baseline_dir.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            baseline_dir.rename(old)
+        staging.rename(baseline_dir)
+        if old is not None:
+            shutil.rmtree(old, ignore_errors=True)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return baseline_dir
+
+
+def gate_exit_code(result: GateResult) -> int:
+    return 1 if result.failed else 0
+
+
+def rules_from(manifest: dict[str, Any], overrides: dict[str, Any]) -> GateRules:
+    """The protocol's ``gate:`` block (from the run's manifest), then command-line flags."""
+    block = dict(manifest.get("protocol", {}).get("gate") or {})
+    block.update({k: v for k, v in overrides.items() if v is not None})
+    return GateRules.model_validate(block)
