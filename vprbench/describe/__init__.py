@@ -1,0 +1,55 @@
+"""Describe: images -> global descriptors, one unit-norm float32 row per image.
+
+Built-in describers (``DESCRIBERS`` names):
+
+- ``raw``: downsampled, mean-centred grayscale image
+- ``hog``: global histogram of oriented gradients
+- ``fourier``: rotation-invariant Fourier signature of a panorama
+- ``efficientnet-lite0``: ImageNet EfficientNet-Lite0 + GeM (imports torch on first use)
+
+Your own describer is a :class:`Describer` subclass named by ``"mypkg.mod:MyDescriber"``.
+
+    >>> import numpy as np
+    >>> d = build_describer("raw", {"size": [8, 32]})
+    >>> describe_images(d, np.zeros((3, 64, 256, 3), np.uint8)).shape
+    (3, 256)
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vprbench.describe.base import Describer, check_images, describe_images, l2_normalize
+from vprbench.describe.fourier import Fourier
+from vprbench.describe.hog import HOG
+from vprbench.describe.raw import Raw
+from vprbench.errors import VPRBenchError
+from vprbench.registry import Registry
+
+__all__ = [
+    "DESCRIBERS",
+    "Describer",
+    "build_describer",
+    "check_images",
+    "describe_images",
+    "l2_normalize",
+]
+
+DESCRIBERS: Registry[type[Describer]] = Registry("describer")
+DESCRIBERS.register("raw", Raw)
+DESCRIBERS.register("hog", HOG)
+DESCRIBERS.register("fourier", Fourier)
+DESCRIBERS.register("efficientnet-lite0", "vprbench.describe.efficientnet:EfficientNetLite0")
+
+
+def build_describer(
+    name_or_ref: str, conf: dict[str, Any] | None = None, device: str = "auto"
+) -> Describer:
+    """Instantiate a registered describer, or a ``"module:attr"`` Describer subclass."""
+    cls = DESCRIBERS.get(name_or_ref)
+    if not (isinstance(cls, type) and issubclass(cls, Describer)):
+        raise VPRBenchError(
+            f"describer '{name_or_ref}' resolved to {cls!r}, which is not a subclass of "
+            "vprbench.describe.Describer (subclass it and implement dim and _describe)"
+        )
+    return cls(conf, device=device)
