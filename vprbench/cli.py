@@ -75,7 +75,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
     print("describers:")
     for name in DESCRIBERS.names():
         cls = DESCRIBERS.get(name)
-        conf = ", ".join(f"{k}={v}" for k, v in cls.default_conf.items())
+        conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
         print(f"  {name}: {conf}")
     return 0
 

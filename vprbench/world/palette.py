@@ -1,0 +1,72 @@
+"""Colours of paints, floors and furniture (linear RGB albedo, 0..1)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vprbench.world.plan import RGB
+
+WALL_PAINTS: list[RGB] = [
+    (0.78, 0.76, 0.70),  # off-white
+    (0.72, 0.70, 0.52),  # pale yellow
+    (0.56, 0.66, 0.56),  # pale green
+    (0.55, 0.63, 0.72),  # light blue
+    (0.66, 0.66, 0.66),  # light grey
+    (0.70, 0.60, 0.48),  # beige
+    (0.74, 0.56, 0.50),  # salmon
+    (0.60, 0.56, 0.66),  # lilac
+    (0.80, 0.80, 0.78),  # white
+    (0.50, 0.58, 0.54),  # sage
+]
+
+ACCENTS: list[RGB] = [
+    (0.70, 0.15, 0.12),
+    (0.12, 0.30, 0.62),
+    (0.85, 0.60, 0.10),
+    (0.15, 0.50, 0.25),
+    (0.45, 0.20, 0.50),
+    (0.10, 0.55, 0.60),
+    (0.80, 0.35, 0.10),
+    (0.20, 0.20, 0.22),
+]
+
+CARPETS: list[RGB] = [
+    (0.22, 0.24, 0.30),
+    (0.30, 0.22, 0.20),
+    (0.25, 0.30, 0.26),
+    (0.34, 0.33, 0.30),
+    (0.18, 0.22, 0.35),
+]
+WOODS: list[RGB] = [(0.55, 0.36, 0.20), (0.62, 0.46, 0.28), (0.42, 0.27, 0.16), (0.70, 0.56, 0.38)]
+TILES: list[RGB] = [(0.70, 0.70, 0.68), (0.55, 0.55, 0.58), (0.62, 0.58, 0.50), (0.40, 0.42, 0.44)]
+LINOLEUM: list[RGB] = [(0.45, 0.47, 0.42), (0.50, 0.42, 0.36), (0.38, 0.42, 0.48)]
+LAMINATES: list[RGB] = [
+    (0.75, 0.72, 0.66),
+    (0.62, 0.48, 0.32),
+    (0.58, 0.58, 0.58),
+    (0.80, 0.80, 0.80),
+]
+FABRICS: list[RGB] = [
+    (0.10, 0.10, 0.12),
+    (0.12, 0.18, 0.35),
+    (0.35, 0.10, 0.10),
+    (0.20, 0.22, 0.20),
+    (0.40, 0.40, 0.42),
+]
+CLOTHES: list[RGB] = [
+    (0.10, 0.12, 0.30),
+    (0.60, 0.10, 0.10),
+    (0.80, 0.80, 0.78),
+    (0.15, 0.15, 0.15),
+    (0.20, 0.45, 0.25),
+    (0.70, 0.55, 0.20),
+    (0.35, 0.35, 0.38),
+]
+SKIN: list[RGB] = [(0.80, 0.60, 0.48), (0.55, 0.38, 0.28), (0.36, 0.24, 0.17), (0.70, 0.52, 0.40)]
+
+
+def pick(rng: np.random.Generator, options: list[RGB], jitter: float = 0.03) -> RGB:
+    """One colour from ``options`` with a small random shift, clipped to [0, 1]."""
+    base = np.array(options[int(rng.integers(len(options)))])
+    shifted = np.clip(base + rng.uniform(-jitter, jitter, 3), 0.0, 1.0)
+    return (float(shifted[0]), float(shifted[1]), float(shifted[2]))
