@@ -118,13 +118,40 @@ def test_constant_images_give_finite_output() -> None:
     assert not build_describer("hog").describe(flat).any()
 
 
-def test_hog_responds_to_edge_orientation() -> None:
+@pytest.mark.parametrize("layout", ["bands", "grid"])
+def test_hog_responds_to_edge_orientation(layout: str) -> None:
     img = np.zeros((2, 64, 256, 3), np.uint8)
     img[0, :, 128:] = 255  # one vertical edge
     img[1, 32:] = 255  # one horizontal edge
-    out = build_describer("hog").describe(img)
+    conf = {"layout": layout, "cell": 16 if layout == "grid" else 4}
+    out = build_describer("hog", conf).describe(img)
     assert np.isfinite(out).all()
     assert out[0] @ out[1] < 0.1
+
+
+@pytest.mark.parametrize("shift", [1, 37, 128, 255])
+def test_hog_bands_invariant_to_heading(shift: int, images: np.ndarray) -> None:
+    d = build_describer("hog")
+    rolled = np.roll(images, shift, axis=2)
+    np.testing.assert_allclose(d.describe(rolled), d.describe(images), atol=1e-5)
+
+
+def test_hog_grid_depends_on_heading(images: np.ndarray) -> None:
+    d = build_describer("hog", {"layout": "grid", "cell": 16})
+    rolled = np.roll(images, 64, axis=2)
+    assert (d.describe(rolled) * d.describe(images)).sum(axis=1).min() < 0.99
+
+
+def test_hog_bands_by_hand() -> None:
+    # One vertical step edge: all gradient is horizontal (orientation 0), which soft-bins
+    # half into bin 0 (centre 10 deg) and half into the last bin (centre 170 deg), equally
+    # in every band; each band then normalises to (1/sqrt 2, 0, ..., 0, 1/sqrt 2) before
+    # the clip at 0.2 and renormalisation make all nonzero entries equal.
+    img = np.zeros((1, 64, 256, 3), np.uint8)
+    img[0, :, 100:] = 200
+    out = build_describer("hog", {"cell": 16, "bins": 4}).describe(img).reshape(4, 4)
+    expected = np.tile([1, 0, 0, 1], (4, 1)) / np.sqrt(8)
+    np.testing.assert_allclose(out, expected, atol=1e-6)
 
 
 # -- batching -----------------------------------------------------------------------------------
@@ -257,7 +284,9 @@ def test_unknown_conf_key() -> None:
     [
         ("raw", {"size": [0, 64]}, "size"),
         ("raw", {"size": 16}, "size"),
-        ("hog", {"size": [64, 250]}, "multiples of cell"),
+        ("hog", {"size": [64, 250], "layout": "grid", "cell": 16}, "multiples of cell"),
+        ("hog", {"size": [62, 256]}, "multiple of cell"),
+        ("hog", {"layout": "polar"}, "layout"),
         ("fourier", {"k": 0}, "k"),
         ("raw", {"batch_size": 0}, "batch_size"),
     ],
