@@ -61,6 +61,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
+    from vprbench.losses import describe_losses
     from vprbench.world import ENVIRONMENTS
 
     print("datasets (adapters):")
@@ -77,6 +78,10 @@ def _cmd_list(args: argparse.Namespace) -> int:
         cls = DESCRIBERS.get(name)
         conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
         print(f"  {name}: {conf}")
+    print("losses (for fine-tuning):")
+    for name, params, doc in describe_losses():
+        conf = ", ".join(f"{k}={v}" for k, v in params.items())
+        print(f"  {name}: {conf}. {doc}")
     return 0
 
 

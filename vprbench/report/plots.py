@@ -26,8 +26,11 @@ def plot_condition_bars(
             data=summary, x="condition", y=column, hue="cell", order=list(conditions), ax=ax
         )
         ax.set(xlabel="condition", ylabel=label, ylim=(0, 100))
-        ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
+        handles, labels = ax.get_legend_handles_labels()
+        ax.get_legend().remove()
+    # one legend for all panels, outside the bars it would otherwise hide
+    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     save_figure(fig, path)
     plt.close(fig)
     return path
@@ -74,8 +77,17 @@ def plot_qualitative_maps(
             ax.set_aspect("equal")
             ax.set_xticks([])
             ax.set_yticks([])
-    fig.suptitle(title)
-    fig.tight_layout()
+    if hierarchical:
+        handles = [
+            plt.Line2D([], [], ls="", marker="o", color=color, label=room)
+            for room, color in palette.items()
+        ]
+        fig.legend(handles=handles, title="retrieved room", loc="center right", fontsize=7)
+        fig.suptitle(title)
+        fig.tight_layout(rect=(0, 0, 0.9, 1))
+    else:
+        fig.suptitle(title)
+        fig.tight_layout()
     save_figure(fig, path)
     plt.close(fig)
     return path
