@@ -36,6 +36,13 @@ def test_representative_uses_floor_plan_centre_when_known():
     assert reps["id"].tolist() == ["a0", "b2"]
 
 
+def test_given_representatives_take_precedence():
+    table = _table()[_table()["role"] == "map"]
+    reps = representatives(table, None, {"A": "a2", "B": "missing-id"})
+    # A: the dataset's own choice; B: not in the map, so the centroid rule (b1)
+    assert reps["id"].tolist() == ["a2", "b1"]
+
+
 def test_select_empty_is_a_protocol_error():
     with pytest.raises(ProtocolError, match="no query images for conditions"):
         select(_table(), "query", ["sunny"])

@@ -154,6 +154,7 @@ def _localize_cell(
     map_rows: pd.DataFrame,
     query_rows: pd.DataFrame,
     descriptors: dict[str, np.ndarray],
+    reps: pd.DataFrame | None,
 ) -> pd.DataFrame:
     loc = protocol.localization
     n_map = len(map_rows)
@@ -166,8 +167,7 @@ def _localize_cell(
         queries = query_rows[mask].reset_index(drop=True)
         q_index = n_map + np.flatnonzero(mask)
         prediction: Prediction
-        if loc.mode == "hierarchical":
-            reps = representatives(map_rows, places.room_centers)
+        if reps is not None:
             prediction = localize_hierarchical(
                 coarse[q_index],
                 fine[q_index],
@@ -257,8 +257,14 @@ def run_protocol(
             descriptors, describer_info = _describe_all(confs, images, protocol.device, progress)
         del images
         with timer("localize"):
+            reps = None
+            if protocol.localization.mode == "hierarchical":
+                given = places.meta.get("representatives")
+                reps = representatives(map_rows, places.room_centers, given)
             for cell in pending:
-                records = _localize_cell(protocol, cell, places, map_rows, query_rows, descriptors)
+                records = _localize_cell(
+                    protocol, cell, places, map_rows, query_rows, descriptors, reps
+                )
                 path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
                 write_table(path, records)
                 write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})

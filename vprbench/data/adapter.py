@@ -29,3 +29,6 @@ class Adapter:
 
 ADAPTERS: Registry[Adapter] = Registry("dataset")
 ADAPTERS.register("synthetic", "vprbench.data.synthetic:SYNTHETIC")
+ADAPTERS.register("cold", "vprbench.data.cold:COLD")
+ADAPTERS.register("360loc", "vprbench.data.loc360:LOC360")
+ADAPTERS.register("folder", "vprbench.data.folder:FOLDER")

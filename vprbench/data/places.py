@@ -71,18 +71,26 @@ def select(
 
 
 def representatives(
-    map_table: pd.DataFrame, room_centers: dict[str, tuple[float, float]] | None = None
+    map_table: pd.DataFrame,
+    room_centers: dict[str, tuple[float, float]] | None = None,
+    given: dict[str, str] | None = None,
 ) -> pd.DataFrame:
     """One map image per room: the one captured closest to the room's geometric centre.
 
     The centre is the floor plan's when known, else the centroid of the room's map
     positions. Ties go to the first image in map order, so the choice is deterministic.
-    Returns the chosen rows of ``map_table`` (index preserved), ordered by room name.
+    ``given`` (room -> image id, e.g. a dataset's RepImages) takes precedence for rooms
+    whose named image is in the map. Returns the chosen rows of ``map_table`` (index
+    preserved), ordered by room name.
     """
     chosen = []
     for room, rows in map_table.groupby("room", sort=True):
         if room == "":
             raise VPRBenchError("map images without a room cannot have room representatives")
+        named = rows.index[rows["id"] == (given or {}).get(room)]
+        if len(named):
+            chosen.append(named[0])
+            continue
         if room_centers and room in room_centers:
             cx, cy = room_centers[room]
         else:
