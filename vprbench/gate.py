@@ -31,7 +31,13 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from vprbench.errors import VPRBenchError
 from vprbench.metrics import restore_strings
-from vprbench.results import read_table, write_json, write_table, write_text
+from vprbench.results import (
+    make_dir_like_mkdir,
+    read_table,
+    write_json,
+    write_table,
+    write_text,
+)
 from vprbench.stats import holm, mcnemar_exact, paired_bootstrap_diff_ci
 
 #: Per-query outcome behind each gated metric.
@@ -284,6 +290,7 @@ def bless(results_dir: Path, baseline_dir: Path) -> Path:
     baseline_dir = Path(baseline_dir)
     baseline_dir.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(dir=baseline_dir.parent, prefix=f".{baseline_dir.name}."))
+    make_dir_like_mkdir(staging)
     try:
         write_table(staging / "queries.csv", run.queries[BASELINE_COLUMNS])
         write_json(staging / "manifest.json", run.manifest)

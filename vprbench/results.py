@@ -42,11 +42,23 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from others
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def make_dir_like_mkdir(path: Path) -> None:
+    """Give a ``mkdtemp`` folder the permissions ``mkdir`` would have given it."""
+    os.chmod(path, 0o777 & ~_umask())
 
 
 def write_text(path: Path, text: str) -> Path:
