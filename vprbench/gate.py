@@ -30,7 +30,7 @@ import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
 from vprbench.errors import VPRBenchError
-from vprbench.metrics import restore_strings
+from vprbench.metrics import CELL_KEYS, restore_strings
 from vprbench.results import (
     make_dir_like_mkdir,
     read_table,
@@ -42,18 +42,7 @@ from vprbench.stats import holm, mcnemar_exact, paired_bootstrap_diff_ci
 
 #: Per-query outcome behind each gated metric.
 OUTCOMES = {"room_accuracy": "room_correct", "recall_at_1": "correct", "recall_at_5": "top5"}
-CELL_COLUMNS = [
-    "cell",
-    "describer_coarse",
-    "describer_fine",
-    "loss_coarse",
-    "loss_fine",
-    "perturbation",
-    "level",
-    "train_size",
-    "environment",
-    "condition",
-]
+CELL_COLUMNS = [*CELL_KEYS, "condition"]
 BASELINE_COLUMNS = [*CELL_COLUMNS, "query_id", "room_correct", "correct", "first_correct_rank"]
 
 
@@ -134,18 +123,13 @@ def _cell_name(key: tuple[Any, ...]) -> str:
 
 def _check_comparable(baseline: Run, current: Run) -> list[str]:
     problems = []
-    for key, what in (("protocol_hash", "protocol hash"),):
-        if baseline.manifest.get(key) != current.manifest.get(key):
-            problems.append(
-                f"{what} differs (baseline {str(baseline.manifest.get(key))[:12]}, "
-                f"current {str(current.manifest.get(key))[:12]})"
-            )
-    fb = baseline.manifest.get("dataset", {}).get("fingerprint")
-    fc = current.manifest.get("dataset", {}).get("fingerprint")
-    if fb != fc:
-        problems.append(
-            f"dataset fingerprint differs (baseline {str(fb)[:12]}, current {str(fc)[:12]})"
-        )
+    for what, get in (
+        ("protocol hash", lambda m: m.get("protocol_hash")),
+        ("dataset fingerprint", lambda m: m.get("dataset", {}).get("fingerprint")),
+    ):
+        b, c = get(baseline.manifest), get(current.manifest)
+        if b != c:
+            problems.append(f"{what} differs (baseline {str(b)[:12]}, current {str(c)[:12]})")
     return problems
 
 

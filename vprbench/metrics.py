@@ -17,16 +17,22 @@ import pandas as pd
 
 from vprbench.localize import Prediction
 
-#: Text columns of per-query records; empty strings must survive a CSV round trip.
-STRING_COLUMNS = [
+#: What identifies a cell of the run matrix; per-query records and summary rows carry them.
+CELL_KEYS = [
     "cell",
     "describer_coarse",
     "describer_fine",
     "loss_coarse",
     "loss_fine",
     "perturbation",
+    "level",
     "train_size",
     "environment",
+]
+
+#: Text columns of per-query records; empty strings must survive a CSV round trip.
+STRING_COLUMNS = [
+    *(key for key in CELL_KEYS if key != "level"),
     "query_id",
     "sequence",
     "condition",

@@ -24,7 +24,7 @@ import pandas as pd
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import build_describer, describe_images
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
-from vprbench.metrics import restore_strings, score_queries, summarize
+from vprbench.metrics import CELL_KEYS, restore_strings, score_queries, summarize
 from vprbench.protocol import CellConf, DescriberConf, Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
 from vprbench.results import (
@@ -36,30 +36,9 @@ from vprbench.results import (
     write_text,
 )
 
-#: What identifies a cell of the run matrix; per-query records and summary rows carry them.
-CELL_KEYS = [
-    "cell",
-    "describer_coarse",
-    "describer_fine",
-    "loss_coarse",
-    "loss_fine",
-    "perturbation",
-    "level",
-    "train_size",
-    "environment",
-]
-
 SUMMARY_COLUMNS = [
     "protocol",
-    "cell",
-    "describer_coarse",
-    "describer_fine",
-    "loss_coarse",
-    "loss_fine",
-    "perturbation",
-    "level",
-    "train_size",
-    "environment",
+    *CELL_KEYS,
     "condition",
     "n_queries",
     "room_accuracy",
