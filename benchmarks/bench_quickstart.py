@@ -40,7 +40,8 @@ def main() -> None:
         print(f"{'run':<20}" + "".join(f"{s:>11}" for s in stages) + f"{'total s':>11}")
         for label, total, manifest in rows:
             times = manifest["stage_seconds"]
-            print(f"{label:<20}" + "".join(f"{times.get(s, 0):>11.1f}" for s in stages) + f"{total:>11.1f}")
+            cells = "".join(f"{times.get(s, 0):>11.1f}" for s in stages)
+            print(f"{label:<20}{cells}{total:>11.1f}")
         manifest = rows[0][2]
         print(f"\n{'describer':<22}{'images':>8}{'ms/image':>10}{'dim':>7}")
         for name, info in manifest["describers"].items():

@@ -34,12 +34,12 @@ changed file or parameter simply misses the cache.
 
 from __future__ import annotations
 
+import contextlib
 import difflib
 import hashlib
 import json
 import os
 import stat
-import tempfile
 import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -54,6 +54,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vprbench.data.places import COLUMNS, EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
+from vprbench.results import write_atomic
 
 #: File name extensions taken to be images when a layout is scanned.
 IMAGE_EXTENSIONS = frozenset(
@@ -341,14 +342,9 @@ class ImageReader:
 
 def _save_npy(path: Path, array: np.ndarray) -> None:
     """Write via a temporary file and rename, so a reader never sees half an image."""
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            np.save(fh, array, allow_pickle=False)
-        os.replace(tmp, path)
-    except OSError:
-        pass  # the cache is an optimisation; a read-only cache folder only costs time
+    # the cache is an optimisation; a read-only cache folder only costs time
+    with contextlib.suppress(OSError):
+        write_atomic(path, lambda tmp: np.save(tmp, array, allow_pickle=False))
 
 
 # ----------------------------------------------------------------------------- assembly

@@ -10,29 +10,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from vprbench.results import write_atomic, write_text
+
 CHUNK = 64
-
-
-def _atomic_write(path: Path, write: Any) -> None:
-    """Write via a temporary file in the same folder, then rename over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _digest(images: np.ndarray) -> str:
@@ -74,7 +59,7 @@ class RenderCache:
 
     def save(self, chunk: str, keys: list[str], images: np.ndarray) -> None:
         file = f"{chunk}.npy"
-        _atomic_write(self.dir / file, lambda fh: np.save(fh, images, allow_pickle=False))
+        write_atomic(self.dir / file, lambda tmp: np.save(tmp, images, allow_pickle=False))
         manifest = self._manifest() or {"fingerprint": self.fingerprint, **self.meta, "chunks": {}}
         manifest.setdefault("chunks", {})[chunk] = {
             "file": file,
@@ -83,4 +68,4 @@ class RenderCache:
             "sha256": _digest(images),
         }
         text = json.dumps(manifest, indent=1, sort_keys=True)
-        _atomic_write(self.manifest_path, lambda fh: fh.write(text.encode()))
+        write_text(self.manifest_path, text)
