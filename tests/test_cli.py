@@ -150,6 +150,18 @@ def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, m
     assert manifest["cells_resumed"] == ["raw"]
 
 
+def test_changed_describer_code_is_not_resumed(tmp_path, root, monkeypatch):
+    from vprbench.describe.raw import Raw
+
+    data = {**TINY, "name": "tiny-changed-model"}
+    path = write_protocol(tmp_path, data)
+    assert run_cli("run", path, "--results", root, "--no-progress") == 0
+    monkeypatch.setattr(Raw, "version", Raw.version + 1)  # as a release that changes raw
+    assert run_cli("run", path, "--results", root, "--no-progress") == 0
+    manifest = json.loads((root / "tiny-changed-model" / "manifest.json").read_text())
+    assert manifest["cells_resumed"] == ["fourier+hog"]
+
+
 def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
     assert (

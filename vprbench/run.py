@@ -22,10 +22,10 @@ import numpy as np
 import pandas as pd
 
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
-from vprbench.describe import build_describer, describe_images
+from vprbench.describe import Describer, build_describer, describe_images
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.metrics import CELL_KEYS, restore_strings, score_queries, summarize
-from vprbench.protocol import CellConf, DescriberConf, Protocol
+from vprbench.protocol import CellConf, Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
 from vprbench.results import (
     git_commit,
@@ -92,7 +92,7 @@ def _peak_memory_mb() -> dict[str, float]:
     return peak
 
 
-def _finished_cell(path: Path, tag: dict[str, str]) -> pd.DataFrame | None:
+def _finished_cell(path: Path, tag: dict[str, Any]) -> pd.DataFrame | None:
     meta = path.with_suffix(".json")
     if not (path.exists() and meta.exists()):
         return None
@@ -105,20 +105,17 @@ def _finished_cell(path: Path, tag: dict[str, str]) -> pd.DataFrame | None:
 
 
 def _describe_all(
-    confs: list[DescriberConf], images: np.ndarray, device: str, progress: bool
+    describers: dict[str, Describer], images: np.ndarray, progress: bool
 ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
     """Describe every image once per distinct describer (shared by stages and cells)."""
     descriptors, info = {}, {}
-    for conf in confs:
-        describer = build_describer(conf.name, conf.conf, device=device)
+    for label, describer in describers.items():
         start = time.perf_counter()
-        descriptors[conf.label] = describe_images(
-            describer, images, progress=progress, desc=conf.label
-        )
+        descriptors[label] = describe_images(describer, images, progress=progress, desc=label)
         seconds = time.perf_counter() - start
-        info[conf.label] = {
+        info[label] = {
             "fingerprint": describer.fingerprint(),
-            "dim": int(descriptors[conf.label].shape[1]),
+            "dim": int(descriptors[label].shape[1]),
             "images": len(images),
             "seconds": seconds,
             "ms_per_image": seconds / max(len(images), 1) * 1e3,
@@ -210,11 +207,26 @@ def run_protocol(
             protocol.queries.sequences,
             "queries",
         )
-    tag = {"protocol_hash": protocol_hash, "dataset": places.fingerprint}
+    # Building a describer is cheap next to describing; its fingerprint (code version,
+    # conf, weights) goes into each cell's tag so a changed model is never resumed.
+    confs = {c.label: c for cell in protocol.describers for c in (cell.coarse, cell.fine)}
+    describers = {
+        label: build_describer(conf.name, conf.conf, device=protocol.device)
+        for label, conf in confs.items()
+    }
+    fingerprints = {label: d.fingerprint() for label, d in describers.items()}
+
+    def tag_of(cell: CellConf) -> dict[str, Any]:
+        return {
+            "protocol_hash": protocol_hash,
+            "dataset": places.fingerprint,
+            "describers": [fingerprints[cell.coarse.label], fingerprints[cell.fine.label]],
+        }
 
     done: dict[str, pd.DataFrame] = {}
     for cell in protocol.describers:
-        finished = _finished_cell(out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv", tag)
+        path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
+        finished = _finished_cell(path, tag_of(cell))
         if finished is not None:
             done[cell.cell_id] = finished
     pending = [cell for cell in protocol.describers if cell.cell_id not in done]
@@ -230,10 +242,11 @@ def run_protocol(
             pass
         with timer("render"):
             images = places.load(pd.concat([map_rows, query_rows], ignore_index=True))
-        by_label = {c.label: c for cell in pending for c in (cell.coarse, cell.fine)}
-        confs = list(by_label.values())
+        needed = {c.label for cell in pending for c in (cell.coarse, cell.fine)}
         with timer("describe"):
-            descriptors, describer_info = _describe_all(confs, images, protocol.device, progress)
+            descriptors, describer_info = _describe_all(
+                {label: d for label, d in describers.items() if label in needed}, images, progress
+            )
         del images
         with timer("localize"):
             reps = None
@@ -246,7 +259,7 @@ def run_protocol(
                 )
                 path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
                 write_table(path, records)
-                write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})
+                write_json(path.with_suffix(".json"), {"tag": tag_of(cell), "cell": cell.cell_id})
                 done[cell.cell_id] = records
 
     with timer("report"):
