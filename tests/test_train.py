@@ -1,0 +1,383 @@
+"""Tests for vprbench.train: triplet samplers, the training loop and checkpoint selection."""
+
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+torch = pytest.importorskip("torch")
+from torch import nn  # noqa: E402
+
+from vprbench.errors import VPRBenchError  # noqa: E402
+from vprbench.losses import build_loss  # noqa: E402
+from vprbench.train import (  # noqa: E402
+    checkpoint_key,
+    checkpoints,
+    coarse_triplets,
+    fine_triplets,
+    freeze_units,
+    load_checkpoint,
+    select_checkpoint,
+    train,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_thread():
+    """Tiny tensors: thread start-up and contention on a busy machine dwarf the work."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture(scope="module")
+def table() -> pd.DataFrame:
+    rng = np.random.default_rng(1)
+    n = 300
+    return pd.DataFrame(
+        {
+            "room": rng.choice(["kitchen", "office", "corridor"], n),
+            "x": rng.uniform(0, 6, n),
+            "y": rng.uniform(0, 4, n),
+        }
+    )
+
+
+def _dist(table: pd.DataFrame, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+    xy = table[["x", "y"]].to_numpy()
+    return np.linalg.norm(xy[i] - xy[j], axis=1)
+
+
+# -- samplers -----------------------------------------------------------------------------------
+
+
+def test_coarse_constraints(table: pd.DataFrame) -> None:
+    t = coarse_triplets(table, 2000, seed=0)
+    assert t.shape == (2000, 3) and t.dtype == np.int64
+    room = table["room"].to_numpy()
+    assert (room[t[:, 0]] == room[t[:, 1]]).all()
+    assert (t[:, 0] != t[:, 1]).all()
+    assert (room[t[:, 0]] != room[t[:, 2]]).all()
+    assert t.min() >= 0 and t.max() < len(table)
+    # every room serves as anchor and as negative
+    assert set(room[t[:, 0]]) == set(room[t[:, 2]]) == set(room)
+
+
+def test_coarse_two_images_per_room() -> None:
+    small = pd.DataFrame({"room": ["a", "b", "a", "b", "c"], "x": 0.0, "y": 0.0})
+    t = coarse_triplets(small, 200, seed=3)
+    room = small["room"].to_numpy()
+    assert (room[t[:, 0]] == room[t[:, 1]]).all() and (t[:, 0] != t[:, 1]).all()
+    assert (room[t[:, 0]] != room[t[:, 2]]).all()
+    assert "c" not in set(room[t[:, 0]])  # a single-image room has no positive
+    assert "c" in set(room[t[:, 2]])  # but serves as a negative
+
+
+@pytest.mark.parametrize("sampler", [coarse_triplets, fine_triplets])
+def test_sampler_determinism(table: pd.DataFrame, sampler) -> None:
+    a = sampler(table, 500, seed=7)
+    np.testing.assert_array_equal(a, sampler(table, 500, seed=7))
+    assert not np.array_equal(a, sampler(table, 500, seed=8))
+    assert sampler(table, 0, seed=7).shape == (0, 3)
+
+
+def test_fine_constraints(table: pd.DataFrame) -> None:
+    t = fine_triplets(table, 2000, seed=0, r_pos=0.4, r_neg=0.4)
+    assert t.shape == (2000, 3)
+    assert (t[:, 0] != t[:, 1]).all()
+    assert (_dist(table, t[:, 0], t[:, 1]) <= 0.4).all()
+    assert (_dist(table, t[:, 0], t[:, 2]) > 0.4).all()
+    t = fine_triplets(table, 500, seed=0, r_pos=0.3, r_neg=1.5)
+    assert (_dist(table, t[:, 0], t[:, 1]) <= 0.3).all()
+    assert (_dist(table, t[:, 0], t[:, 2]) > 1.5).all()
+
+
+def test_fine_skips_anchors_without_positive_and_ignores_rooms() -> None:
+    # Room-less: images 0, 1 are 0.2 m apart, 2 and 3 alone.
+    roomless = pd.DataFrame({"room": "", "x": [0.0, 0.2, 3.0, 9.0], "y": 0.0})
+    t = fine_triplets(roomless, 100, seed=0)
+    assert set(t[:, 0]) == {0, 1}
+    assert set(map(tuple, t[:, :2])) == {(0, 1), (1, 0)}
+    assert set(t[:, 2]) == {2, 3}
+
+
+def test_fine_rare_negatives() -> None:
+    # Negatives are rare (1 image in 101): the exact fallback after rejection sampling.
+    table = pd.DataFrame({"x": [0.0] * 100 + [5.0], "y": 0.0, "room": ""})
+    t = fine_triplets(table, 50, seed=0)
+    assert (t[:, 2] == 100).all()
+
+
+def test_sampler_errors(table: pd.DataFrame) -> None:
+    sparse = pd.DataFrame({"room": "", "x": [0.0, 1.0, 2.0], "y": 0.0})
+    with pytest.raises(VPRBenchError, match="no image has a positive"):
+        fine_triplets(sparse, 10, seed=0)
+    with pytest.raises(VPRBenchError, match="r_neg"):
+        fine_triplets(table, 10, seed=0, r_pos=0.5, r_neg=0.4)
+    with pytest.raises(VPRBenchError, match="no room label"):
+        coarse_triplets(sparse, 10, seed=0)
+    with pytest.raises(VPRBenchError, match="two rooms"):
+        coarse_triplets(sparse.assign(room="a"), 10, seed=0)
+    with pytest.raises(VPRBenchError, match="no room has two images"):
+        coarse_triplets(sparse.assign(room=["a", "b", "c"]), 10, seed=0)
+    with pytest.raises(VPRBenchError, match="lacks column"):
+        fine_triplets(table[["room"]], 10, seed=0)
+    with pytest.raises(VPRBenchError, match="n must be"):
+        coarse_triplets(table, -1, seed=0)
+
+
+# -- training on a toy problem ------------------------------------------------------------------
+
+
+def tiny_model(seed: int = 0) -> nn.Module:
+    """conv -> BN -> ReLU -> average pool -> Linear -> dropout -> L2 norm: (B, 3, H, W) -> (B, 8).
+
+    The dropout makes training use the torch RNG, so determinism and resume cover it.
+    """
+
+    class L2(nn.Module):
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return nn.functional.normalize(x, dim=1)
+
+    torch.manual_seed(seed)
+    return nn.Sequential(
+        nn.Conv2d(3, 8, 3, padding=1),
+        nn.BatchNorm2d(8),
+        nn.ReLU(),
+        nn.AdaptiveAvgPool2d(1),
+        nn.Flatten(),
+        nn.Linear(8, 8),
+        nn.Dropout(0.1),
+        L2(),
+    )
+
+
+@pytest.fixture(scope="module")
+def toy() -> tuple[np.ndarray, np.ndarray]:
+    """36 16x64 images whose colour (with noise) encodes one of 3 classes, and triplets."""
+    rng = np.random.default_rng(0)
+    classes = np.repeat(np.arange(3), 12)
+    colours = np.array([[200, 40, 40], [40, 200, 40], [40, 40, 200]], np.float32)
+    images = colours[classes][:, None, None, :] + rng.normal(0, 30, (36, 16, 64, 3))
+    images = np.clip(images, 0, 255).astype(np.uint8)
+    table = pd.DataFrame({"room": classes.astype(str), "x": 0.0, "y": 0.0})
+    return images, coarse_triplets(table, 240, seed=0)
+
+
+def state(model: nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in model.state_dict().items()}
+
+
+def assert_same(a: dict[str, torch.Tensor], b: dict[str, torch.Tensor]) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        assert torch.equal(a[k], b[k]), k
+
+
+def test_loss_decreases(toy) -> None:
+    images, triplets = toy
+    model = tiny_model()
+    result = train(model, images, triplets, build_loss("TL"), batch_size=8, lr=0.05)
+    assert result.steps == 30 and len(result.losses) == 30
+    assert np.mean(result.losses[-5:]) < 0.5 * np.mean(result.losses[:5])
+    assert result.ws == [None] * 30
+    assert result.triplets_per_second > 0 and result.checkpoints == []
+
+
+def test_determinism_and_restored_model(toy) -> None:
+    images, triplets = toy
+    a, b = tiny_model(), tiny_model()
+    a.eval()
+    ra = train(a, images, triplets, build_loss("TL"), batch_size=8, lr=0.05, seed=3)
+    rb = train(b, images, triplets, build_loss("TL"), batch_size=8, lr=0.05, seed=3)
+    assert_same(state(a), state(b))
+    assert ra.losses == rb.losses
+    assert not a.training and b.training  # the caller's mode is restored
+    c = tiny_model()
+    train(c, images, triplets, build_loss("TL"), batch_size=8, lr=0.05, seed=4)
+    assert not torch.equal(c[5].weight, a[5].weight)  # the seed drives dropout
+    assert all(p.requires_grad for p in a.parameters())
+    # bn="frozen": the running statistics are not touched
+    fresh = tiny_model()
+    assert torch.equal(a[1].running_mean, fresh[1].running_mean)
+    assert torch.equal(c[1].running_mean, fresh[1].running_mean)
+    d = tiny_model()
+    train(d, images, triplets, build_loss("TL"), batch_size=8, lr=0.05, bn="train")
+    assert not torch.equal(d[1].running_mean, fresh[1].running_mean)
+
+
+def test_freeze(toy) -> None:
+    images, triplets = toy
+    model, before = tiny_model(), state(tiny_model())
+    assert len(freeze_units(model)) == 8
+    train(model, images, triplets[:32], build_loss("TL"), batch_size=8, lr=0.05, freeze=1)
+    after = state(model)
+    assert torch.equal(after["0.weight"], before["0.weight"])
+    assert torch.equal(after["0.bias"], before["0.bias"])
+    assert not torch.equal(after["5.weight"], before["5.weight"])
+    assert model[0].weight.requires_grad  # flags restored
+    with pytest.raises(VPRBenchError, match="freeze"):
+        train(model, images, triplets, build_loss("TL"), batch_size=8, freeze=9)
+
+
+def test_curriculum_weight_goes_from_one_to_zero(toy) -> None:
+    images, triplets = toy
+    result = train(tiny_model(), images, triplets, build_loss("CV_TL->BH"), batch_size=8)
+    assert result.ws[0] == 1.0 and result.ws[-1] == 0.0
+    assert all(x >= y for x, y in zip(result.ws, result.ws[1:], strict=False))
+    np.testing.assert_allclose(result.ws, np.linspace(1, 0, result.steps))
+
+
+class Interrupt(Exception):
+    pass
+
+
+def stop_at(k: int):
+    """A train callback that interrupts the run right after step ``k`` (0-based)."""
+
+    def callback(step: int, loss: float) -> None:
+        if step == k:
+            raise Interrupt
+
+    return callback
+
+
+def test_resume_equals_uninterrupted(toy, tmp_path: Path) -> None:
+    images, triplets = toy
+    kw = {"batch_size": 8, "lr": 0.05, "seed": 5, "optimizer": "sgd", "bn": "train"}
+    ref_model = tiny_model()
+    ref = train(ref_model, images, triplets, build_loss("CV_TL->BH"), **kw)
+
+    model = tiny_model()
+    ckpt = tmp_path / checkpoint_key(kw, "toy", 5)
+    with pytest.raises(Interrupt):
+        train(model, images, triplets, build_loss("CV_TL->BH"), **kw, checkpoint_dir=ckpt,
+              checkpoint_every=2, callback=stop_at(4))  # fmt: skip
+    assert [p.name for p in checkpoints(ckpt)] == ["step_000002.pt", "step_000004.pt"]
+
+    model = tiny_model()  # a fresh process: the weights come from the checkpoint
+    result = train(model, images, triplets, build_loss("CV_TL->BH"), **kw, checkpoint_dir=ckpt,
+                   checkpoint_every=2)  # fmt: skip
+    assert result.resumed_from == 4
+    assert_same(state(model), state(ref_model))
+    assert result.losses == ref.losses and result.ws == ref.ws
+    names = [p.name for p in result.checkpoints]
+    assert names == [f"step_{s:06d}.pt" for s in range(2, 31, 2)]
+    assert sorted(p.name for p in ckpt.iterdir()) == names  # no temporary files left
+    saved = load_checkpoint(ckpt / "step_000030.pt", tiny_model())
+    assert saved["step"] == 30 and saved["losses"] == ref.losses
+
+    # A complete run is not redone; another config does not resume these checkpoints.
+    again = train(tiny_model(), images, triplets, build_loss("CV_TL->BH"), **kw,
+                  checkpoint_dir=ckpt, checkpoint_every=2)  # fmt: skip
+    assert again.resumed_from == 30 and again.losses == ref.losses
+    with pytest.raises(VPRBenchError, match="different training config"):
+        train(tiny_model(), images, triplets, build_loss("TL"), **kw, checkpoint_dir=ckpt)
+
+
+def test_adam_resume(toy, tmp_path: Path) -> None:
+    images, triplets = toy
+    kw = {"batch_size": 16, "lr": 0.01, "optimizer": "adam"}
+    ref = tiny_model()
+    train(ref, images, triplets, build_loss("TL"), **kw)
+    model = tiny_model()
+    with pytest.raises(Interrupt):
+        train(model, images, triplets, build_loss("TL"), **kw, checkpoint_dir=tmp_path,
+              checkpoint_every=3, callback=stop_at(7))  # fmt: skip
+    model = tiny_model()
+    train(model, images, triplets, build_loss("TL"), **kw, checkpoint_dir=tmp_path)
+    assert_same(state(model), state(ref))
+
+
+def test_checkpoint_written_atomically(toy, tmp_path: Path, monkeypatch) -> None:
+    images, triplets = toy
+    real_save = torch.save
+
+    def broken_save(obj, f) -> None:  # writes half a file, then dies
+        Path(f).write_bytes(b"partial")
+        raise OSError("disk full")
+
+    monkeypatch.setattr(torch, "save", broken_save)
+    with pytest.raises(OSError, match="disk full"):
+        train(tiny_model(), images, triplets, build_loss("TL"), batch_size=8,
+              checkpoint_dir=tmp_path, checkpoint_every=2)  # fmt: skip
+    assert list(tmp_path.iterdir()) == []  # neither a step file nor a temporary one
+    monkeypatch.setattr(torch, "save", real_save)
+    result = train(tiny_model(), images, triplets[:40], build_loss("TL"), batch_size=8,
+                   checkpoint_dir=tmp_path, checkpoint_every=2)  # fmt: skip
+    # every 2 steps and at the end (step 5)
+    assert [p.name for p in result.checkpoints] == [
+        "step_000002.pt",
+        "step_000004.pt",
+        "step_000005.pt",
+    ]
+
+
+def test_train_input_errors(toy) -> None:
+    images, triplets = toy
+    loss = build_loss("TL")
+    with pytest.raises(VPRBenchError, match="uint8"):
+        train(tiny_model(), images.astype(np.float32), triplets, loss, batch_size=4)
+    with pytest.raises(VPRBenchError, match="indices"):
+        train(tiny_model(), images, triplets + 100, loss, batch_size=4)
+    with pytest.raises(VPRBenchError, match="batch_size"):
+        train(tiny_model(), images, triplets, loss, batch_size=0)
+    with pytest.raises(VPRBenchError, match="optimizer"):
+        train(tiny_model(), images, triplets, loss, batch_size=4, optimizer="rmsprop")
+    with pytest.raises(VPRBenchError, match="checkpoint_every"):
+        train(tiny_model(), images, triplets, loss, batch_size=4, checkpoint_every=0)
+
+
+def test_checkpoint_key() -> None:
+    key = checkpoint_key({"loss": "TL", "lr": 0.001}, "data", 0)
+    assert len(key) == 64
+    assert key == checkpoint_key({"lr": 0.001, "loss": "TL"}, "data", 0)
+    assert key != checkpoint_key({"loss": "TL", "lr": 0.001}, "data", 1)
+    assert key != checkpoint_key({"loss": "TL", "lr": 0.001}, "other", 0)
+    assert key != checkpoint_key({"loss": "BH", "lr": 0.001}, "data", 0)
+
+
+def test_efficientnet_smoke() -> None:
+    pytest.importorskip("efficientnet_lite_pytorch")
+    from vprbench.describe import build_describer
+
+    d = build_describer("efficientnet-lite0", {"layer": 3}, device="cpu")
+    assert len(freeze_units(d.model)) == 5  # stem + blocks 0..3, no head
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (4, 32, 128, 3), dtype=np.uint8)
+    before = copy.deepcopy(d.model.state_dict())
+    start = time.perf_counter()
+    result = train(d.model, images, np.array([[0, 1, 2], [1, 0, 3]]), build_loss("TL"),
+                   batch_size=2, preprocess=d.preprocess, freeze=1, lr=0.1)  # fmt: skip
+    assert time.perf_counter() - start < 10
+    assert result.steps == 1 and np.isfinite(result.losses[0])
+    after = d.model.state_dict()
+    assert torch.equal(after["backbone._conv_stem.weight"], before["backbone._conv_stem.weight"])
+    changed = [k for k in after if not torch.equal(after[k], before[k])]
+    assert any(k.startswith("backbone._blocks.0.") for k in changed)
+    assert not d.model.training  # the describer's eval mode is restored
+
+
+# -- model selection ----------------------------------------------------------------------------
+
+
+def test_select_checkpoint(tmp_path: Path) -> None:
+    paths = [tmp_path / f"step_{s:06d}.pt" for s in (30, 10, 20, 40)]
+    scores = {"step_000010.pt": 0.5, "step_000020.pt": 0.8, "step_000030.pt": 0.8,
+              "step_000040.pt": 0.1}  # fmt: skip
+    best, got = select_checkpoint(paths, lambda p: scores[p.name])
+    assert best.name == "step_000020.pt"  # the tie with step 30 goes to the earlier one
+    assert [p.name for p in got] == sorted(scores)
+    assert got[best] == 0.8
+    best, _ = select_checkpoint(paths[:1], lambda p: 0.0)
+    assert best == paths[0]
+    with pytest.raises(VPRBenchError, match="no checkpoints"):
+        select_checkpoint([], lambda p: 0.0)
+    with pytest.raises(VPRBenchError, match="finite"):
+        select_checkpoint(paths, lambda p: float("nan"))
