@@ -62,17 +62,21 @@ def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
     from vprbench.losses import describe_losses
-    from vprbench.world import ENVIRONMENTS
+    from vprbench.world import ENVIRONMENTS, get_world
 
     print("datasets (adapters):")
     for name in ADAPTERS.names():
         adapter = ADAPTERS.get(name)
-        print(f"  {name}: environments {', '.join(adapter.environments())}")
-    print("environments (synthetic):")
+        envs = ", ".join(adapter.environments()) or "named after the dataset's root folder"
+        print(f"  {name}: environments {envs}")
+    print("environments (synthetic; images per sequence at the default world parameters):")
     for name in ENVIRONMENTS.names():
-        spec = ENVIRONMENTS.get(name)
-        rooms = "rooms" if spec.has_rooms else "no rooms (global localization)"
-        print(f"  {name}: conditions {', '.join(spec.conditions)}; {rooms}. {spec.description}")
+        spec, world = ENVIRONMENTS.get(name), get_world(name)
+        rooms = f"{len(world.rooms)} rooms" if spec.has_rooms else "no rooms (global mode)"
+        sizes = world.records().groupby("sequence", sort=False).size()
+        images = ", ".join(f"{seq} {n}" for seq, n in sizes.items())
+        print(f"  {name}: {spec.description}")
+        print(f"      conditions {', '.join(spec.conditions)}; {rooms}; {images}")
     print("describers:")
     for name in DESCRIBERS.names():
         cls = DESCRIBERS.get(name)
