@@ -2,7 +2,8 @@
 # Map = the cloudy sequence of synth-office-a; queries = cloudy, night and sunny sequences.
 # Hierarchical localization (room, then position) at d = 0.5 m, as the paper does on COLD,
 # comparing three handcrafted global-appearance descriptors with an ImageNet-pretrained
-# CNN (the paper's "baseline, no fine-tuning"). About 3-4 minutes on 2 CPU cores.
+# CNN (the paper's "baseline, no fine-tuning"). About 2.5 minutes on 2 CPU cores, the first
+# render included (benchmarks/bench_quickstart.py).
 name: quickstart
 seed: 0
 dataset:
