@@ -1,0 +1,62 @@
+"""Image perturbations for robustness cells: noise, occlusion, blur, yaw rotation, albumentations.
+
+A perturbation is a small object with a ``name``, one severity ``level`` and a few extra
+params. ``apply(image, rng)`` maps one uint8 RGB panorama ``(H, W, 3)`` to another of
+the same shape; ``apply_batch(images, ids, seed)`` does the same for ``(N, H, W, 3)``
+with one generator per image derived only from ``(seed, name, level, params, image id)``
+(see :func:`image_rng`), so an image's output never depends on batch order, batch size
+or call order. Level 0 is the identity and returns the input itself (same bytes), so a
+level-0 cell can share its features with the clean cell.
+
+Panoramas have no left/right edge: occlusion, blur and rotation all wrap around the
+seam (column ``W - 1`` is next to column 0).
+
+    >>> p = build_perturbation("occlusion", 64)
+    >>> out = p.apply_batch(images, ids=["q0", "q1"], seed=0)  # doctest: +SKIP
+
+Built-ins (registered in ``perturbations``, ``Registry("perturbation")``):
+
+- ``gaussian_noise(sigma)``: ``clip(rint(x + N(0, sigma^2)), 0, 255)`` per pixel and
+  channel, sigma in 0-255 intensity units.
+- ``occlusion(columns)``: one contiguous run of ``columns`` black full-height columns
+  starting at a uniform random column, wrapping around the seam; ``columns >= W``
+  blacks out everything.
+- ``motion_blur(kernel)``: horizontal 1 x k box average (k odd), circular at the seam,
+  rounded half up; k = 1 (or 0) is the identity.
+- ``rotation(degrees)``: yaw = circular shift right by ``floor(degrees / 360 * W + 0.5)``
+  columns; multiples of 360 are the identity.
+- ``albumentations(level, transform, params, level_param)``: any albumentations
+  transform by class name, applied with p = 1 and seeded per image.
+- ``none``: the identity (the clean cell).
+
+``default_apply_to`` follows the paper: the authors' code applies every effect to all
+image sets (``"both"``); a yaw shift models a query taken facing elsewhere
+(``"queries"``).
+"""
+
+from vprbench.perturb import albu, builtins  # noqa: F401  (registers the built-ins)
+from vprbench.perturb.albu import Albumentations
+from vprbench.perturb.base import (
+    ApplyTo,
+    Perturbation,
+    build_perturbation,
+    check_image,
+    image_rng,
+    perturbations,
+)
+from vprbench.perturb.builtins import GaussianNoise, Identity, MotionBlur, Occlusion, Rotation
+
+__all__ = [
+    "Albumentations",
+    "ApplyTo",
+    "GaussianNoise",
+    "Identity",
+    "MotionBlur",
+    "Occlusion",
+    "Perturbation",
+    "Rotation",
+    "build_perturbation",
+    "check_image",
+    "image_rng",
+    "perturbations",
+]
