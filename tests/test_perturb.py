@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from vprbench.errors import VPRBenchError
-from vprbench.perturb import build_perturbation, image_rng, perturbations
+from vprbench.perturb import PERTURBATIONS, build_perturbation, image_rng
 
 H, W = 32, 128
 
@@ -243,12 +243,12 @@ def test_build_errors_and_spec_round_trip():
     fps = {build_perturbation(n, lv, **kw).fingerprint() for n, lv, kw in ALL}
     assert len(fps) == len(ALL)
     assert build_perturbation("vprbench.perturb:Occlusion", 5).spec()["name"] == "occlusion"
-    assert {"gaussian_noise", "occlusion", "motion_blur", "rotation"} <= set(perturbations)
+    assert {"gaussian_noise", "occlusion", "motion_blur", "rotation"} <= set(PERTURBATIONS)
 
 
 def test_default_apply_to():
     for name in ("gaussian_noise", "occlusion", "motion_blur", "albumentations"):
-        assert perturbations.get(name).default_apply_to == "both"
+        assert PERTURBATIONS.get(name).default_apply_to == "both"
 
 
 # --- stored fingerprints --------------------------------------------------------------------

@@ -62,6 +62,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
     from vprbench.losses import describe_losses
+    from vprbench.perturb import PERTURBATIONS
     from vprbench.world import ENVIRONMENTS, get_world
 
     print("datasets (adapters):")
@@ -82,6 +83,11 @@ def _cmd_list(args: argparse.Namespace) -> int:
         cls = DESCRIBERS.get(name)
         conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
         print(f"  {name}: {conf}")
+    print("perturbations (severity = level):")
+    for name in PERTURBATIONS.names():
+        cls = PERTURBATIONS.get(name)
+        doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
+        print(f"  {name}: applied to {cls.default_apply_to} by default. {doc}")
     print("losses (for fine-tuning):")
     for name, params, doc in describe_losses():
         conf = ", ".join(f"{k}={v}" for k, v in params.items())

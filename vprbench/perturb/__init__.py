@@ -1,4 +1,4 @@
-"""Image perturbations for robustness cells: noise, occlusion, blur, yaw rotation, albumentations.
+"""Image PERTURBATIONS for robustness cells: noise, occlusion, blur, yaw rotation, albumentations.
 
 A perturbation is a small object with a ``name``, one severity ``level`` and a few extra
 params. ``apply(image, rng)`` maps one uint8 RGB panorama ``(H, W, 3)`` to another of
@@ -14,7 +14,7 @@ seam (column ``W - 1`` is next to column 0).
     >>> p = build_perturbation("occlusion", 64)
     >>> out = p.apply_batch(images, ids=["q0", "q1"], seed=0)  # doctest: +SKIP
 
-Built-ins (registered in ``perturbations``, ``Registry("perturbation")``):
+Built-ins (registered in ``PERTURBATIONS``, ``Registry("perturbation")``):
 
 - ``gaussian_noise(sigma)``: ``clip(rint(x + N(0, sigma^2)), 0, 255)`` per pixel and
   channel, sigma in 0-255 intensity units.
@@ -37,16 +37,17 @@ image sets (``"both"``); a yaw shift models a query taken facing elsewhere
 from vprbench.perturb import albu, builtins  # noqa: F401  (registers the built-ins)
 from vprbench.perturb.albu import Albumentations
 from vprbench.perturb.base import (
+    PERTURBATIONS,
     ApplyTo,
     Perturbation,
     build_perturbation,
     check_image,
     image_rng,
-    perturbations,
 )
 from vprbench.perturb.builtins import GaussianNoise, Identity, MotionBlur, Occlusion, Rotation
 
 __all__ = [
+    "PERTURBATIONS",
     "Albumentations",
     "ApplyTo",
     "GaussianNoise",
@@ -58,5 +59,4 @@ __all__ = [
     "build_perturbation",
     "check_image",
     "image_rng",
-    "perturbations",
 ]

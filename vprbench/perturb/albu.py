@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from vprbench.errors import VPRBenchError
-from vprbench.perturb.base import Perturbation, did_you_mean, perturbations
+from vprbench.perturb.base import PERTURBATIONS, Perturbation, did_you_mean
 
 
 def _albumentations_class(transform: str) -> type:
@@ -36,7 +36,7 @@ def _transform_params(cls: type) -> dict[str, inspect.Parameter]:
     return {n: p for n, p in sig.parameters.items() if n != "self" and p.kind not in kinds}
 
 
-@perturbations.register("albumentations")
+@PERTURBATIONS.register("albumentations")
 class Albumentations(Perturbation):
     """An albumentations transform ``transform(**params, p=1)`` reseeded for every image.
 

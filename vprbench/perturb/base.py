@@ -17,7 +17,7 @@ from vprbench.registry import Registry
 
 ApplyTo = Literal["queries", "map", "both"]
 
-perturbations: Registry[type[Perturbation]] = Registry("perturbation")
+PERTURBATIONS: Registry[type[Perturbation]] = Registry("perturbation")
 
 
 def did_you_mean(name: str, options: Sequence[str]) -> str:
@@ -163,7 +163,7 @@ def build_perturbation(
         params = {**dict(name_or_spec.get("params") or {}), **params}
     else:
         name = name_or_spec
-    cls = perturbations.get(name)
+    cls = PERTURBATIONS.get(name)
     if not (isinstance(cls, type) and issubclass(cls, Perturbation)):
         raise VPRBenchError(f"perturbation '{name}' is not a vprbench.perturb.Perturbation class")
     sig = inspect.signature(cls.__init__).parameters

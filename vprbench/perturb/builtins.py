@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 
 from vprbench.errors import VPRBenchError
-from vprbench.perturb.base import Perturbation, as_int_level, as_number, perturbations
+from vprbench.perturb.base import PERTURBATIONS, Perturbation, as_int_level, as_number
 
 
-@perturbations.register("none")
+@PERTURBATIONS.register("none")
 class Identity(Perturbation):
     """The clean cell: every level is the identity."""
 
@@ -24,7 +24,7 @@ class Identity(Perturbation):
         return True
 
 
-@perturbations.register("gaussian_noise")
+@PERTURBATIONS.register("gaussian_noise")
 class GaussianNoise(Perturbation):
     """``clip(rint(x + sigma * z), 0, 255)``, z ~ N(0, 1) per pixel and channel (float32)."""
 
@@ -38,7 +38,7 @@ class GaussianNoise(Perturbation):
         return np.clip(np.rint(image + noise), 0, 255).astype(np.uint8)
 
 
-@perturbations.register("occlusion")
+@PERTURBATIONS.register("occlusion")
 class Occlusion(Perturbation):
     """Black columns ``(start + j) % W`` for ``j < columns``, start uniform in ``[0, W)``."""
 
@@ -58,7 +58,7 @@ class Occlusion(Perturbation):
         return out
 
 
-@perturbations.register("motion_blur")
+@PERTURBATIONS.register("motion_blur")
 class MotionBlur(Perturbation):
     """Horizontal box filter: ``y[:, c] = round(mean(x[:, (c - r .. c + r) % W]))``, r = k // 2.
 
@@ -87,7 +87,7 @@ class MotionBlur(Perturbation):
         return ((sums + k // 2) // k).astype(np.uint8)
 
 
-@perturbations.register("rotation")
+@PERTURBATIONS.register("rotation")
 class Rotation(Perturbation):
     """Yaw: ``np.roll(x, floor(degrees / 360 * W + 0.5), axis=1)`` (positive = to the right)."""
 
