@@ -6,6 +6,7 @@ Built-in describers (``DESCRIBERS`` names):
 - ``hog``: global histogram of oriented gradients
 - ``fourier``: rotation-invariant Fourier signature of a panorama
 - ``efficientnet-lite0``: ImageNet EfficientNet-Lite0 + GeM (imports torch on first use)
+- ``eigenplaces-vgg16``: EigenPlaces VGG16 + GeM + Linear; needs conf ``weights`` (a local file)
 
 Your own describer is a :class:`Describer` subclass named by ``"mypkg.mod:MyDescriber"``.
 
@@ -40,6 +41,7 @@ DESCRIBERS.register("raw", Raw)
 DESCRIBERS.register("hog", HOG)
 DESCRIBERS.register("fourier", Fourier)
 DESCRIBERS.register("efficientnet-lite0", "vprbench.describe.efficientnet:EfficientNetLite0")
+DESCRIBERS.register("eigenplaces-vgg16", "vprbench.describe.vgg16:EigenPlacesVGG16")
 
 
 def build_describer(
