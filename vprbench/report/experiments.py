@@ -1,0 +1,514 @@
+"""The paper's experiment reports: loss tables (Tables 4 and 5) and environments (Figure 9).
+
+Experiment 1 compares losses: Table 4 the room retrieval accuracy of the coarse stage
+per coarse loss, Table 5 the Recall@1 of the fine stage per fine loss. Experiment 3
+compares the untrained baseline with the fine-tuned model in every environment and
+lighting condition (Figure 9, here also as a table with the gain).
+
+Selection rules shared by the functions below:
+
+- ``where`` keeps the rows whose columns equal the given values (``{"seed": 0}``); an
+  unknown column is an error.
+- Rows that differ only in ``seed`` are replicates: their values are averaged (the
+  seeds used are in ``table.attrs["seeds"]`` and in the written captions). Any other
+  duplicate (two cells, protocols or models for one table entry) is an error that names
+  the columns in which the rows differ, unless their values agree exactly.
+"""
+
+from __future__ import annotations
+
+import difflib
+import re
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+import seaborn as sns
+
+from vprbench.errors import VPRBenchError
+from vprbench.results import save_figure, write_text
+
+#: The label of an untrained model in ``loss_coarse`` / ``loss_fine``.
+BASELINE = "none"
+BASELINE_LABEL = "baseline (no fine-tuning)"
+#: Row order of the paper's Tables 4 and 5; other losses follow in order of appearance.
+PAPER_LOSS_ORDER = (
+    "TL",
+    "LE",
+    "LT",
+    "SH",
+    "BH",
+    "CL",
+    "AL",
+    "CV_TL->LT",
+    "CV_TL->BH",
+    "CV_LT->BH",
+)
+#: One value each in a loss table: comparing losses across them would compare apples
+#: with pears (an error names them; ``where`` picks one).
+SINGLE_VALUED = ("describer_coarse", "describer_fine", "environment")
+#: Columns that identify a row; the error for a duplicate names those that differ.
+IDENTITY = (
+    "protocol",
+    "cell",
+    "model",
+    "describer_coarse",
+    "describer_fine",
+    "loss_coarse",
+    "loss_fine",
+    "perturbation",
+    "level",
+    "apply_to",
+    "train_size",
+    "environment",
+)
+AVERAGE = "Average"
+GAIN = "gain"
+FINE_TUNED = "fine-tuned"
+BASELINE_COLUMN = "baseline"
+CAPTION_COARSE = (
+    "Room retrieval accuracy (%) for each loss function in the coarse localization task "
+    "across different lighting conditions."
+)
+CAPTION_FINE = (
+    "Recall@1 (%) for each loss function in the fine localization task across different "
+    "lighting conditions."
+)
+CAPTION_ENVIRONMENTS = (
+    "Recall@1 (%) per environment and lighting condition of the baseline (no fine-tuning) "
+    "and the fine-tuned model."
+)
+
+
+# --- Experiment 1: Tables 4 and 5 --------------------------------------------------------
+
+
+def loss_tables(
+    summary: pd.DataFrame,
+    conditions: Sequence[str],
+    *,
+    where: dict[str, Any] | None = None,
+    coarse_for_fine: str | None = None,
+) -> dict[str, pd.DataFrame]:
+    """Tables 4 ("coarse": room accuracy) and 5 ("fine": Recall@1) of the paper, per loss.
+
+    Rows are losses in the paper's order (TL, LE, LT, SH, BH, CL, AL, then the curricula,
+    then any other loss in order of appearance). The untrained baseline ("none", shown
+    as "baseline (no fine-tuning)") comes first in both tables when present: the paper's
+    Table 4 has no baseline row, but the comparison is what users want. Columns are the
+    capitalized conditions plus "Average", their unweighted mean (NaN when a condition
+    is missing, so rows are never averaged over different conditions).
+
+    Only clean rows (perturbation "none") trained on the whole set (train_size "all")
+    count, and they must share one coarse describer, fine describer and environment
+    (narrow with ``where``). Seeds are averaged.
+
+    Table 4: room accuracy depends only on the coarse model, so a coarse loss takes it
+    from every cell with that ``loss_coarse``, whatever its fine loss (those cells must
+    agree). Single-step rows (NaN room accuracy) are left out; without any, "coarse" is
+    an empty table.
+
+    Table 5: Recall@1 depends on both stages, so a fine loss L is measured with the
+    coarse model held fixed: on the cells with ``loss_fine`` = L and the one
+    ``loss_coarse`` those cells have. In Experiment 1 every cell trains both stages with
+    the same loss, so R@1 of L is measured on top of coarse model L (the paper does not
+    say which coarse model its Table 5 used). A fine loss that appears with several coarse
+    losses needs ``coarse_for_fine`` to name one. ``attrs["coarse_loss"]`` maps each fine
+    loss to the coarse loss used.
+    """
+    rows = _loss_rows(summary, conditions, where)
+    coarse_rows = rows[rows["room_accuracy"].notna()]
+    coarse = _loss_table(coarse_rows, "loss_coarse", "room_accuracy", conditions)
+
+    chosen: dict[str, str] = {}
+    for loss in dict.fromkeys(rows["loss_fine"]):
+        options = list(dict.fromkeys(rows.loc[rows["loss_fine"] == loss, "loss_coarse"]))
+        if len(options) == 1:
+            chosen[loss] = options[0]
+        elif coarse_for_fine in options:
+            chosen[loss] = coarse_for_fine
+        else:
+            raise VPRBenchError(
+                f"fine loss {loss!r} appears with several coarse losses ({', '.join(options)}); "
+                "name the one to hold fixed with coarse_for_fine"
+            )
+    held = set(chosen.items())
+    fine_rows = rows[
+        [pair in held for pair in zip(rows["loss_fine"], rows["loss_coarse"], strict=True)]
+    ]
+    fine = _loss_table(fine_rows, "loss_fine", "recall_at_1", conditions)
+    fine.attrs["coarse_loss"] = {
+        _row_label(loss): chosen[loss] for loss in loss_order(fine_rows["loss_fine"])
+    }
+    return {"coarse": coarse, "fine": fine}
+
+
+def loss_order(labels: Iterable[str]) -> list[str]:
+    """Distinct losses in the paper's table order: baseline, paper losses, others as seen."""
+    seen = list(dict.fromkeys(labels))
+    known = [loss for loss in PAPER_LOSS_ORDER if loss in seen]
+    others = [loss for loss in seen if loss not in PAPER_LOSS_ORDER and loss != BASELINE]
+    return ([BASELINE] if BASELINE in seen else []) + known + others
+
+
+def write_loss_tables(
+    summary: pd.DataFrame,
+    conditions: Sequence[str],
+    out_dir: Path,
+    *,
+    coarse_for_fine: str | None = None,
+    **filters: Any,
+) -> list[Path]:
+    """Write table4_coarse.md/.tex and table5_fine.md/.tex into ``out_dir``.
+
+    ``filters`` are column = value pairs (``seed=0, environment="FR-A"``), the ``where``
+    of ``loss_tables``. Table 4 is skipped when no row has a room accuracy (single-step
+    runs have no coarse stage); the paths actually written are returned.
+    """
+    tables = loss_tables(
+        summary, conditions, where=filters or None, coarse_for_fine=coarse_for_fine
+    )
+    out_dir = Path(out_dir)
+    written: list[Path] = []
+    coarse, fine = tables["coarse"], tables["fine"]
+    if not coarse.empty:
+        caption = CAPTION_COARSE + _seeds_note(coarse)
+        written += _write_pair(coarse, caption, "tab:exp1CL", out_dir / "table4_coarse")
+    caption = f"{CAPTION_FINE} {_coarse_note(fine.attrs['coarse_loss'])}{_seeds_note(fine)}"
+    written += _write_pair(fine, caption, "tab:exp1FL", out_dir / "table5_fine")
+    return written
+
+
+def _loss_rows(
+    summary: pd.DataFrame, conditions: Sequence[str], where: dict[str, Any] | None
+) -> pd.DataFrame:
+    """The clean, whole-training-set rows of one describer pair and environment."""
+    _require(summary, ["loss_coarse", "loss_fine", "perturbation", "train_size", "condition"])
+    _require(summary, ["room_accuracy", "recall_at_1"])
+    if not conditions:
+        raise VPRBenchError("conditions is empty: name the conditions to tabulate")
+    rows = _where(summary, where)
+    rows = rows[
+        (rows["perturbation"].astype(str) == "none") & (rows["train_size"].astype(str) == "all")
+    ]
+    if rows.empty:
+        raise VPRBenchError("no clean rows (perturbation 'none') with train_size 'all'")
+    for column in SINGLE_VALUED:
+        values = list(dict.fromkeys(rows[column].astype(str))) if column in rows else []
+        if len(values) > 1:
+            raise VPRBenchError(
+                f"several {column} values ({', '.join(values)}) in the loss tables; "
+                f"narrow them with where={{{column!r}: ...}}"
+            )
+    missing = [c for c in conditions if c not in set(rows["condition"])]
+    if missing:
+        raise VPRBenchError(f"no rows for condition(s) {', '.join(missing)}")
+    return rows
+
+
+def _loss_table(
+    rows: pd.DataFrame, loss_column: str, metric: str, conditions: Sequence[str]
+) -> pd.DataFrame:
+    """Losses as rows, conditions + Average as columns."""
+    values = _collapse(rows, [loss_column, "condition"], metric)
+    order = loss_order(rows[loss_column])
+    if values.empty:
+        table = pd.DataFrame(
+            index=pd.Index([], dtype=object), columns=list(conditions), dtype=float
+        )
+    else:
+        table = values.unstack("condition").reindex(index=order, columns=list(conditions))
+    table.columns = [str(c).capitalize() for c in conditions]
+    table[AVERAGE] = table.mean(axis=1, skipna=False)
+    table.index = pd.Index([_row_label(loss) for loss in table.index], name="Loss")
+    table.columns.name = None
+    table.attrs["seeds"] = _seeds(rows)
+    return table
+
+
+def _row_label(loss: str) -> str:
+    return BASELINE_LABEL if loss == BASELINE else str(loss)
+
+
+def _coarse_note(coarse_loss: dict[str, str]) -> str:
+    """Which coarse model each Table 5 row ran on, in words."""
+    same = all(
+        coarse == (BASELINE if label == BASELINE_LABEL else label)
+        for label, coarse in coarse_loss.items()
+    )
+    if same:
+        return "Each row runs on top of the coarse model trained with the same loss."
+    used = set(coarse_loss.values())
+    if len(used) == 1:
+        coarse = used.pop()
+        name = "the untrained coarse model" if coarse == BASELINE else f"coarse model {coarse}"
+        return f"All rows run on top of {name}."
+    pairs = ", ".join(f"{label}: {coarse}" for label, coarse in coarse_loss.items())
+    return f"Coarse loss per row: {pairs}."
+
+
+# --- Experiment 3: environments ------------------------------------------------------------
+
+
+def environment_table(summary: pd.DataFrame, where: dict[str, Any] | None = None) -> pd.DataFrame:
+    """Experiment 3 (Figure 9) as a table: Recall@1 per (environment, condition) and model.
+
+    Columns: "baseline" (rows with loss_fine "none") and "fine-tuned" (the other rows)
+    plus "gain" = fine-tuned - baseline. With several fine-tuned models, there is one
+    column per model label (the ``model`` column, else ``loss_fine``) and no gain.
+    Only clean rows count; rows keep their order of appearance, so environments with
+    different condition sets (cloudy/sunny, day/night) sit side by side. An entry a
+    model lacks is NaN. ``attrs["fine_tuned_model"]`` names the single fine-tuned model.
+    """
+    _require(summary, ["loss_fine", "perturbation", "environment", "condition", "recall_at_1"])
+    rows = _where(summary, where)
+    rows = rows[rows["perturbation"].astype(str) == "none"]
+    if rows.empty:
+        raise VPRBenchError("no clean rows (perturbation 'none') for the environment table")
+    labels = rows["model"].astype(str) if "model" in rows else rows["loss_fine"].astype(str)
+    baseline = rows["loss_fine"].astype(str) == BASELINE
+    rows = rows.assign(_column=labels.where(~baseline, BASELINE_COLUMN))
+    tuned = list(dict.fromkeys(rows.loc[~baseline, "_column"]))
+    if len(tuned) == 1:
+        rows.loc[~baseline, "_column"] = FINE_TUNED
+    values = _collapse(rows, ["environment", "condition", "_column"], "recall_at_1")
+    columns = ([BASELINE_COLUMN] if baseline.any() else []) + (
+        [FINE_TUNED] if len(tuned) == 1 else tuned
+    )
+    pairs = list(dict.fromkeys(zip(rows["environment"], rows["condition"], strict=True)))
+    table = values.unstack("_column").reindex(
+        index=pd.MultiIndex.from_tuples(pairs), columns=columns
+    )
+    table.index.names = ["Environment", "Condition"]
+    table.columns.name = None
+    if len(tuned) == 1 and baseline.any():
+        table[GAIN] = table[FINE_TUNED] - table[BASELINE_COLUMN]
+    table.attrs["seeds"] = _seeds(rows)
+    if len(tuned) == 1:
+        table.attrs["fine_tuned_model"] = tuned[0]
+    return table
+
+
+def plot_environment_bars(
+    summary: pd.DataFrame,
+    out_path: Path,
+    title: str = "",
+    *,
+    where: dict[str, Any] | None = None,
+) -> Path:
+    """Figure 9 of the paper: Recall@1 bars per environment and condition, baseline vs tuned.
+
+    One group of side-by-side bars (one per model) per (environment, condition), each
+    labelled with its value; the condition names the ticks, the environment is written
+    beneath its conditions.
+    """
+    return _plot_environments(environment_table(summary, where), Path(out_path), title)
+
+
+def write_environment_report(
+    summary: pd.DataFrame, out_dir: Path, *, where: dict[str, Any] | None = None
+) -> list[Path]:
+    """Write exp3_environments.md/.tex and plots/exp3_recall.png into ``out_dir``."""
+    table = environment_table(summary, where)
+    out_dir = Path(out_dir)
+    caption = CAPTION_ENVIRONMENTS + _seeds_note(table)
+    if "fine_tuned_model" in table.attrs:
+        caption += f" Fine-tuned model: {table.attrs['fine_tuned_model']}."
+    written = _write_pair(table, caption, "tab:exp3environments", out_dir / "exp3_environments")
+    plot = _plot_environments(table, out_dir / "plots" / "exp3_recall.png", "")
+    return [*written, plot]
+
+
+def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
+    models = [c for c in table.columns if c != GAIN]
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(models) * len(table) + 2), 4.2))
+    environments = list(dict.fromkeys(table.index.get_level_values(0)))
+    env_of = np.array([environments.index(e) for e in table.index.get_level_values(0)])
+    x = np.arange(len(table)) + 0.5 * env_of  # (G,) a gap between environments
+    width = 0.8 / len(models)
+    palette = sns.color_palette("deep", len(models))
+    for j, model in enumerate(models):
+        values = table[model].to_numpy(float)  # (G,)
+        shown = ~np.isnan(values)
+        offset = (j - (len(models) - 1) / 2) * width
+        bars = ax.bar(x[shown] + offset, values[shown], width, label=model, color=palette[j])
+        ax.bar_label(bars, labels=[f"{v:.1f}" for v in values[shown]], fontsize=7, padding=1)
+    ax.set_xticks(x, labels=list(table.index.get_level_values(1)))
+    centers = [x[env_of == i].mean() for i in range(len(environments))]
+    below = ax.secondary_xaxis("bottom")
+    below.set_xticks(centers, labels=environments)
+    below.tick_params(axis="x", length=0, pad=20)
+    for i in range(1, len(environments)):  # separators between environments
+        ax.axvline((x[env_of == i - 1].max() + x[env_of == i].min()) / 2, color="0.85", lw=0.8)
+    ax.set(ylim=(0, 100), ylabel="Recall@1 (%)", title=title)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
+
+
+# --- formatting ------------------------------------------------------------------------
+
+
+def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2) -> str:
+    """The caption, a blank line and a Markdown table; best value per column in **bold**.
+
+    "Best" is the highest value after rounding to ``digits``, so entries that print the
+    same are bold alike (ties all bold; a baseline row competes too). NaN prints "--".
+    """
+    header = [*_index_names(table), *map(str, table.columns)]
+    lines = [caption, ""] if caption else []
+    lines += [
+        "| " + " | ".join(_md_escape(h) for h in header) + " |",
+        "|" + "|".join([":--"] * table.index.nlevels + ["--:"] * table.shape[1]) + "|",
+    ]
+    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**"):
+        lines.append("| " + " | ".join(_md_escape(t) for t in [*keys, *cells]) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def table_latex(table: pd.DataFrame, caption: str, label: str, digits: int = 2) -> str:
+    """A booktabs ``table`` with \\caption and \\label; best value per column in \\textbf.
+
+    Bold and NaN as in ``table_markdown``; text is escaped for LaTeX, "->" becomes
+    $\\rightarrow$ ("CV_TL->BH" -> "CV\\_TL$\\rightarrow$BH").
+    """
+    header = [*_index_names(table), *map(str, table.columns)]
+    lines = [
+        r"\begin{table}[!htb]",
+        r"\centering",
+        r"\begin{tabular}{" + "l" * table.index.nlevels + "r" * table.shape[1] + "}",
+        r"\toprule",
+        " & ".join(latex_escape(h) for h in header) + r" \\",
+        r"\midrule",
+    ]
+    for keys, cells in _formatted(table, digits, lambda text: rf"\textbf{{{text}}}"):
+        lines.append(" & ".join([*map(latex_escape, keys), *cells]) + r" \\")
+    lines += [
+        r"\bottomrule",
+        r"\end{tabular}",
+        rf"\caption{{{latex_escape(caption)}}}",
+        rf"\label{{{label}}}",
+        r"\end{table}",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+_LATEX = {
+    "->": r"$\rightarrow$",
+    "\\": r"\textbackslash{}",
+    "&": r"\&",
+    "%": r"\%",
+    "$": r"\$",
+    "#": r"\#",
+    "_": r"\_",
+    "{": r"\{",
+    "}": r"\}",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    ">": r"$>$",
+    "<": r"$<$",
+}
+_LATEX_PATTERN = re.compile("|".join(re.escape(k) for k in _LATEX))
+
+
+def latex_escape(text: str) -> str:
+    """Text safe in a LaTeX table cell or caption, in one pass (nothing escaped twice)."""
+    return _LATEX_PATTERN.sub(lambda m: _LATEX[m.group(0)], str(text))
+
+
+def _md_escape(text: str) -> str:
+    return str(text).replace("|", r"\|")
+
+
+def _index_names(table: pd.DataFrame) -> list[str]:
+    return [str(n) if n is not None else "" for n in table.index.names]
+
+
+def _formatted(
+    table: pd.DataFrame, digits: int, bold: Callable[[str], str]
+) -> list[tuple[list[str], list[str]]]:
+    """(index texts, cell texts) per row, the best value of each column through ``bold``."""
+    rounded = table.astype(float).round(digits)
+    best = rounded.max(axis=0)
+    out = []
+    for key, row in rounded.iterrows():
+        keys = [str(k) for k in (key if isinstance(key, tuple) else (key,))]
+        cells = []
+        for column, value in row.items():
+            if pd.isna(value):
+                cells.append("--")
+                continue
+            text = f"{value:.{digits}f}"
+            cells.append(bold(text) if value == best[column] else text)
+        out.append((keys, cells))
+    return out
+
+
+def _write_pair(table: pd.DataFrame, caption: str, label: str, stem: Path) -> list[Path]:
+    """``stem``.md and ``stem``.tex of ``table``."""
+    return [
+        write_text(stem.with_suffix(".md"), table_markdown(table, caption)),
+        write_text(stem.with_suffix(".tex"), table_latex(table, caption, label)),
+    ]
+
+
+# --- selection -------------------------------------------------------------------------
+
+
+def _require(summary: pd.DataFrame, columns: Sequence[str]) -> None:
+    missing = [c for c in columns if c not in summary]
+    if missing:
+        raise VPRBenchError(f"summary lacks the column(s) {', '.join(missing)}")
+
+
+def _where(summary: pd.DataFrame, where: dict[str, Any] | None) -> pd.DataFrame:
+    """Rows whose columns equal ``where``'s values (as given, or as text: "500" == 500)."""
+    rows = summary
+    for column, value in (where or {}).items():
+        if column not in rows:
+            close = difflib.get_close_matches(column, list(map(str, summary.columns)), n=1)
+            hint = f"; did you mean {close[0]!r}?" if close else ""
+            raise VPRBenchError(f"where: unknown column {column!r}{hint}")
+        rows = rows[(rows[column] == value) | (rows[column].astype(str) == str(value))]
+    if rows.empty:
+        raise VPRBenchError(f"no summary rows match where={where}")
+    return rows
+
+
+def _collapse(rows: pd.DataFrame, keys: list[str], metric: str) -> pd.Series:
+    """``metric`` per ``keys``, averaged over seeds; other duplicates must agree."""
+    by = [*keys, "seed"] if "seed" in rows else list(keys)
+    for key, group in rows.groupby(by, sort=False, dropna=False):
+        values = group[metric].to_numpy(float)
+        if not np.allclose(values, values[0], rtol=0, atol=1e-9, equal_nan=True):
+            differ = [c for c in IDENTITY if c in group and group[c].astype(str).nunique() > 1] or [
+                "nothing the summary records"
+            ]
+            where = ", ".join(f"{k}={v}" for k, v in zip(by, key, strict=True))
+            raise VPRBenchError(
+                f"{len(group)} rows with {where} disagree on {metric} (they differ in "
+                f"{', '.join(differ)}); narrow them with where"
+            )
+    first = rows.groupby(by, sort=False, dropna=False)[metric].first()
+    if "seed" not in rows:
+        return first
+    return first.groupby(level=list(range(len(keys))), sort=False).mean()
+
+
+def _seeds(rows: pd.DataFrame) -> list[Any]:
+    return sorted(rows["seed"].unique().tolist()) if "seed" in rows else []
+
+
+def _seeds_note(table: pd.DataFrame) -> str:
+    seeds = table.attrs.get("seeds", [])
+    if len(seeds) < 2:
+        return ""
+    return f" Mean over seeds {', '.join(map(str, seeds))}."
