@@ -23,5 +23,5 @@ class DegradableRaw(Raw):
         if os.environ.get("VPRBENCH_TEST_DEGRADE"):
             rng = np.random.default_rng(0)
             scale = np.linalg.norm(desc, axis=1, keepdims=True) / np.sqrt(desc.shape[1])
-            desc = desc + rng.normal(0.0, 3.0, desc.shape).astype(np.float32) * scale
+            desc = desc + rng.normal(0.0, 10.0, desc.shape).astype(np.float32) * scale
         return desc

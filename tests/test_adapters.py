@@ -18,6 +18,7 @@ from vprbench.data.images import ImageReader
 from vprbench.data.loc360 import LOC360, yaw_from_quaternion
 from vprbench.data.unwrap import unwrap_omni
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
+from vprbench.matrix import resolve_setting
 from vprbench.protocol import parse_protocol
 from vprbench.world import get_world
 from vprbench.world.export import write_cold_layout
@@ -529,9 +530,13 @@ def test_360loc_default_d_for_concourse_and_global_mode(tmp_path, monkeypatch):
     monkeypatch.setenv("VPRBENCH_360LOC_ROOT", str(root))
     assert LOC360.load("concourse", {}, tmp_path / "cache").meta["default_d"] == 5.0
     raw = protocol("360loc", "concourse", {}, map_condition="day")
+    # By default (mode auto, d omitted) a room-less scene runs single-step at the paper's d.
+    setting = resolve_setting(parse_protocol(raw), "concourse")
+    assert (setting.mode, setting.d) == ("global", 5.0)
     with pytest.raises(ProtocolError, match=r"needs rooms.*use mode: global"):
-        parse_protocol(raw)
-    parse_protocol({**raw, "localization": {"mode": "global", "d": 5.0}})
+        parse_protocol({**raw, "localization": {"mode": "hierarchical"}})
+    explicit = parse_protocol({**raw, "localization": {"mode": "global", "d": 7.5}})
+    assert resolve_setting(explicit, "concourse").d == 7.5
 
 
 def test_360loc_missing_root_and_scene(tmp_path, monkeypatch):

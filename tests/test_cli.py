@@ -8,7 +8,7 @@ import yaml
 
 from vprbench import run as run_module
 from vprbench.cli import main
-from vprbench.run import SUMMARY_COLUMNS
+from vprbench.outputs import SUMMARY_COLUMNS
 
 TINY = {
     "name": "tiny",

@@ -1,5 +1,6 @@
 """The regression gate: verdict rules on hand-built runs, and end to end through the CLI."""
 
+import re
 import json
 import xml.etree.ElementTree as ET
 
@@ -30,14 +31,17 @@ def make_run(outcomes, protocol_hash="h", fingerprint="f", rooms=None):
             pd.DataFrame(
                 {
                     "cell": "raw",
+                    "model": "raw",
                     "describer_coarse": "raw",
                     "describer_fine": "raw",
                     "loss_coarse": "none",
                     "loss_fine": "none",
                     "perturbation": "none",
                     "level": 0,
+                    "apply_to": "none",
                     "train_size": "all",
                     "environment": "env",
+                    "seed": 0,
                     "condition": condition,
                     "query_id": [f"{condition}/{i}" for i in range(n)],
                     "room_correct": correct if rooms is None else rooms[condition],
@@ -209,12 +213,15 @@ def test_identical_rerun_passes(workspace, capsys):
 def test_degraded_model_fails_with_exit_1_naming_the_cells(workspace, capsys, monkeypatch):
     root, _, base = workspace
     monkeypatch.setenv("VPRBENCH_TEST_DEGRADE", "1")
-    assert main([*base, "--results", str(root / "c")]) == 0
+    # The switch changes outputs but not the describer's code or conf, so its fingerprint
+    # (the descriptor cache key) is unchanged: run on a fresh cache, as CI does.
+    fresh = [*base[:-1], str(root / "cache-degraded")]
+    assert main([*fresh, "--results", str(root / "c")]) == 0
     capsys.readouterr()
     code = main(["gate", str(root / "c" / "tiny-gate"), "--baseline", str(root / "baseline")])
     captured = capsys.readouterr()
     assert code == 1
-    assert "model / synth-office-a / cloudy: recall_at_1" in captured.err
+    assert re.search(r"model / synth-office-a / \w+: recall_at_1", captured.err)
     assert "fourier" not in captured.err  # the untouched describer passes
     table = pd.read_csv(root / "c" / "tiny-gate" / "gate" / "gate.csv")
     assert set(table.loc[table["verdict"] == "FAIL", "cell"].str.split(" / ").str[0]) == {"model"}

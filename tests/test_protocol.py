@@ -37,7 +37,8 @@ def with_(**changes):
 def test_valid_protocol_and_cells(tmp_path):
     p = load_protocol(write(tmp_path, BASE))
     assert [c.cell_id for c in p.describers] == ["raw", "fourier+hog"]
-    assert p.localization.d == 0.5 and p.localization.h1 == 0.5 and p.localization.h2 == 0.1
+    assert p.localization.h1 == 0.5 and p.localization.h2 == 0.1
+    assert p.localization.d is None  # the environment's radius: 0.5 m unless it says otherwise
     assert len(p.hash()) == 64
 
 
@@ -55,7 +56,7 @@ def test_valid_protocol_and_cells(tmp_path):
         ),
         (
             with_(localization__mode="local"),
-            "localization.mode: Input should be 'hierarchical' or 'global'",
+            "localization.mode: Input should be 'auto', 'hierarchical' or 'global'",
         ),
         (with_(queries={"conditions": []}), "queries.conditions: List should have at least 1 item"),
         (with_(describers=[]), "describers: List should have at least 1 item"),
@@ -80,12 +81,13 @@ def test_valid_protocol_and_cells(tmp_path):
         (
             with_(
                 dataset__environment="synth-courtyard",
+                localization={"mode": "hierarchical"},
                 map={"conditions": ["day"]},
                 queries={"conditions": ["day"]},
             ),
             "localization.mode: hierarchical localization needs rooms",
         ),
-        (with_(describers=["raw", "raw"]), "describers: duplicate cell 'raw'"),
+        (with_(describers=["raw", "raw"]), "describers: duplicate entry 'raw'"),
         (with_(name="bad name/with slash"), "name: String should match pattern"),
     ],
 )

@@ -10,29 +10,49 @@ import argparse
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from vprbench.errors import UsageError, VPRBenchError
 
 
-def _cmd_validate(args: argparse.Namespace) -> int:
+def _load(args: argparse.Namespace) -> Any:
     from vprbench.protocol import load_protocol
 
-    protocol = load_protocol(args.protocol, args.set)
-    cells = ", ".join(c.cell_id for c in protocol.describers)
+    return load_protocol(args.protocol, args.set, profile=args.profile)
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from vprbench.matrix import expand
+
+    protocol = _load(args)
+    matrix = expand(protocol, str(args.protocol))
+    envs = ", ".join(f"{s.environment} ({s.mode}, d={s.d:g} m)" for s in matrix.settings.values())
     print(
         f"ok: {args.protocol}: protocol '{protocol.name}' (hash {protocol.hash()[:12]}), "
-        f"{protocol.dataset.adapter}/{protocol.dataset.environment}, "
-        f"{protocol.localization.mode}, {len(protocol.describers)} cells: {cells}"
+        f"{protocol.dataset.adapter}: {envs}; {len(matrix)} cells, {len(matrix.skipped)} skipped"
     )
     return 0
 
 
+def _cmd_plan(args: argparse.Namespace) -> int:
+    from vprbench.plan import plan_protocol
+
+    plan = plan_protocol(
+        _load(args),
+        results_root=Path(args.results) if args.results else None,
+        cache_dir=Path(args.cache) if args.cache else None,
+        source=str(args.protocol),
+        measure=not args.no_estimate,
+    )
+    print(plan.text())
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
-    from vprbench.protocol import load_protocol
     from vprbench.report import condition_table
     from vprbench.run import run_protocol
 
-    protocol = load_protocol(args.protocol, args.set)
+    protocol = _load(args)
     result = run_protocol(
         protocol,
         overrides=args.set,
@@ -40,21 +60,36 @@ def _cmd_run(args: argparse.Namespace) -> int:
         cache_dir=Path(args.cache) if args.cache else None,
         progress=not args.no_progress,
         source=str(args.protocol),
+        profile=args.profile,
     )
-    conditions = protocol.queries.conditions
-    print()
-    if protocol.localization.mode == "hierarchical":
-        print("Room retrieval accuracy (%)")
-        print(condition_table(result.summary, "room_accuracy", conditions).round(2).to_string())
-        print()
-    print(f"Recall@1 (%) within d = {protocol.localization.d:g} m")
-    print(condition_table(result.summary, "recall_at_1", conditions).round(2).to_string())
+    summary = result.summary
+    if summary["cell"].nunique() <= 24:
+        for env, rows in summary.groupby("environment", sort=False):
+            conditions = list(dict.fromkeys(rows["condition"]))
+            print(f"\n{env}")
+            if rows["room_accuracy"].notna().any():
+                print("Room retrieval accuracy (%)")
+                print(condition_table(rows, "room_accuracy", conditions).round(2).to_string())
+                print()
+            d = result.manifest["dataset"]["environments"][env]["d"]
+            print(f"Recall@1 (%) within d = {d:g} m")
+            print(condition_table(rows, "recall_at_1", conditions).round(2).to_string())
+    cache = result.manifest["cache"]
+    print(
+        f"\ndescriptors: {cache['described']} images described, {cache['hits']} cache hits"
+        + (f", {cache['recomputed']} damaged entries recomputed" if cache["recomputed"] else "")
+    )
     if result.skipped_cells:
-        resumed = ", ".join(result.skipped_cells)
-        print(f"\nresumed {len(result.skipped_cells)} finished cells: {resumed}")
-    print(f"\nresults in {result.out_dir}/")
-    for path in result.files:
-        print(f"  {path}")
+        print(f"resumed {len(result.skipped_cells)} finished cells")
+    print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see summary.md)")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from vprbench.report.html import write_report
+
+    for path in write_report(Path(args.results_dir)):
+        print(f"wrote {path}")
     return 0
 
 
@@ -154,6 +189,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     def overrides(p: argparse.ArgumentParser) -> None:
         p.add_argument(
+            "--profile", help="apply the protocol's profiles.<NAME> (e.g. paper); renames the run"
+        )
+        p.add_argument(
             "--set",
             action="append",
             default=[],
@@ -161,11 +199,14 @@ def build_parser() -> argparse.ArgumentParser:
             help="override a protocol key (value parsed as YAML); may repeat",
         )
 
+    def folders(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--results", help="results root (default: the protocol's outputs.dir)")
+        p.add_argument("--cache", help="render/descriptor cache folder (default: RESULTS/cache)")
+
     p = sub.add_parser("run", help="run a protocol and write its results folder")
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
-    p.add_argument("--results", help="results root (default: the protocol's outputs.dir)")
-    p.add_argument("--cache", help="render/descriptor cache folder (default: RESULTS/cache)")
+    folders(p)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
     p.set_defaults(func=_cmd_run)
 
@@ -173,6 +214,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
     p.set_defaults(func=_cmd_validate)
+
+    p = sub.add_parser("plan", help="show a protocol's run matrix, cached work and time estimate")
+    p.add_argument("protocol", help="protocol YAML file")
+    overrides(p)
+    folders(p)
+    p.add_argument("--no-estimate", action="store_true", help="skip the timing measurement")
+    p.set_defaults(func=_cmd_plan)
+
+    p = sub.add_parser("report", help="write report.html and report.md for a results folder")
+    p.add_argument("results_dir", help="results folder (RESULTS/<protocol name>)")
+    p.set_defaults(func=_cmd_report)
 
     p = sub.add_parser("gate", help="compare a run with a baseline; exit 1 on a regression")
     p.add_argument("results_dir", help="results folder of the current run")

@@ -20,19 +20,22 @@ from vprbench.localize import Prediction
 #: What identifies a cell of the run matrix; per-query records and summary rows carry them.
 CELL_KEYS = [
     "cell",
+    "model",
     "describer_coarse",
     "describer_fine",
     "loss_coarse",
     "loss_fine",
     "perturbation",
     "level",
+    "apply_to",
     "train_size",
     "environment",
+    "seed",
 ]
 
 #: Text columns of per-query records; empty strings must survive a CSV round trip.
 STRING_COLUMNS = [
-    *(key for key in CELL_KEYS if key != "level"),
+    *(key for key in CELL_KEYS if key not in ("level", "seed")),
     "query_id",
     "sequence",
     "condition",

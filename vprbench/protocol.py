@@ -33,9 +33,13 @@ class DatasetConf(_Strict):
 
 
 class SelectionConf(_Strict):
-    """Which images of the dataset form a set: by condition and optionally by sequence."""
+    """Which images of the dataset form a set: by condition and optionally by sequence.
 
-    conditions: list[str] = Field(min_length=1)
+    ``conditions`` omitted: the environment's own (the map's conditions for ``map``, all
+    of them for ``queries``), which is what a sweep over environments needs.
+    """
+
+    conditions: list[str] | None = Field(default=None, min_length=1)
     sequences: list[str] | None = None
 
 
@@ -87,12 +91,159 @@ class ConfidenceConf(_Strict):
 
 
 class LocalizationConf(_Strict):
-    mode: Literal["hierarchical", "global"] = "hierarchical"
-    d: float = Field(default=0.5, gt=0, description="success radius in metres")
+    mode: Literal["auto", "hierarchical", "global"] = Field(
+        default="auto", description="auto: hierarchical where the environment has rooms"
+    )
+    d: float | None = Field(
+        default=None, gt=0, description="success radius (m); omitted: the environment's, 0.5"
+    )
     h1: float = Field(default=0.5, ge=0, le=1)
     h2: float = Field(default=0.1, ge=0, le=1)
     confidence: ConfidenceConf = Field(default_factory=ConfidenceConf)
     k: int = Field(default=5, ge=1, description="recall@k is reported for this k")
+
+
+LossSpec = str | dict[str, Any]
+
+
+def loss_label(spec: LossSpec) -> str:
+    """A short, stable name for a loss spec: ``TL``, ``CL[gamma=64,margin=0.25]``, ``TL->BH``."""
+    if isinstance(spec, str):
+        return spec
+    if "curriculum" in spec:
+        c = spec["curriculum"]
+        extra = {k: v for k, v in c.items() if k not in ("easy", "hard")}
+        suffix = f"[{','.join(f'{k}={v}' for k, v in sorted(extra.items()))}]" if extra else ""
+        return f"{loss_label(c['easy'])}->{loss_label(c['hard'])}{suffix}"
+    params = {k: v for k, v in spec.items() if k != "name"}
+    if not params:
+        return str(spec["name"])
+    return f"{spec['name']}[{','.join(f'{k}={v}' for k, v in sorted(params.items()))}]"
+
+
+class LossPair(_Strict):
+    """One entry of the losses axis: the loss of each stage (``none``: not fine-tuned)."""
+
+    coarse: LossSpec = "none"
+    fine: LossSpec = "none"
+    label: str | None = None
+
+    @property
+    def coarse_label(self) -> str:
+        return loss_label(self.coarse)
+
+    @property
+    def fine_label(self) -> str:
+        return loss_label(self.fine)
+
+    @property
+    def loss_id(self) -> str:
+        if self.label:
+            return self.label
+        if self.coarse_label == self.fine_label:
+            return self.coarse_label
+        return f"{self.coarse_label}/{self.fine_label}"
+
+
+class ValidationConf(_Strict):
+    """Which images pick the best checkpoint (the paper reports its best iteration).
+
+    ``auto``: the dataset's ``validation`` images when it has some (COLD's Validation
+    set), else ``holdout``: every ``holdout_every``-th map image along the trajectory is
+    kept out of training and used as validation queries against the rest of the map.
+    ``none``: keep the last checkpoint.
+    """
+
+    split: Literal["auto", "holdout", "role", "none"] = "auto"
+    holdout_every: int = Field(default=10, ge=2)
+
+
+class StageTraining(_Strict):
+    """How one stage's network is fine-tuned (paper: 50,000 triplets, SGD, lr 0.001)."""
+
+    triplets: int = Field(default=50_000, ge=1)
+    batch_size: int = Field(default=8, ge=1)
+    optimizer: Literal["sgd", "adam"] = "sgd"
+    lr: float = Field(default=0.001, gt=0)
+    momentum: float = Field(default=0.9, ge=0)
+    weight_decay: float = Field(default=0.0, ge=0)
+    freeze: int = Field(default=0, ge=0, description="leading units kept frozen (0: all train)")
+    bn: Literal["frozen", "train"] = "frozen"
+    cache_frozen: bool = True
+    checkpoints: int = Field(default=5, ge=1, description="checkpoints saved and validated")
+    r_pos: float = Field(default=0.4, ge=0, description="fine: positives within r_pos m")
+    r_neg: float = Field(default=0.4, ge=0, description="fine: negatives beyond r_neg m")
+
+
+class TrainingConf(_Strict):
+    coarse: StageTraining = Field(default_factory=StageTraining)
+    fine: StageTraining = Field(default_factory=StageTraining)
+    validation: ValidationConf = Field(default_factory=ValidationConf)
+
+
+Level = float | int
+
+
+class PerturbationAxis(_Strict):
+    """One perturbation swept over severity levels (level 0 is the clean image)."""
+
+    name: str
+    levels: list[Level] = Field(min_length=1)
+    apply_to: Literal["queries", "map", "both"] | None = None
+    params: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("levels")
+    @classmethod
+    def _distinct(cls, value: list[Level]) -> list[Level]:
+        if len(set(value)) != len(value):
+            raise ValueError(f"levels must be distinct, got {value}")
+        return value
+
+
+AXES = ("describers", "losses", "perturbations", "train_size", "environments", "seeds")
+
+
+class SweepConf(_Strict):
+    """Axes of the run matrix besides ``describers`` and ``losses`` (their product)."""
+
+    perturbations: list[PerturbationAxis] = Field(default_factory=list)
+    train_size: list[int | Literal["all"]] = Field(default_factory=lambda: ["all"])
+    train_sampling: Literal["even", "random"] = "even"
+    environments: list[str] | None = None
+    seeds: list[int] | None = None
+    zip: list[list[Literal[AXES]]] = Field(default_factory=list)  # type: ignore[valid-type]
+    reference: str | None = Field(default=None, description="model label CE is relative to")
+    workers: int = Field(default=1, description="joblib workers for image work (-1: all)")
+
+    @field_validator("perturbations", mode="before")
+    @classmethod
+    def _albumentations_shorthand(cls, value: Any) -> Any:
+        if not isinstance(value, list):
+            return value
+        return [_albumentations_axis(v) if isinstance(v, dict) else v for v in value]
+
+    @field_validator("train_size")
+    @classmethod
+    def _sizes(cls, value: list[Any]) -> list[Any]:
+        if not value:
+            raise ValueError("needs at least one size (a count or 'all')")
+        if any(isinstance(v, int) and v < 2 for v in value):
+            raise ValueError(f"sizes must be >= 2 images, got {value}")
+        return value
+
+
+def _albumentations_axis(value: dict[str, Any]) -> dict[str, Any]:
+    """``{albumentations: {name: RandomFog, params: {...}}, levels: [0, 1]}`` shorthand."""
+    if "albumentations" not in value:
+        return value
+    rest = {k: v for k, v in value.items() if k != "albumentations"}
+    spec = value["albumentations"]
+    if not isinstance(spec, dict) or "name" not in spec:
+        return value  # let validation report the shape
+    params = {"transform": spec["name"], "params": spec.get("params", {})}
+    if "level_param" in spec:
+        params["level_param"] = spec["level_param"]
+    return {"name": "albumentations", "levels": [0, 1], **rest, "params": params}
 
 
 class OutputsConf(_Strict):
@@ -107,12 +258,23 @@ class Protocol(_Strict):
     seed: int = 0
     device: str = "auto"
     dataset: DatasetConf = Field(default_factory=DatasetConf)
-    map: SelectionConf
-    queries: SelectionConf
+    map: SelectionConf = Field(default_factory=SelectionConf)
+    queries: SelectionConf = Field(default_factory=SelectionConf)
     describers: list[CellConf] = Field(min_length=1)
+    losses: list[LossPair] = Field(default_factory=lambda: [LossPair()], min_length=1)
+    training: TrainingConf = Field(default_factory=TrainingConf)
+    sweep: SweepConf = Field(default_factory=SweepConf)
     localization: LocalizationConf = Field(default_factory=LocalizationConf)
     outputs: OutputsConf = Field(default_factory=OutputsConf)
     gate: GateRules | None = None
+    profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+    @field_validator("losses", mode="before")
+    @classmethod
+    def _loss_pairs(cls, value: Any) -> Any:
+        if not isinstance(value, list):
+            return value
+        return [v if _is_pair(v) else _as_pair(v) for v in value]
 
     @field_validator("describers", mode="before")
     @classmethod
@@ -123,7 +285,9 @@ class Protocol(_Strict):
 
     def hash(self) -> str:
         """sha256 of everything that can change a result (outputs and gate rules excluded)."""
-        payload = self.model_dump(mode="json", exclude={"outputs", "description", "gate"})
+        payload = self.model_dump(
+            mode="json", exclude={"outputs", "description", "gate", "profiles"}
+        )
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def results_dir(self, root: Path | None = None) -> Path:
@@ -139,6 +303,19 @@ def _as_cell(value: str | dict[str, Any]) -> dict[str, Any]:
     if "label" in value:
         cell["label"] = value["label"]
     return cell
+
+
+def _as_pair(value: Any) -> dict[str, Any]:
+    """One loss spec for both stages; a ``label`` names the pair, not the loss."""
+    if isinstance(value, dict) and "label" in value:
+        spec = {k: v for k, v in value.items() if k != "label"}
+        return {"coarse": spec, "fine": spec, "label": value["label"]}
+    return {"coarse": value, "fine": value}
+
+
+def _is_pair(value: Any) -> bool:
+    """A losses entry naming each stage (``{coarse: TL, fine: LT}``), not one loss spec."""
+    return isinstance(value, dict) and bool({"coarse", "fine"} & set(value))
 
 
 def _bare(value: Any) -> bool:
@@ -227,6 +404,7 @@ def check_names(protocol: Protocol, source: str) -> None:
     """Check names against registries and dataset facts, before any work starts."""
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
+    from vprbench.errors import VPRBenchError
 
     def fail(path: str, message: str) -> None:
         raise ProtocolError(f"{source}: {path}: {message}")
@@ -241,36 +419,99 @@ def check_names(protocol: Protocol, source: str) -> None:
                 DESCRIBERS.check(getattr(cell, stage).name)
             except RegistryError as exc:
                 fail(f"describers.{i}.{stage}.name", str(exc))
-    ids = [cell.cell_id for cell in protocol.describers]
-    dupes = sorted({c for c in ids if ids.count(c) > 1})
-    if dupes:
-        fail("describers", f"duplicate cell {dupes[0]!r}; give one of them a 'label'")
-    try:
-        info = adapter.describe_environment(protocol.dataset.environment, protocol.dataset.params)
-    except RegistryError as exc:
-        fail("dataset.environment", str(exc))
-    except ProtocolError as exc:
-        fail("dataset.params", str(exc))
-    for key in ("map", "queries"):
-        for condition in getattr(protocol, key).conditions:
-            if condition not in info.conditions:
-                close = difflib.get_close_matches(condition, info.conditions, n=1)
-                hint = f"; did you mean '{close[0]}'?" if close else ""
-                fail(
-                    f"{key}.conditions",
-                    f"environment '{info.name}' has no condition '{condition}'{hint} "
-                    f"(it has: {', '.join(info.conditions)})",
-                )
-    if protocol.localization.mode == "hierarchical" and not info.has_rooms:
-        fail(
-            "localization.mode",
-            f"hierarchical localization needs rooms, environment '{info.name}' has none; "
-            "use mode: global",
-        )
+    for key, items, ident in (
+        ("describers", protocol.describers, lambda c: c.cell_id),
+        ("losses", protocol.losses, lambda c: c.loss_id),
+    ):
+        ids = [ident(item) for item in items]
+        dupes = sorted({c for c in ids if ids.count(c) > 1})
+        if dupes:
+            fail(key, f"duplicate entry {dupes[0]!r}; give one of them a 'label'")
+    _check_losses(protocol, fail)
+    _check_perturbations(protocol, fail, VPRBenchError)
+    environments = protocol.sweep.environments or [protocol.dataset.environment]
+    for env in environments:
+        try:
+            info = adapter.describe_environment(env, protocol.dataset.params)
+        except RegistryError as exc:
+            key = "sweep.environments" if protocol.sweep.environments else "dataset.environment"
+            fail(key, str(exc))
+        except ProtocolError as exc:
+            fail("dataset.params", str(exc))
+        for key in ("map", "queries"):
+            for condition in getattr(protocol, key).conditions or ():
+                if condition not in info.conditions:
+                    close = difflib.get_close_matches(condition, info.conditions, n=1)
+                    hint = f"; did you mean '{close[0]}'?" if close else ""
+                    fail(
+                        f"{key}.conditions",
+                        f"environment '{info.name}' has no condition '{condition}'{hint} "
+                        f"(it has: {', '.join(info.conditions)})",
+                    )
+    from vprbench.matrix import expand
+
+    matrix = expand(protocol, source)
+    reference = protocol.sweep.reference
+    models = sorted({cell.model for cell in matrix.cells})
+    if reference is not None and reference not in models:
+        fail("sweep.reference", f"no model {reference!r} in the run matrix (models: {models})")
 
 
-def load_protocol(path: str | Path, overrides: list[str] | None = None) -> Protocol:
-    """Read, override and validate a protocol file."""
+def _check_losses(protocol: Protocol, fail: Any) -> None:
+    specs = [
+        (f"losses.{i}.{stage}", getattr(pair, stage))
+        for i, pair in enumerate(protocol.losses)
+        for stage in ("coarse", "fine")
+    ]
+    specs = [(path, spec) for path, spec in specs if spec != "none"]
+    if not specs:
+        return
+    from vprbench.errors import VPRBenchError
+    from vprbench.losses import build_loss
+
+    for path, spec in specs:
+        try:
+            build_loss(spec)
+        except VPRBenchError as exc:
+            fail(path, str(exc))
+
+
+def _check_perturbations(protocol: Protocol, fail: Any, error: type[Exception]) -> None:
+    if not protocol.sweep.perturbations:
+        return
+    from vprbench.perturb import build_perturbation
+
+    for i, axis in enumerate(protocol.sweep.perturbations):
+        for level in axis.levels:
+            try:
+                build_perturbation(axis.name, level, **axis.params)
+            except error as exc:
+                fail(f"sweep.perturbations.{i}", str(exc))
+
+
+def apply_profile(raw: dict[str, Any], profile: str, source: str) -> dict[str, Any]:
+    """Apply the ``profiles.<profile>`` overrides (``key.path: value``) of a raw protocol."""
+    profiles = raw.get("profiles") or {}
+    if profile not in profiles:
+        known = ", ".join(sorted(profiles)) or "none"
+        raise ProtocolError(f"{source}: profiles: no profile {profile!r} (defined: {known})")
+    overrides = profiles[profile]
+    if not isinstance(overrides, dict):
+        raise ProtocolError(f"{source}: profiles.{profile}: expected a mapping of key.path: value")
+    items = [f"{key}={json.dumps(value)}" for key, value in overrides.items()]
+    raw = apply_overrides(raw, items, source)
+    raw["name"] = f"{raw.get('name', '')}-{profile}"
+    return raw
+
+
+def load_protocol(
+    path: str | Path, overrides: list[str] | None = None, profile: str | None = None
+) -> Protocol:
+    """Read, apply a profile and overrides, and validate a protocol file.
+
+    A profile (``--profile paper``) renames the run ``<name>-<profile>``, so its results
+    never mix with the default run's.
+    """
     path = Path(path)
     source = str(path)
     try:
@@ -288,5 +529,7 @@ def load_protocol(path: str | Path, overrides: list[str] | None = None) -> Proto
     if raw is None:
         raise ProtocolError(f"{source}: empty protocol file")
     if isinstance(raw, dict):
+        if profile:
+            raw = apply_profile(raw, profile, source)
         raw = apply_overrides(raw, overrides or [], source)
     return parse_protocol(raw, source)

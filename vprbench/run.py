@@ -1,10 +1,13 @@
-"""Run a protocol: load places, describe, localize, score, write results.
+"""Run a protocol: expand its matrix, train, describe, localize, score, write results.
 
-    protocol -> data -> describe -> localize -> score -> report
+    protocol -> matrix -> data -> (finetune) -> describe (cached) -> localize -> score -> report
 
 Each finished cell's per-query records are stored under ``cells/`` as soon as the cell
-ends, tagged with the protocol hash and dataset fingerprint; a rerun of the same
-protocol (after a crash or Ctrl-C) skips those cells and ends with the same tables.
+ends, tagged with a hash of everything the cell depends on (its config, the dataset
+fingerprint, the untrained describers' fingerprints); a rerun (after a crash or Ctrl-C,
+or with more levels added to a sweep) skips those cells and ends with the same tables.
+Descriptors go through the on-disk :class:`~vprbench.cache.DescriptorCache`, so no
+image is described twice by the same model under the same perturbation.
 """
 
 from __future__ import annotations
@@ -20,13 +23,18 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+import yaml
+from tqdm import tqdm
 
+from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer, describe_images
+from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
-from vprbench.metrics import CELL_KEYS, restore_strings, score_queries, summarize
-from vprbench.protocol import CellConf, Protocol
-from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
+from vprbench.matrix import Cell, Matrix, Setting, config_hash, expand
+from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
+from vprbench.outputs import write_outputs
+from vprbench.protocol import Protocol
 from vprbench.results import (
     git_commit,
     package_versions,
@@ -36,17 +44,7 @@ from vprbench.results import (
     write_text,
 )
 
-SUMMARY_COLUMNS = [
-    "protocol",
-    *CELL_KEYS,
-    "condition",
-    "n_queries",
-    "room_accuracy",
-    "recall_at_1",
-    "recall_at_5",
-    "mean_error_m",
-    "median_error_m",
-]
+__all__ = ["RunResult", "cell_slug", "run_protocol", "subsample_map"]
 
 
 @dataclass
@@ -56,11 +54,15 @@ class RunResult:
     records: pd.DataFrame
     files: list[Path] = field(default_factory=list)
     skipped_cells: list[str] = field(default_factory=list)
+    manifest: dict[str, Any] = field(default_factory=dict)
 
 
 def cell_slug(cell_id: str) -> str:
     """A file-name-safe, still readable form of a cell id."""
-    return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", cell_id).strip("_")
+    slug = re.sub(r"[^A-Za-z0-9_.=+-]+", "_", cell_id).strip("_")
+    if len(slug) > 120:  # file names have limits; the hash keeps long ids apart
+        slug = f"{slug[:100]}-{config_hash(cell_id)[:12]}"
+    return slug
 
 
 class _Timer:
@@ -92,7 +94,113 @@ def _peak_memory_mb() -> dict[str, float]:
     return peak
 
 
-def _finished_cell(path: Path, tag: dict[str, Any]) -> pd.DataFrame | None:
+def subsample_map(
+    map_rows: pd.DataFrame, size: int | str, sampling: str, seed: int
+) -> pd.DataFrame:
+    """``size`` map images: evenly spaced along the trajectory, or at random with ``seed``."""
+    n = len(map_rows)
+    if size == "all" or int(size) >= n:
+        return map_rows
+    if sampling == "even":
+        keep = np.unique(np.round(np.linspace(0, n - 1, int(size))).astype(int))
+    else:
+        keep = np.sort(np.random.default_rng(seed).choice(n, int(size), replace=False))
+    return map_rows.iloc[keep].reset_index(drop=True)
+
+
+class ImageStore:
+    """The pixels of an environment's images, loaded once on first use and kept."""
+
+    def __init__(self, places: PlaceSet, rows: pd.DataFrame) -> None:
+        self.places, self.rows = places, rows.drop_duplicates("id").reset_index(drop=True)
+        self._images: np.ndarray | None = None
+        self._index: dict[str, int] = {}
+
+    def ensure(self) -> None:
+        """Load (render) every image, the first time any is needed."""
+        if self._images is None:
+            self._images = self.places.load(self.rows)
+            self._index = {image_id: i for i, image_id in enumerate(self.rows["id"])}
+
+    def __call__(self, rows: pd.DataFrame) -> np.ndarray:
+        self.ensure()
+        assert self._images is not None
+        return self._images[[self._index[i] for i in rows["id"]]]
+
+    @property
+    def width(self) -> int | None:
+        return None if self._images is None else int(self._images.shape[2])
+
+
+class Models:
+    """The describer of each (cell, stage): untrained ones shared, trained ones fine-tuned once.
+
+    A model is dropped once the last pending cell that uses it is done.
+    """
+
+    def __init__(self, protocol: Protocol, checkpoint_root: Path, progress: bool) -> None:
+        self.protocol, self.root, self.progress = protocol, checkpoint_root, progress
+        self.base: dict[str, Describer] = {}
+        self.trained: dict[str, Describer] = {}
+        self.info: dict[str, dict[str, Any]] = {}
+        self.uses: dict[str, int] = {}
+
+    def count(self, cells: list[Cell]) -> None:
+        """Count the pending cells that use each model, so each is dropped after its last."""
+        for cell in cells:
+            for stage in self.stages(cell):
+                self.uses[self.key(cell, stage)] = self.uses.get(self.key(cell, stage), 0) + 1
+
+    @staticmethod
+    def stages(cell: Cell) -> tuple[str, ...]:
+        return ("coarse", "fine") if cell.hierarchical else ("fine",)
+
+    @staticmethod
+    def key(cell: Cell, stage: str) -> str:
+        conf = getattr(cell.describers, stage)
+        loss = cell.stage_loss(stage)
+        if loss == "none":
+            return f"{conf.label}"
+        return config_hash(
+            [conf.model_dump(mode="json"), stage, loss, cell.setting.environment,
+             cell.train_size, cell.seed]
+        )  # fmt: skip
+
+    def untrained(self, conf: Any) -> Describer:
+        if conf.label not in self.base:
+            self.base[conf.label] = build_describer(
+                conf.name, conf.conf, device=self.protocol.device
+            )
+        return self.base[conf.label]
+
+    def get(
+        self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
+    ) -> Describer:
+        conf, loss = getattr(cell.describers, stage), cell.stage_loss(stage)
+        if loss == "none":
+            return self.untrained(conf)
+        key = self.key(cell, stage)
+        if key not in self.trained:
+            training = self.protocol.training
+            model = finetune(
+                conf, stage, loss, getattr(training, stage), training.validation, places,
+                map_rows, store, seed=cell.seed, d=cell.setting.d,
+                checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
+            )  # fmt: skip
+            self.trained[key] = model.describer
+            name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
+            self.info[f"{name} seed={cell.seed}"] = model.info
+        return self.trained[key]
+
+    def done(self, cell: Cell) -> None:
+        for stage in self.stages(cell):
+            key = self.key(cell, stage)
+            self.uses[key] -= 1
+            if self.uses[key] <= 0:
+                self.trained.pop(key, None)
+
+
+def _finished_cell(path: Path, tag: str) -> pd.DataFrame | None:
     meta = path.with_suffix(".json")
     if not (path.exists() and meta.exists()):
         return None
@@ -104,76 +212,252 @@ def _finished_cell(path: Path, tag: dict[str, Any]) -> pd.DataFrame | None:
         return None  # unreadable: recompute the cell
 
 
-def _describe_all(
-    describers: dict[str, Describer], images: np.ndarray, progress: bool
-) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
-    """Describe every image once per distinct describer (shared by stages and cells)."""
-    descriptors, info = {}, {}
-    for label, describer in describers.items():
-        start = time.perf_counter()
-        descriptors[label] = describe_images(describer, images, progress=progress, desc=label)
-        seconds = time.perf_counter() - start
-        info[label] = {
-            "fingerprint": describer.fingerprint(),
-            "dim": int(descriptors[label].shape[1]),
-            "images": len(images),
-            "seconds": seconds,
-            "ms_per_image": seconds / max(len(images), 1) * 1e3,
+def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
+    stages = Models.stages(cell)
+    return config_hash(
+        {
+            "cell": cell.config(),
+            "dataset": [protocol.dataset.model_dump(mode="json"), places.fingerprint],
+            "selection": [protocol.map.sequences, protocol.queries.sequences],
+            "localization": protocol.localization.model_dump(mode="json", exclude={"d", "mode"}),
+            "training": {
+                stage: protocol.training.model_dump(mode="json")[stage]
+                for stage in stages
+                if cell.stage_loss(stage) != "none"
+            },
+            "validation": protocol.training.validation.model_dump(mode="json"),
+            "train_sampling": protocol.sweep.train_sampling,
+            "describers": {s: base_fps[getattr(cell.describers, s).label] for s in stages},
         }
-    return descriptors, info
+    )
 
 
-def _localize_cell(
+class _Describe:
+    """Descriptors of table rows by one model under a cell's perturbation, through the cache."""
+
+    def __init__(
+        self,
+        cache: DescriptorCache,
+        places: PlaceSet,
+        store: ImageStore,
+        progress: bool,
+        timer: _Timer,
+    ) -> None:
+        self.cache, self.places, self.store, self.progress = cache, places, store, progress
+        self.timer = timer
+        self.fingerprints: dict[int, tuple[tuple[int, ...], str]] = {}
+        self.seconds: dict[str, float] = {}
+        self.images: dict[str, int] = {}
+
+    def fingerprint(self, describer: Describer) -> str:
+        return describer.fingerprint()
+
+    def __call__(
+        self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
+    ) -> np.ndarray:
+        perturbation = cell.perturbation.build() if cell.perturbation.touches(which) else None
+        identity = perturbation is None or perturbation.is_identity(self.store.width)
+        key = self.cache.key(
+            self.fingerprint(describer),
+            self.places.fingerprint,
+            "none" if identity else perturbation.fingerprint(),
+            None if identity else cell.seed,
+        )
+
+        def compute(positions: np.ndarray) -> np.ndarray:
+            sub = rows.iloc[positions]
+
+            def load(idx: np.ndarray) -> np.ndarray:
+                images = self.store(sub.iloc[idx])
+                if identity:
+                    return images
+                ids = sub["id"].iloc[idx].tolist()
+                return perturbation.apply_batch(images, ids, cell.seed)
+
+            with self.timer("render"):
+                self.store.ensure()
+            start = time.perf_counter()
+            out = describe_images(
+                describer, load, n=len(sub), progress=self.progress, desc=describer.name
+            )
+            self.seconds[describer.name] = (
+                self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
+            )
+            self.images[describer.name] = self.images.get(describer.name, 0) + len(sub)
+            return out
+
+        return self.cache.get(key, rows["id"].tolist(), compute)
+
+
+def _localize(
+    cell: Cell,
     protocol: Protocol,
-    cell: CellConf,
-    places: PlaceSet,
     map_rows: pd.DataFrame,
     query_rows: pd.DataFrame,
-    descriptors: dict[str, np.ndarray],
+    coarse: tuple[np.ndarray, np.ndarray] | None,
+    fine: tuple[np.ndarray, np.ndarray],
     reps: pd.DataFrame | None,
 ) -> pd.DataFrame:
     loc = protocol.localization
-    n_map = len(map_rows)
-    coarse, fine = descriptors[cell.coarse.label], descriptors[cell.fine.label]
     map_xy = map_rows[["x", "y"]].to_numpy(dtype=np.float64)
     depth = max(loc.k, 5)
     parts = []
-    for condition in protocol.queries.conditions:
+    for condition in cell.setting.query_conditions:
         mask = (query_rows["condition"] == condition).to_numpy()
         queries = query_rows[mask].reset_index(drop=True)
-        q_index = n_map + np.flatnonzero(mask)
         prediction: Prediction
-        if reps is not None:
+        if coarse is not None and reps is not None:
             prediction = localize_hierarchical(
-                coarse[q_index],
-                fine[q_index],
-                coarse[reps.index.to_numpy()],
-                reps["room"].to_numpy(),
-                fine[:n_map],
-                map_rows["room"].to_numpy(),
-                map_xy,
-                h1=loc.h1,
-                h2=loc.h2,
-                confidence=loc.confidence.kind,
-                temperature=loc.confidence.temperature,
-                k=depth,
-            )
+                coarse[1][mask], fine[1][mask], coarse[0][reps.index.to_numpy()],
+                reps["room"].to_numpy(), fine[0], map_rows["room"].to_numpy(), map_xy,
+                h1=loc.h1, h2=loc.h2, confidence=loc.confidence.kind,
+                temperature=loc.confidence.temperature, k=depth,
+            )  # fmt: skip
         else:
-            prediction = localize_global(fine[q_index], fine[:n_map], map_xy, k=depth)
-        parts.append(score_queries(queries, map_rows, prediction, loc.d))
+            prediction = localize_global(fine[1][mask], fine[0], map_xy, k=depth)
+        parts.append(score_queries(queries, map_rows, prediction, cell.setting.d))
     records = pd.concat(parts, ignore_index=True)
-    keys = {
-        "cell": cell.cell_id,
-        "describer_coarse": cell.coarse.label,
-        "describer_fine": cell.fine.label,
-        "loss_coarse": "none",
-        "loss_fine": "none",
-        "perturbation": "none",
-        "level": 0,
-        "train_size": "all",
-        "environment": places.info.name,
+    keys = pd.DataFrame(cell.keys(), index=records.index)
+    return pd.concat([keys[CELL_KEYS], records], axis=1)
+
+
+def _seed_everything(seed: int) -> None:
+    np.random.seed(seed)
+    try:
+        import torch
+
+        torch.manual_seed(seed)
+    except ImportError:
+        pass
+
+
+def _run_environment(
+    protocol: Protocol,
+    setting: Setting,
+    cells: list[Cell],
+    out_dir: Path,
+    cache_dir: Path,
+    cache: DescriptorCache,
+    timer: _Timer,
+    progress: bool,
+    state: dict[str, Any],
+) -> dict[str, pd.DataFrame]:
+    with timer("load"):
+        adapter = ADAPTERS.get(protocol.dataset.adapter)
+        places = adapter.load(
+            setting.environment, protocol.dataset.params, cache_dir, progress=progress
+        )
+        map_all = select(
+            places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
+        )
+        query_rows = select(
+            places.table,
+            "query",
+            list(setting.query_conditions),
+            protocol.queries.sequences,
+            "queries",
+        )
+    models = Models(protocol, out_dir / "checkpoints", progress)
+    base_fps: dict[str, str] = {}
+    for cell in cells:
+        for stage in Models.stages(cell):
+            conf = getattr(cell.describers, stage)
+            base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
+    done: dict[str, pd.DataFrame] = {}
+    pending = []
+    for cell in cells:
+        path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
+        tag = _cell_tag(protocol, cell, places, base_fps)
+        finished = _finished_cell(path, tag)
+        if finished is not None:
+            done[cell.cell_id] = finished
+        else:
+            pending.append((cell, path, tag))
+    state["plans"][setting.environment] = places.draw_plan
+    state["map_rows"][setting.environment] = map_all
+    state["datasets"][setting.environment] = {
+        "fingerprint": places.fingerprint,
+        "n_map": len(map_all),
+        "n_queries": {
+            c: int((query_rows["condition"] == c).sum()) for c in setting.query_conditions
+        },
+        **setting.as_dict(),
+        **places.meta,
     }
-    return pd.concat([pd.DataFrame(keys, index=records.index), records], axis=1)
+    if not pending:
+        return done
+    _seed_everything(protocol.seed)
+    models.count([cell for cell, _, _ in pending])
+    validation = places.table[places.table["role"] == "validation"]
+    store = ImageStore(places, pd.concat([map_all, query_rows, validation]))
+    describe = _Describe(cache, places, store, progress, timer)
+    bar = tqdm(
+        pending,
+        desc=f"cells [{setting.environment}]",
+        unit="cell",
+        disable=not progress or len(pending) < 2,
+    )
+    for cell, path, tag in bar:
+        map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
+        with timer("train"):
+            stage_models = {
+                s: models.get(cell, s, places, map_rows, store) for s in Models.stages(cell)
+            }
+        with timer("describe"):
+            desc = {
+                stage: (
+                    describe(m, map_rows, cell, "map"),
+                    describe(m, query_rows, cell, "queries"),
+                )
+                for stage, m in stage_models.items()
+            }
+        with timer("localize"):
+            reps = None
+            if cell.hierarchical:
+                reps = representatives(
+                    map_rows, places.room_centers, places.meta.get("representatives")
+                )
+            records = _localize(
+                cell, protocol, map_rows, query_rows, desc.get("coarse"), desc["fine"], reps
+            )
+        write_table(path, records)
+        write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})
+        done[cell.cell_id] = records
+        state["ran"].append(cell.cell_id)
+        models.done(cell)
+    state["training"].update(models.info)
+    for name, seconds in describe.seconds.items():
+        entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
+        entry["seconds"] += seconds
+        entry["images"] += describe.images[name]
+    state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
+    return done
+
+
+def _examples(
+    protocol: Protocol, cells: list[Cell], query_rows: pd.DataFrame, store: ImageStore
+) -> dict[str, Any]:
+    """The first query image under every swept perturbation level (Figure 6 style)."""
+    if not protocol.sweep.perturbations or query_rows.empty:
+        return {}
+    first = query_rows.iloc[:1]
+    image = store(first)
+    examples: dict[str, list[tuple[float, np.ndarray]]] = {}
+    seen = set()
+    for cell in cells:
+        p = cell.perturbation
+        if (p.name, p.level, p.params_json) in seen:
+            continue
+        seen.add((p.name, p.level, p.params_json))
+        out = p.build().apply_batch(image, first["id"].tolist(), cell.seed)[0]
+        examples.setdefault(p.name, []).append((float(p.level), out))
+    return examples
+
+
+def _dataset_fingerprint(datasets: dict[str, dict[str, Any]]) -> str:
+    """One environment's fingerprint, or a hash of all of them (what the gate compares)."""
+    prints = {env: entry["fingerprint"] for env, entry in datasets.items()}
+    return next(iter(prints.values())) if len(prints) == 1 else config_hash(prints)
 
 
 def run_protocol(
@@ -184,110 +468,64 @@ def run_protocol(
     cache_dir: Path | None = None,
     progress: bool = True,
     source: str = "",
+    profile: str | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary."""
     started = datetime.now(timezone.utc)
     timer = _Timer()
     out_dir = protocol.results_dir(results_root)
     cache_dir = cache_dir or (out_dir.parent / "cache")
-    protocol_hash = protocol.hash()
-
-    with timer("load"):
-        adapter = ADAPTERS.get(protocol.dataset.adapter)
-        places = adapter.load(
-            protocol.dataset.environment, protocol.dataset.params, cache_dir, progress=progress
-        )
-        map_rows = select(
-            places.table, "map", protocol.map.conditions, protocol.map.sequences, "map"
-        )
-        query_rows = select(
-            places.table,
-            "query",
-            protocol.queries.conditions,
-            protocol.queries.sequences,
-            "queries",
-        )
-    # Building a describer is cheap next to describing; its fingerprint (code version,
-    # conf, weights) goes into each cell's tag so a changed model is never resumed.
-    confs = {c.label: c for cell in protocol.describers for c in (cell.coarse, cell.fine)}
-    describers = {
-        label: build_describer(conf.name, conf.conf, device=protocol.device)
-        for label, conf in confs.items()
-    }
-    fingerprints = {label: d.fingerprint() for label, d in describers.items()}
-
-    def tag_of(cell: CellConf) -> dict[str, Any]:
-        return {
-            "protocol_hash": protocol_hash,
-            "dataset": places.fingerprint,
-            "describers": [fingerprints[cell.coarse.label], fingerprints[cell.fine.label]],
-        }
-
+    cache = DescriptorCache(cache_dir / "descriptors")
+    matrix: Matrix = expand(protocol, source)
+    state: dict[str, Any] = {
+        "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
+        "plans": {}, "map_rows": {},
+    }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
-    for cell in protocol.describers:
-        path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
-        finished = _finished_cell(path, tag_of(cell))
-        if finished is not None:
-            done[cell.cell_id] = finished
-    pending = [cell for cell in protocol.describers if cell.cell_id not in done]
-
-    describer_info: dict[str, Any] = {}
-    if pending:
-        np.random.seed(protocol.seed)
-        try:
-            import torch
-
-            torch.manual_seed(protocol.seed)
-        except ImportError:
-            pass
-        with timer("render"):
-            images = places.load(pd.concat([map_rows, query_rows], ignore_index=True))
-        needed = {c.label for cell in pending for c in (cell.coarse, cell.fine)}
-        with timer("describe"):
-            descriptors, describer_info = _describe_all(
-                {label: d for label, d in describers.items() if label in needed}, images, progress
-            )
-        del images
-        with timer("localize"):
-            reps = None
-            if protocol.localization.mode == "hierarchical":
-                given = places.meta.get("representatives")
-                reps = representatives(map_rows, places.room_centers, given)
-            for cell in pending:
-                records = _localize_cell(
-                    protocol, cell, places, map_rows, query_rows, descriptors, reps
+    for environment, setting in matrix.settings.items():
+        cells = [c for c in matrix.cells if c.setting.environment == environment]
+        if cells:
+            done.update(
+                _run_environment(
+                    protocol, setting, cells, out_dir, cache_dir, cache, timer, progress, state
                 )
-                path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
-                write_table(path, records)
-                write_json(path.with_suffix(".json"), {"tag": tag_of(cell), "cell": cell.cell_id})
-                done[cell.cell_id] = records
-
+            )
     with timer("report"):
-        records = pd.concat([done[c.cell_id] for c in protocol.describers], ignore_index=True)
-        summary = _summary(protocol, records, describer_info)
-        files = _write_outputs(protocol, out_dir, summary, records, places, map_rows)
-
+        records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
+        summary, files = write_outputs(protocol, matrix, out_dir, records, state)
+        as_run = yaml.safe_dump(protocol.model_dump(mode="json"), sort_keys=False)
+        files.append(write_text(out_dir / "protocol.yaml", as_run))
+    resumed = sorted(set(done) - set(state["ran"]))
     manifest = {
         "protocol": protocol.model_dump(mode="json"),
-        "protocol_hash": protocol_hash,
+        "protocol_hash": protocol.hash(),
         "protocol_source": source,
+        "profile": profile,
         "overrides": list(overrides or []),
         "seeds": {
             "protocol": protocol.seed,
-            "world": places.meta.get("world_params", {}).get("seed"),
+            "cells": sorted({c.seed for c in matrix.cells}),
+            "world": {
+                env: d.get("world_params", {}).get("seed") for env, d in state["datasets"].items()
+            },
+        },
+        "matrix": {
+            "cells": len(matrix.cells),
+            "skipped": [{"cell": c, "why": why} for c, why in matrix.skipped],
         },
         "dataset": {
             "adapter": protocol.dataset.adapter,
-            "environment": places.info.name,
-            "fingerprint": places.fingerprint,
-            "n_map": len(map_rows),
-            "n_queries": {
-                c: int((query_rows["condition"] == c).sum()) for c in protocol.queries.conditions
-            },
-            **places.meta,
+            "fingerprint": _dataset_fingerprint(state["datasets"]),
+            "params": protocol.dataset.params,
+            "environments": state["datasets"],
         },
-        "describers": describer_info,
-        "cells_resumed": sorted(set(done) - {c.cell_id for c in pending}),
+        "describers": {
+            name: {**v, "ms_per_image": v["seconds"] / max(v["images"], 1) * 1e3}
+            for name, v in state["describers"].items()
+        },
+        "training": state["training"],
+        "cache": cache.stats.as_dict(),
+        "cells_resumed": resumed,
         "versions": package_versions(),
         "git": git_commit(),
         "started": started.isoformat(),
@@ -296,68 +534,4 @@ def run_protocol(
         "peak_memory": _peak_memory_mb(),
     }
     files.append(write_json(out_dir / "manifest.json", manifest))
-    return RunResult(out_dir, summary, records, files, manifest["cells_resumed"])
-
-
-def _summary(
-    protocol: Protocol, records: pd.DataFrame, describer_info: dict[str, Any]
-) -> pd.DataFrame:
-    summary = summarize(records, [*CELL_KEYS, "condition"], k=protocol.localization.k)
-    summary.insert(0, "protocol", protocol.name)
-
-    def ms(label: str) -> float:
-        return describer_info.get(label, {}).get("ms_per_image", np.nan)
-
-    # A query is described by the coarse and, when it differs, the fine describer.
-    describe_ms = [
-        ms(c) + (ms(f) if f != c else 0.0)
-        for c, f in zip(summary["describer_coarse"], summary["describer_fine"], strict=True)
-    ]
-    summary["describe_ms_per_query"] = describe_ms
-    summary["localization_ms_per_query"] = (
-        summary["describe_ms_per_query"] + summary["search_ms_per_query"]
-    )
-    extra = [c for c in summary.columns if c not in SUMMARY_COLUMNS]
-    return summary[SUMMARY_COLUMNS + extra]
-
-
-def _write_outputs(
-    protocol: Protocol,
-    out_dir: Path,
-    summary: pd.DataFrame,
-    records: pd.DataFrame,
-    places: PlaceSet,
-    map_rows: pd.DataFrame,
-) -> list[Path]:
-    conditions = protocol.queries.conditions
-    hierarchical = protocol.localization.mode == "hierarchical"
-    files = [
-        write_table(out_dir / "summary.csv", summary),
-        write_table(out_dir / f"queries.{protocol.outputs.per_query}", records),
-        write_text(
-            out_dir / "summary.md",
-            summary_markdown(
-                summary,
-                conditions,
-                protocol.localization.d,
-                hierarchical,
-                f"{protocol.name} results",
-            ),
-        ),
-    ]
-    if protocol.outputs.plots:
-        metrics = [("recall_at_1", f"Recall@1 (%) within {protocol.localization.d:g} m")]
-        if hierarchical:
-            metrics.insert(0, ("room_accuracy", "room retrieval accuracy (%)"))
-        files.append(
-            plot_condition_bars(summary, metrics, conditions, out_dir / "plots" / "bars.png")
-        )
-        for cell in protocol.describers:
-            rows = records[records["cell"] == cell.cell_id]
-            path = out_dir / "plots" / f"map_{cell_slug(cell.cell_id)}.png"
-            files.append(
-                plot_qualitative_maps(
-                    rows, map_rows, conditions, path, cell.cell_id, places.draw_plan
-                )
-            )
-    return files
+    return RunResult(out_dir, summary, records, files, resumed, manifest)

@@ -164,7 +164,7 @@ class ColdAdapter(Adapter):
         env_dir = self._locate(environment, p)
         sets, _ = _set_folders(env_dir, p.map_condition)
         has_rooms = any(room.name != NO_ROOM for room in _rooms(sets["train"][0]))
-        return EnvironmentInfo(environment, _conditions(sets), has_rooms)
+        return EnvironmentInfo(environment, _conditions(sets), has_rooms, (p.map_condition,))
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -195,7 +195,7 @@ class ColdAdapter(Adapter):
             meta["representatives"], extra = _representatives(sets["repimages"][0], reps, records)
             records.extend(extra)
         has_rooms = any(r.room for r in map_records)
-        info = EnvironmentInfo(environment, _conditions(sets), has_rooms)
+        info = EnvironmentInfo(environment, _conditions(sets), has_rooms, (p.map_condition,))
         transform, key = None, ""
         if p.unwrap is not None:
             transform, key = p.unwrap.transform(p.size), p.unwrap.key()

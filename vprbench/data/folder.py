@@ -65,7 +65,8 @@ class Manifest:
 
     def info(self) -> EnvironmentInfo:
         conditions = tuple(dict.fromkeys(r.condition for r in self.records))
-        return EnvironmentInfo(self.name, conditions, any(r.room for r in self.records))
+        on_map = tuple(dict.fromkeys(r.condition for r in self.records if r.role == "map"))
+        return EnvironmentInfo(self.name, conditions, any(r.room for r in self.records), on_map)
 
 
 def read_manifest(params: FolderParams) -> Manifest:

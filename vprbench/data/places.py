@@ -22,6 +22,14 @@ class EnvironmentInfo:
     name: str
     conditions: tuple[str, ...]
     has_rooms: bool
+    #: Conditions of the map images (the protocol's default map); empty: the first condition.
+    map_conditions: tuple[str, ...] = ()
+    #: The success radius the literature uses for this environment, when it is not 0.5 m.
+    default_d: float | None = None
+
+    @property
+    def map_default(self) -> tuple[str, ...]:
+        return self.map_conditions or self.conditions[:1]
 
 
 @dataclass

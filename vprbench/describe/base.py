@@ -8,7 +8,9 @@ float32 ``(N, D)``, one unit-norm row per image. One subclass per method (hloc-s
 from __future__ import annotations
 
 import difflib
+import functools
 import hashlib
+import inspect
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -65,6 +67,26 @@ def _json_default(obj: Any) -> Any:
     if isinstance(obj, np.generic):
         return obj.item()
     raise TypeError(f"conf value {obj!r} is not JSON-serialisable")
+
+
+@functools.cache
+def _source_hash(cls: type) -> str:
+    """sha256 of the files defining ``cls`` and its bases: an edited describer is a new one.
+
+    Cached descriptors then never outlive a code change nobody remembered to mark by
+    bumping ``version``.
+    """
+    digest = hashlib.sha256()
+    for klass in cls.__mro__:
+        if klass is object:
+            continue
+        try:
+            path = inspect.getsourcefile(klass)
+        except TypeError:
+            continue
+        if path:
+            digest.update(Path(path).read_bytes())
+    return digest.hexdigest()
 
 
 class Describer:
@@ -191,6 +213,7 @@ class Describer:
             "version": self.version,
             "conf": self._fingerprint_conf(),
             "weights": self.weights_hash(),
+            "code": _source_hash(type(self)),
         }
         text = json.dumps(payload, sort_keys=True, default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()

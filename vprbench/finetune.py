@@ -1,0 +1,251 @@
+"""Fine-tune a describer for one stage, pick its best checkpoint, return it as a describer.
+
+    map images -> triplets (coarse: rooms; fine: r+ / r-) -> train -> validate -> describer
+
+The network trains on the map images (the paper's training set is the visual map),
+minus the validation images when they are held out of it. Checkpoints live in
+``<checkpoint_root>/<stage>-<loss>-<key>/``, where the key hashes the describer, the
+stage, the loss, the training and validation config, the training images and the seed:
+an identical model is never trained twice, an interrupted training resumes from its last
+checkpoint, and ``selection.json`` there records which checkpoint validation chose (so a
+rerun does not validate again).
+
+Validation scores each checkpoint as the paper picks its best iteration: the coarse
+model by room accuracy of the validation images against the room representatives of
+the training images, the fine model by Recall@1 (within ``d``) against all training
+images.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vprbench.data import PlaceSet, representatives
+from vprbench.describe import Describer, build_describer, describe_images
+from vprbench.errors import ProtocolError, VPRBenchError
+from vprbench.localize import descriptor_distances
+from vprbench.matrix import config_hash
+from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
+from vprbench.results import read_table, write_json, write_table
+
+__all__ = ["TrainedModel", "finetune", "split_validation"]
+
+
+@dataclass
+class TrainedModel:
+    describer: Describer
+    checkpoint_dir: Path
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def split_validation(
+    map_rows: pd.DataFrame, places: PlaceSet, validation: ValidationConf
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """(training rows, validation rows) for one stage; validation may be empty (``none``)."""
+    split = validation.split
+    own = places.table[places.table["role"] == "validation"]
+    if split == "role" and own.empty:
+        raise ProtocolError(
+            f"training.validation.split: role: environment '{places.info.name}' has no "
+            "validation images (use holdout)"
+        )
+    if split in ("role", "auto") and not own.empty:
+        return map_rows, own.reset_index(drop=True)
+    if split == "none":
+        return map_rows, map_rows.iloc[:0]
+    # Every k-th image along each sequence: held-out places lie between training ones.
+    position = map_rows.groupby("sequence", sort=False).cumcount().to_numpy()
+    held = position % validation.holdout_every == validation.holdout_every // 2
+    return map_rows[~held].reset_index(drop=True), map_rows[held].reset_index(drop=True)
+
+
+def _triplets(stage: str, rows: pd.DataFrame, conf: StageTraining, seed: int) -> np.ndarray:
+    from vprbench.train import coarse_triplets, fine_triplets
+
+    stage_seed = int.from_bytes(hashlib.sha256(f"{seed}/{stage}".encode()).digest()[:4], "little")
+    if stage == "coarse":
+        return coarse_triplets(rows, conf.triplets, stage_seed)
+    return fine_triplets(rows, conf.triplets, stage_seed, conf.r_pos, conf.r_neg)
+
+
+def _score(
+    stage: str,
+    describer: Describer,
+    train_images: np.ndarray,
+    train_rows: pd.DataFrame,
+    val_images: np.ndarray,
+    val_rows: pd.DataFrame,
+    places: PlaceSet,
+    d: float,
+) -> float:
+    db = describe_images(describer, train_images)
+    q = describe_images(describer, val_images)
+    if stage == "coarse":
+        reps = representatives(train_rows, places.room_centers, None)
+        dist = descriptor_distances(q, db[reps.index.to_numpy()])
+        predicted = reps["room"].to_numpy()[dist.argmin(axis=1)]
+        return float((predicted == val_rows["room"].to_numpy()).mean() * 100)
+    nearest = descriptor_distances(q, db).argmin(axis=1)
+    xy = train_rows[["x", "y"]].to_numpy(np.float64)
+    err = np.linalg.norm(xy[nearest] - val_rows[["x", "y"]].to_numpy(np.float64), axis=1)
+    return float((err <= d).mean() * 100)
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", text).strip("_")[:40]
+
+
+def checkpoint_dir(
+    describer: Describer,
+    stage: str,
+    loss_spec: Any,
+    conf: StageTraining,
+    validation: ValidationConf,
+    places: PlaceSet,
+    train_rows: pd.DataFrame,
+    val_rows: pd.DataFrame,
+    *,
+    seed: int,
+    d: float,
+    root: Path,
+) -> Path:
+    """Where the checkpoints of this exact training live (see the module docstring)."""
+    from vprbench.train import checkpoint_key
+
+    config = {
+        "describer": describer.fingerprint(),
+        "stage": stage,
+        "loss": loss_spec,
+        "training": conf.model_dump(mode="json"),
+        "validation": validation.model_dump(mode="json"),
+        "d": d,
+    }
+    data = config_hash([places.fingerprint, list(train_rows["id"]), list(val_rows["id"])])
+    key = checkpoint_key(config, data, seed)
+    return Path(root) / f"{stage}-{_slug(loss_label(loss_spec))}-{key[:16]}"
+
+
+def finetune(
+    describer_conf: DescriberConf,
+    stage: str,
+    loss_spec: Any,
+    conf: StageTraining,
+    validation: ValidationConf,
+    places: PlaceSet,
+    map_rows: pd.DataFrame,
+    images: Any,
+    *,
+    seed: int,
+    d: float,
+    checkpoint_root: Path,
+    device: str = "auto",
+    progress: bool = False,
+) -> TrainedModel:
+    """Fine-tune ``describer_conf`` for ``stage`` on ``map_rows``; the best checkpoint loaded.
+
+    ``images(rows) -> uint8 (N, H, W, 3)`` gives the pixels of table rows.
+    """
+    from vprbench.losses import build_loss
+    from vprbench.train import checkpoints, load_checkpoint, train
+
+    describer = build_describer(describer_conf.name, describer_conf.conf, device=device)
+    model = getattr(describer, "model", None)
+    if model is None or not callable(getattr(describer, "preprocess", None)):
+        raise VPRBenchError(
+            f"describer '{describer_conf.name}' cannot be fine-tuned (it has no torch model)"
+        )
+    train_rows, val_rows = split_validation(map_rows, places, validation)
+    triplets = _triplets(stage, train_rows, conf, seed)
+    label = loss_label(loss_spec)
+    directory = checkpoint_dir(
+        describer, stage, loss_spec, conf, validation, places, train_rows, val_rows,
+        seed=seed, d=d, root=checkpoint_root,
+    )  # fmt: skip
+    steps = -(-conf.triplets // conf.batch_size)
+    every = max(1, -(-steps // conf.checkpoints))
+
+    train_images = images(train_rows)
+    result = train(
+        model,
+        train_images,
+        triplets,
+        build_loss(loss_spec),
+        batch_size=conf.batch_size,
+        lr=conf.lr,
+        optimizer=conf.optimizer,
+        momentum=conf.momentum,
+        weight_decay=conf.weight_decay,
+        freeze=conf.freeze,
+        bn=conf.bn,
+        cache_frozen=conf.cache_frozen,
+        preprocess=describer.preprocess,
+        device=describer.torch_device,
+        checkpoint_dir=directory,
+        checkpoint_every=every,
+        seed=seed,
+        progress=progress,
+    )
+    write_table(
+        directory / "history.csv",
+        pd.DataFrame({"step": range(1, len(result.losses) + 1), "loss": result.losses,
+                      "w": [np.nan if w is None else w for w in result.ws]}),
+    )  # fmt: skip
+    saved = checkpoints(directory)
+    selection = directory / "selection.json"
+    chosen = _read_selection(selection, saved)
+    if chosen is None:
+        scores: dict[str, float] = {}
+        if len(val_rows) and len(saved) > 1:
+            val_images = images(val_rows)
+            for path in saved:
+                load_checkpoint(path, model)
+                scores[path.name] = _score(
+                    stage, describer, train_images, train_rows, val_images, val_rows, places, d
+                )
+            best = max(scores, key=lambda name: (scores[name], -saved.index(directory / name)))
+        else:
+            best = saved[-1].name
+        chosen = {"checkpoint": best, "scores": scores, "checkpoints": [p.name for p in saved]}
+        write_json(selection, chosen)
+    load_checkpoint(directory / chosen["checkpoint"], model)
+    model.eval()
+    info = {
+        "stage": stage,
+        "loss": label,
+        "checkpoint_dir": str(directory),
+        "checkpoint": chosen["checkpoint"],
+        "validation_scores": chosen["scores"],
+        "n_train_images": len(train_rows),
+        "n_validation_images": len(val_rows),
+        "triplets": len(triplets),
+        "steps": result.steps,
+        "resumed_from": result.resumed_from,
+        "train_seconds": result.seconds,
+        "triplets_per_second": result.triplets_per_second,
+        "final_loss": result.losses[-1] if result.losses else None,
+        "fingerprint": describer.fingerprint(),
+    }
+    return TrainedModel(describer, directory, info)
+
+
+def _read_selection(path: Path, saved: list[Path]) -> dict[str, Any] | None:
+    import json
+
+    try:
+        chosen = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if chosen.get("checkpoints") != [p.name for p in saved]:
+        return None  # training went on since: validate again
+    return chosen
+
+
+def training_history(directory: Path) -> pd.DataFrame:
+    return read_table(Path(directory) / "history.csv")

@@ -1,0 +1,282 @@
+"""``vprbench plan``: what a run would do, what is already done, and roughly how long.
+
+The minimum number of forward passes of a matrix is the number of distinct
+(model, image, perturbation draw) triples it needs: every model describes the map
+under the cell's map-side perturbation and the queries under the query-side one, and
+an identity level (sigma 0, kernel 1, 0 columns) is the clean image, shared by every
+cell. Validation passes of fine-tuning (validation and training images, once per saved
+checkpoint) come on top and are counted apart. The time estimate times a few images
+and one training step on this machine; it is a rough guide, not a measurement.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vprbench.cache import DescriptorCache
+from vprbench.data import ADAPTERS, select
+from vprbench.finetune import checkpoint_dir, split_validation
+from vprbench.matrix import Cell, expand
+from vprbench.protocol import Protocol
+from vprbench.run import Models, cell_slug, subsample_map
+
+__all__ = ["Plan", "plan_protocol"]
+
+
+@dataclass
+class ModelPlan:
+    label: str
+    stage: str
+    trained: bool
+    describer: str
+    images: set[tuple[str, str]] = field(default_factory=set)  # (image id, perturbation key)
+    cached: int = 0
+    status: str = ""
+    triplets: int = 0
+    validation_passes: int = 0
+
+
+@dataclass
+class Plan:
+    protocol: Protocol
+    cells: list[Cell]
+    skipped: list[tuple[str, str]]
+    finished: int
+    models: dict[str, ModelPlan]
+    environments: list[str]
+    estimate_s: float | None = None
+    rates: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def forward_passes(self) -> int:
+        return sum(len(m.images) for m in self.models.values())
+
+    @property
+    def to_describe(self) -> int:
+        return sum(len(m.images) - m.cached for m in self.models.values())
+
+    def text(self) -> str:
+        p = self.protocol
+        axes = {
+            "describers": len(p.describers),
+            "losses": len(p.losses),
+            "perturbation levels": sum(len(a.levels) for a in p.sweep.perturbations) or 1,
+            "train sizes": len(p.sweep.train_size),
+            "environments": len(self.environments),
+            "seeds": len(p.sweep.seeds or [p.seed]),
+        }
+        lines = [
+            f"protocol {p.name} (hash {p.hash()[:12]}): {len(self.cells)} cells "
+            f"({' x '.join(f'{n} {k}' for k, n in axes.items())}"
+            + (f"; zipped: {p.sweep.zip}" if p.sweep.zip else "")
+            + f"), {len(self.skipped)} skipped, {self.finished} already finished",
+        ]
+        lines += [f"  skipped {cell}: {why}" for cell, why in self.skipped[:10]]
+        trained = [m for m in self.models.values() if m.trained]
+        if trained:
+            lines.append(f"models to fine-tune: {len(trained)}")
+            lines += [
+                f"  {m.label} [{m.stage}]: {m.triplets} triplets; {m.status}" for m in trained
+            ]
+        lines.append("forward passes (minimum for this matrix):")
+        width = max(len(m.label) + len(m.stage) + 3 for m in self.models.values())
+        lines.append(f"  {'model'.ljust(width)}  {'images':>8}  {'cached':>8}  {'to describe':>11}")
+        for m in self.models.values():
+            name = f"{m.label} [{m.stage}]".ljust(width)
+            cached = "?" if m.trained and m.status != "trained" else m.cached
+            lines.append(
+                f"  {name}  {len(m.images):>8}  {cached!s:>8}  {len(m.images) - m.cached:>11}"
+            )
+        validation = sum(m.validation_passes for m in trained)
+        lines.append(
+            f"  total {self.forward_passes} passes, {self.to_describe} still to run"
+            + (f" (+ up to {validation} validation passes)" if validation else "")
+        )
+        if self.estimate_s is not None:
+            rates = ", ".join(f"{k} {v:.1f}/s" for k, v in self.rates.items())
+            lines.append(
+                f"estimated time on this machine: about {self.estimate_s / 60:.1f} min "
+                f"(measured now: {rates})"
+            )
+        return "\n".join(lines)
+
+
+def _perturbation_key(cell: Cell, which: str) -> str:
+    p = cell.perturbation
+    if not p.touches(which) or p.build().is_identity(None):
+        return "none"
+    return f"{p.build().fingerprint()}|{cell.seed}"
+
+
+def _rates(protocol: Protocol, models: dict[str, ModelPlan], image: np.ndarray) -> dict[str, float]:
+    """Images per second of each describer and triplets per second of each training stage."""
+    from vprbench.describe import build_describer
+
+    rates: dict[str, float] = {}
+    batch = np.repeat(image[None], 8, axis=0)
+    confs = {
+        (cell.describers.coarse if stage == "coarse" else cell.describers.fine).label: getattr(
+            cell.describers, stage
+        )
+        for cell in expand(protocol).cells
+        for stage in Models.stages(cell)
+    }
+    for label, conf in confs.items():
+        describer = build_describer(conf.name, conf.conf, device=protocol.device)
+        describer.describe(batch[:2])  # warm-up
+        start = time.perf_counter()
+        describer.describe(batch)
+        rates[f"{label} img"] = len(batch) / (time.perf_counter() - start)
+        if any(m.trained and m.describer == label for m in models.values()):
+            from vprbench.losses import build_loss
+            from vprbench.train import train
+
+            for stage in ("coarse", "fine"):
+                conf_t = getattr(protocol.training, stage)
+                n = 2 * conf_t.batch_size
+                images = np.repeat(image[None], n, axis=0)
+                triplets = np.arange(3 * n).reshape(n, 3) % n
+                result = train(
+                    describer.model, images, triplets, build_loss("TL"),
+                    batch_size=conf_t.batch_size, freeze=conf_t.freeze, bn=conf_t.bn,
+                    cache_frozen=conf_t.cache_frozen, preprocess=describer.preprocess,
+                    device=describer.torch_device,
+                )  # fmt: skip
+                rates[f"{label} {stage} triplets"] = result.triplets_per_second
+    return rates
+
+
+def plan_protocol(
+    protocol: Protocol,
+    *,
+    results_root: Path | None = None,
+    cache_dir: Path | None = None,
+    source: str = "",
+    measure: bool = True,
+) -> Plan:
+    out_dir = protocol.results_dir(results_root)
+    cache_dir = cache_dir or (out_dir.parent / "cache")
+    cache = DescriptorCache(cache_dir / "descriptors", memory=False)
+    matrix = expand(protocol, source)
+    adapter = ADAPTERS.get(protocol.dataset.adapter)
+    models: dict[str, ModelPlan] = {}
+    helper = Models(protocol, out_dir / "checkpoints", progress=False)
+    finished = 0
+    first_image = None
+    for env, setting in matrix.settings.items():
+        cells = [c for c in matrix.cells if c.setting.environment == env]
+        places = adapter.load(env, protocol.dataset.params, cache_dir, progress=False)
+        map_all = select(places.table, "map", list(setting.map_conditions), protocol.map.sequences)
+        queries = select(
+            places.table, "query", list(setting.query_conditions), protocol.queries.sequences
+        )
+        if first_image is None and measure:
+            first_image = places.load(map_all.iloc[:1])[0]
+        finished += sum(
+            (out_dir / "cells" / f"{cell_slug(c.cell_id)}.json").exists() for c in cells
+        )
+        for cell in cells:
+            map_rows = subsample_map(
+                map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed
+            )
+            for stage in Models.stages(cell):
+                key = f"{helper.key(cell, stage)}@{env}"
+                conf = getattr(cell.describers, stage)
+                trained = cell.stage_loss(stage) != "none"
+                label = cell.model if trained else conf.label
+                if trained:
+                    label += f" {env} n={cell.train_size} seed={cell.seed}"
+                model = models.setdefault(
+                    key,
+                    ModelPlan(
+                        label if trained or len(matrix.settings) == 1 else f"{label} {env}",
+                        stage if trained else "any",
+                        trained,
+                        conf.label,
+                    ),
+                )
+                for rows, which in ((map_rows, "map"), (queries, "queries")):
+                    pkey = _perturbation_key(cell, which)
+                    model.images.update((i, pkey) for i in rows["id"])
+                if trained and not model.status:
+                    training = getattr(protocol.training, stage)
+                    train_rows, val_rows = split_validation(
+                        map_rows, places, protocol.training.validation
+                    )
+                    directory = checkpoint_dir(
+                        helper.untrained(conf), stage, cell.stage_loss(stage), training,
+                        protocol.training.validation, places, train_rows, val_rows,
+                        seed=cell.seed, d=setting.d, root=out_dir / "checkpoints",
+                    )  # fmt: skip
+                    model.triplets = training.triplets
+                    if len(val_rows):
+                        model.validation_passes = training.checkpoints * (
+                            len(train_rows) + len(val_rows)
+                        )
+                    model.status = _training_status(directory, training.checkpoints)
+        for key, model in models.items():
+            if not model.trained and model.images and key.endswith(f"@{env}"):
+                conf = _conf(cells, model.describer)
+                if conf is None:
+                    continue  # a model of another environment
+                fingerprint = helper.untrained(conf).fingerprint()
+                by_perturbation: dict[str, list[str]] = {}
+                for image_id, pkey in model.images:
+                    by_perturbation.setdefault(pkey, []).append(image_id)
+                model.cached = 0
+                for pkey, ids in by_perturbation.items():
+                    pfp, _, seed = pkey.partition("|")
+                    block = cache.key(
+                        fingerprint, places.fingerprint, pfp, int(seed) if seed else None
+                    )
+                    model.cached += cache.cached(block, ids)
+    plan = Plan(protocol, matrix.cells, matrix.skipped, finished, models, list(matrix.settings))
+    if measure and first_image is not None:
+        plan.rates = _rates(protocol, models, first_image)
+        plan.estimate_s = _estimate(plan)
+    return plan
+
+
+def _conf(cells: list[Cell], label: str) -> Any:
+    for cell in cells:
+        for stage in ("coarse", "fine"):
+            conf = getattr(cell.describers, stage)
+            if conf.label == label:
+                return conf
+    return None
+
+
+def _training_status(directory: Path, wanted: int) -> str:
+    if (directory / "selection.json").exists():
+        return "trained"
+    saved = len(list(directory.glob("step_*.pt"))) if directory.is_dir() else 0
+    return f"{saved} of {wanted} checkpoints saved, resumes" if saved else "to train"
+
+
+def _estimate(plan: Plan) -> float:
+    seconds = 0.0
+    for m in plan.models.values():
+        rate = plan.rates.get(f"{m.describer} img")
+        if rate:
+            seconds += (len(m.images) - m.cached + m.validation_passes) / rate
+        if m.trained and m.status != "trained":
+            tps = plan.rates.get(f"{m.describer} {m.stage} triplets")
+            if tps:
+                seconds += m.triplets / tps
+    return seconds
+
+
+def plan_table(plan: Plan) -> pd.DataFrame:
+    """The per-model rows of a plan as a table (for tests and benchmarks)."""
+    return pd.DataFrame(
+        [
+            {"model": m.label, "stage": m.stage, "images": len(m.images), "cached": m.cached}
+            for m in plan.models.values()
+        ]
+    )
