@@ -276,3 +276,49 @@ def test_stored_output_fingerprint(name, level, params):
     p = build_perturbation(name, level, **params)
     out = p.apply_batch(reference_image()[None], ["ref"], seed=1234)
     assert hashlib.sha256(out.tobytes()).hexdigest() == STORED[key]
+
+
+# --- parallel apply_batch -------------------------------------------------------------------
+
+PARALLEL = [*ALL, ("albumentations", 1, {"transform": "RandomFog"})]
+
+
+def batch_of(n: int = 7) -> tuple[np.ndarray, list[str]]:
+    """``n`` distinct images (rolled and flipped copies of the reference) and their ids."""
+    base = reference_image()
+    images = [np.roll(base if i % 2 else base[::-1], 5 * i, axis=1) for i in range(n)]
+    return np.stack(images), [f"img-{i}" for i in range(n)]
+
+
+@pytest.mark.parametrize(("name", "level", "params"), PARALLEL)
+def test_apply_batch_workers_give_identical_bytes(name, level, params):
+    images, ids = batch_of(7)  # 7 images: chunks of unequal length for 2 and 3 workers
+    p = build_perturbation(name, level, **params)
+    # Independent reference: each image alone with the generator image_rng defines for it.
+    fresh = build_perturbation(name, level, **params)
+    rngs = [image_rng(3, p.name, p.level, p.params, i) for i in ids]
+    ref = np.stack([fresh.apply(im, r) for im, r in zip(images, rngs, strict=True)])
+    one = p.apply_batch(images, ids, seed=3, n_jobs=1)
+    assert one.tobytes() == ref.tobytes()
+    for n_jobs in (2, 3, -1, 50):
+        assert p.apply_batch(images, ids, seed=3, n_jobs=n_jobs).tobytes() == ref.tobytes()
+    # Shuffled order, 2 workers: every image still gets its own output.
+    perm = np.random.default_rng(0).permutation(len(ids))
+    shuffled = p.apply_batch(images[perm], [ids[k] for k in perm], seed=3, n_jobs=2)
+    assert shuffled.tobytes() == ref[perm].tobytes()
+
+
+def test_apply_batch_workers_at_identity_and_on_an_empty_batch():
+    images, ids = batch_of(4)
+    p = build_perturbation("occlusion", 0)
+    assert p.apply_batch(images, ids, seed=0, n_jobs=2) is images
+    empty = np.zeros((0, H, W, 3), np.uint8)
+    out = build_perturbation("gaussian_noise", 5).apply_batch(empty, [], seed=0, n_jobs=2)
+    assert out.shape == empty.shape
+
+
+@pytest.mark.parametrize("n_jobs", [0, 1.5, True, "2"])
+def test_apply_batch_rejects_bad_n_jobs(n_jobs):
+    images, ids = batch_of(2)
+    with pytest.raises(VPRBenchError, match="n_jobs must be a non-zero integer"):
+        build_perturbation("gaussian_noise", 5).apply_batch(images, ids, 0, n_jobs=n_jobs)

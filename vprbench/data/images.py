@@ -54,6 +54,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from vprbench.data.places import COLUMNS, EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
+from vprbench.pipeline import effective_jobs, ordered_map
 from vprbench.results import write_atomic
 
 #: File name extensions taken to be images when a layout is scanned.
@@ -318,21 +319,31 @@ class ImageReader:
         wheres: Sequence[str] | None = None,
         progress: bool = False,
         desc: str = "load images",
+        n_jobs: int | None = None,
     ) -> np.ndarray:
-        """Images (N, H, W, 3) uint8 RGB, in the order of ``paths``."""
+        """Images (N, H, W, 3) uint8 RGB, in the order of ``paths``.
+
+        ``n_jobs`` threads decode (default ``self.workers``; ``-1``: all cores; OpenCV
+        releases the GIL). Each image depends only on its file, and a failure is reported
+        for the first bad file in ``paths`` order, so neither depends on ``n_jobs``.
+        """
         from tqdm.auto import tqdm
 
         paths = [Path(p) for p in paths]
         wheres = list(wheres) if wheres is not None else [""] * len(paths)
+        if len(wheres) != len(paths):
+            raise VPRBenchError(f"read_many: {len(paths)} paths but {len(wheres)} wheres")
+        jobs = self.workers if n_jobs is None else n_jobs
         out = np.empty((len(paths), *self.size, 3), np.uint8)
         if not paths:
+            effective_jobs(jobs, 1)  # still reject a bad n_jobs
             return out
-        with (
-            ThreadPoolExecutor(max_workers=self.workers) as pool,
-            tqdm(total=len(paths), desc=desc, disable=not progress, unit="img") as bar,
-        ):
+        with tqdm(total=len(paths), desc=desc, disable=not progress, unit="img") as bar:
+            images = ordered_map(
+                lambda pw: self.read(*pw), list(zip(paths, wheres, strict=True)), jobs
+            )
             try:
-                for n, image in enumerate(pool.map(self.read, paths, wheres)):
+                for n, image in enumerate(images):
                     out[n] = image
                     bar.update(1)
             except BadImageError as exc:
@@ -451,8 +462,14 @@ def _decode_all(
     bad: Callable[[ImageRecord, str], None],
     progress: bool,
     name: str,
+    n_jobs: int | None = None,
 ) -> tuple[list[ImageRecord], list[tuple[int, int]]]:
-    """``check: full``: decode every image (filling the cache); drop or report failures."""
+    """``check: full``: decode every image (filling the cache); drop or report failures.
+
+    ``n_jobs`` threads decode (default ``reader.workers``); the failures are handed to
+    ``bad`` afterwards in ``kept`` order, so what is skipped or reported first does not
+    depend on ``n_jobs``.
+    """
     from tqdm.auto import tqdm
 
     def attempt(rec: ImageRecord) -> str | None:
@@ -462,16 +479,17 @@ def _decode_all(
             return exc.reason
         return None
 
-    good_recs, good_stats = [], []
-    with (
-        ThreadPoolExecutor(max_workers=reader.workers) as pool,
-        tqdm(total=len(kept), desc=f"check {name}", disable=not progress, unit="img") as bar,
-    ):
-        for rec, st, reason in zip(kept, stats, pool.map(attempt, kept), strict=True):
+    jobs = reader.workers if n_jobs is None else n_jobs
+    reasons: list[str | None] = []
+    with tqdm(total=len(kept), desc=f"check {name}", disable=not progress, unit="img") as bar:
+        for reason in ordered_map(attempt, kept, jobs):
+            reasons.append(reason)
             bar.update(1)
-            if reason is None:
-                good_recs.append(rec)
-                good_stats.append(st)
-            else:
-                bad(rec, reason)
+    good_recs, good_stats = [], []
+    for rec, st, reason in zip(kept, stats, reasons, strict=True):
+        if reason is None:
+            good_recs.append(rec)
+            good_stats.append(st)
+        else:
+            bad(rec, reason)
     return good_recs, good_stats

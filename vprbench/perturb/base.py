@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import difflib
 import hashlib
 import inspect
@@ -13,6 +14,7 @@ from typing import Any, ClassVar, Literal
 import numpy as np
 
 from vprbench.errors import VPRBenchError
+from vprbench.pipeline import effective_jobs, ordered_map
 from vprbench.registry import Registry
 
 ApplyTo = Literal["queries", "map", "both"]
@@ -106,16 +108,46 @@ class Perturbation:
     def rng_for(self, image_id: str, seed: int) -> np.random.Generator:
         return image_rng(seed, self.name, self.level, self.params, image_id)
 
-    def apply_batch(self, images: np.ndarray, ids: Sequence[str], seed: int) -> np.ndarray:
-        """Perturb ``(N, H, W, 3)`` images, image ``i`` with ``rng_for(ids[i], seed)``."""
+    def apply_batch(
+        self, images: np.ndarray, ids: Sequence[str], seed: int, n_jobs: int = 1
+    ) -> np.ndarray:
+        """Perturb ``(N, H, W, 3)`` images, image ``i`` with ``rng_for(ids[i], seed)``.
+
+        With ``n_jobs > 1`` (``-1``: all cores) the batch is cut into ``n_jobs`` runs of
+        consecutive images, each perturbed by its own copy of this perturbation on a joblib
+        thread (albumentations transforms are reseeded per image, so one instance must not
+        be shared between threads; a subclass must survive ``copy.deepcopy``). Every image
+        still gets only its own generator, so the output is the same bytes for any
+        ``n_jobs`` and any batch order.
+
+        Threads, not processes: numpy and OpenCV release the GIL, while a process pool
+        pickles the images both ways. Median of 7, 64 images, on 2 cores shared with other
+        jobs (so noisy), serial / 2 threads / 2 loky processes in ms: 64x256 gaussian_noise
+        62 / 45 / 154, motion_blur 29 / 43 / 47, albumentations GaussNoise 125 / 120 / 232;
+        128x512 gaussian_noise 740 / 507 / 696, motion_blur 139 / 96 / 264, GaussNoise
+        144 / 139 / 309. Processes never won; threads win where the work per image is long
+        and lose on short work (a joblib call costs ~10-20 ms), hence the default of 1.
+        """
         images = check_image(images, "images", batch=True)
         if len(ids) != len(images):
             raise VPRBenchError(f"got {len(images)} images but {len(ids)} ids")
+        workers = effective_jobs(n_jobs, len(images))
         if self.is_identity(images.shape[2]):
             return images
+        ids = list(ids)  # positional, also for a pandas Series
         out = np.empty_like(images)  # (N, H, W, 3)
-        for i, (image, image_id) in enumerate(zip(images, ids, strict=True)):
-            out[i] = self.apply(image, self.rng_for(image_id, seed))
+
+        def run(bounds: tuple[int, int], perturbation: Perturbation = self) -> None:
+            for i in range(*bounds):
+                out[i] = perturbation.apply(images[i], perturbation.rng_for(ids[i], seed))
+
+        if workers == 1:
+            run((0, len(images)))
+            return out
+        cuts = np.linspace(0, len(images), workers + 1).round().astype(int)
+        chunks = list(zip(cuts[:-1].tolist(), cuts[1:].tolist(), strict=True))
+        for _ in ordered_map(lambda b: run(b, copy.deepcopy(self)), chunks, workers):
+            pass
         return out
 
     def spec(self) -> dict[str, Any]:
