@@ -128,3 +128,24 @@ def test_subsample_map_even_and_random():
     a, b = subsample_map(rows, 4, "random", 1), subsample_map(rows, 4, "random", 1)
     assert list(a["id"]) == list(b["id"]) and len(set(a["id"])) == 4
     assert list(a["x"]) == sorted(a["x"])  # trajectory order kept
+
+
+def test_one_or_two_workers_write_identical_results(tmp_path):
+    raw = {
+        **SWEEP,
+        "sweep": {
+            "perturbations": [
+                {"name": "gaussian_noise", "levels": [15]},
+                {"name": "occlusion", "levels": [40]},
+            ]
+        },
+    }
+    tables = {}
+    for workers in (1, 2):
+        raw["sweep"]["workers"] = workers
+        protocol = parse_protocol(raw)
+        result = run_protocol(protocol, results_root=tmp_path / str(workers), progress=False)
+        timing = [c for c in result.records.columns if c.endswith("_ms")]
+        tables[workers] = (protocol.hash(), result.records.drop(columns=timing))
+    assert tables[1][0] == tables[2][0]  # workers do not change what a result means
+    pd.testing.assert_frame_equal(tables[1][1], tables[2][1])

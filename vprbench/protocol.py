@@ -284,10 +284,12 @@ class Protocol(_Strict):
         return [_as_cell(v) if isinstance(v, (str, dict)) and _bare(v) else v for v in value]
 
     def hash(self) -> str:
-        """sha256 of everything that can change a result (outputs and gate rules excluded)."""
+        """sha256 of everything that can change a result (outputs, gate rules, workers excluded)."""
         payload = self.model_dump(
-            mode="json", exclude={"outputs", "description", "gate", "profiles"}
-        )
+            mode="json",
+            exclude={"outputs": True, "description": True, "gate": True, "profiles": True,
+                     "sweep": {"workers"}},
+        )  # fmt: skip
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def results_dir(self, root: Path | None = None) -> Path:

@@ -28,12 +28,13 @@ from tqdm import tqdm
 
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
-from vprbench.describe import Describer, build_describer, describe_images
+from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, config_hash, expand
 from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
 from vprbench.outputs import write_outputs
+from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
 from vprbench.results import (
     git_commit,
@@ -242,9 +243,10 @@ class _Describe:
         store: ImageStore,
         progress: bool,
         timer: _Timer,
+        workers: int = 1,
     ) -> None:
         self.cache, self.places, self.store, self.progress = cache, places, store, progress
-        self.timer = timer
+        self.timer, self.workers = timer, workers
         self.fingerprints: dict[int, tuple[tuple[int, ...], str]] = {}
         self.seconds: dict[str, float] = {}
         self.images: dict[str, int] = {}
@@ -272,13 +274,14 @@ class _Describe:
                 if identity:
                     return images
                 ids = sub["id"].iloc[idx].tolist()
-                return perturbation.apply_batch(images, ids, cell.seed)
+                return perturbation.apply_batch(images, ids, cell.seed, n_jobs=self.workers)
 
             with self.timer("render"):
                 self.store.ensure()
             start = time.perf_counter()
-            out = describe_images(
-                describer, load, n=len(sub), progress=self.progress, desc=describer.name
+            # The next batch is read and perturbed while this one goes through the model.
+            out = describe_stream(
+                describer, len(sub), load, progress=self.progress, desc=describer.name
             )
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
@@ -390,7 +393,7 @@ def _run_environment(
     models.count([cell for cell, _, _ in pending])
     validation = places.table[places.table["role"] == "validation"]
     store = ImageStore(places, pd.concat([map_all, query_rows, validation]))
-    describe = _Describe(cache, places, store, progress, timer)
+    describe = _Describe(cache, places, store, progress, timer, protocol.sweep.workers)
     bar = tqdm(
         pending,
         desc=f"cells [{setting.environment}]",

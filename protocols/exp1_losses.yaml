@@ -1,0 +1,59 @@
+# Experiment 1 (paper Tables 4 and 5): which triplet loss fine-tunes the coarse (room) and
+# fine (position) networks best. The synthetic office that mirrors COLD FR-A; train on the
+# cloudy map, test on cloudy, night and sunny. One coarse and one fine model per loss
+# (the seven of Table 1 and the three proposed curricula) plus the untrained baseline;
+# each cell pairs loss L for both stages, so Table 5's R@1 of L runs on coarse model L.
+#
+# Defaults sized for a 2-core CPU (about 25 minutes, see README): 64x256 panoramas,
+# 2,000 triplets per network (not 50,000), and the first 12 of EfficientNet-Lite0's 18
+# units frozen (stem and MBConv blocks 0-10) with their outputs computed once
+# (cache_frozen), so each step runs only blocks 11-15, the head conv and GeM.
+# `vprbench run protocols/exp1_losses.yaml --profile paper` trains as the paper does
+# (50,000 triplets, all layers, 128x512) on a GPU machine.
+name: exp1_losses
+seed: 0
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params: {height: 64, width: 256}
+map: {conditions: [cloudy]}
+queries: {conditions: [cloudy, night, sunny]}
+describers:
+  - efficientnet-lite0
+losses:
+  - none            # the untrained (ImageNet) baseline
+  - TL
+  - LE
+  - LT
+  - SH
+  - BH
+  - CL
+  - AL
+  - CV_TL->LT
+  - CV_TL->BH
+  - CV_LT->BH
+training:
+  validation: {split: auto, holdout_every: 10}   # every 10th map image picks the checkpoint
+  coarse: &stage
+    triplets: 2000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    freeze: 12
+    cache_frozen: true
+    checkpoints: 5
+  fine:
+    <<: *stage
+    r_pos: 0.4
+    r_neg: 0.4
+localization: {mode: hierarchical, d: 0.5}
+profiles:
+  paper:
+    dataset.params: {height: 128, width: 512}
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0
+    training.coarse.checkpoints: 10
+    training.fine.checkpoints: 10
