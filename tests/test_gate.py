@@ -1,7 +1,7 @@
 """The regression gate: verdict rules on hand-built runs, and end to end through the CLI."""
 
-import re
 import json
+import re
 import xml.etree.ElementTree as ET
 
 import numpy as np

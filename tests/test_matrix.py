@@ -132,7 +132,7 @@ def test_perturbation_axes_are_validated_before_work():
 
 
 def test_reference_must_name_a_model_of_the_matrix():
-    with pytest.raises(ProtocolError, match="sweep.reference: no model 'hog'"):
+    with pytest.raises(ProtocolError, match=r"sweep\.reference: no model 'hog'"):
         proto(sweep={"reference": "hog"})
 
 

@@ -192,9 +192,8 @@ class Loc360Adapter(Adapter):
             conditions |= {c for c in named if c}
         conditions |= {cond for _, cond in self._query_files(scene)}
         ordered = sorted(conditions, key=lambda c: (c != "day", c != "night", c))
-        return EnvironmentInfo(
-            environment, tuple(ordered), False, ("day",), DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        )
+        d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
+        return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d)
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -246,9 +245,8 @@ class Loc360Adapter(Adapter):
         conditions = sorted(
             {r.condition for r in records}, key=lambda c: (c != "day", c != "night", c)
         )
-        info = EnvironmentInfo(
-            environment, tuple(conditions), False, ("day",), DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        )
+        d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
+        info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d)
         meta = {"default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER)}
         return build_placeset("360Loc", records, info, p, cache_dir, progress, meta)
 
