@@ -3,8 +3,8 @@
 - :mod:`~vprbench.train.sampling`: :func:`coarse_triplets` (same room / other room) and
   :func:`fine_triplets` (within ``r_pos`` / beyond ``r_neg`` metres) over a map table;
 - :mod:`~vprbench.train.trainer`: :func:`train` (SGD over the triplets in order,
-  curriculum progress, frozen BatchNorm, checkpoints every k steps, resume) and
-  :func:`checkpoint_key`;
+  curriculum progress, frozen BatchNorm, frozen-prefix feature caching, checkpoints
+  every k steps, resume), :func:`split_frozen` and :func:`checkpoint_key`;
 - :mod:`~vprbench.train.select`: :func:`select_checkpoint`, the best checkpoint on a
   validation split.
 
@@ -20,6 +20,7 @@ from vprbench.train.trainer import (
     checkpoints,
     freeze_units,
     load_checkpoint,
+    split_frozen,
     to_tensor,
     train,
 )
@@ -34,6 +35,7 @@ __all__ = [
     "freeze_units",
     "load_checkpoint",
     "select_checkpoint",
+    "split_frozen",
     "to_tensor",
     "train",
 ]

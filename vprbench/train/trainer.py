@@ -24,6 +24,32 @@ Choices the paper leaves open, made here:
   (``freeze=0``).
 - The last batch may be smaller than ``batch_size`` when it does not divide the triplets.
 
+Frozen-prefix caching (``cache_frozen=True``, with ``freeze=k > 0``): frozen units are
+in eval mode and get no gradient, so the first ``k`` units are a fixed function of the
+image, yet they cost most of a step (on 2 CPU cores EfficientNet-Lite0 at 64x256 trains
+~14 triplets/s at ``freeze=12``, ~32 at ``freeze=17``). With the option :func:`train`
+runs the prefix once per image the triplets use (no grad, ``3 * batch_size`` images at a
+time, on the device), keeps the outputs on the device, and each step runs only the rest
+(:func:`split_frozen`) on them. Loss, gradients and RNG draws (dropout, drop connect)
+are those of the uncached run: the weights agree up to float rounding, since a
+convolution may round differently in another batch (in float32 ~1e-6 after a few steps;
+``bn="train"`` on tiny feature maps amplifies it, in float64 the runs agree to ~1e-14).
+
+The cache takes ``n_images * C * h * w * 4`` bytes (float32): ``n_images`` distinct
+indices in the triplets, ``(C, h, w)`` the prefix's output for one ``H x W`` image:
+
+| model, freeze                           | (C, h, w)        | per image at 64x256 |
+|:----------------------------------------|:-----------------|--------------------:|
+| EfficientNet-Lite0, 12 (blocks 0..10)   | 112, H/16, W/16  |             28.7 kB |
+| EfficientNet-Lite0, 17 (blocks 0..15)   | 320, H/32, W/32  |             20.5 kB |
+| EfficientNet-Lite0, 18 (and the head)   | 1280, H/32, W/32 |             81.9 kB |
+| EigenPlaces VGG16, 10 (conv blocks 1-2) | 128, H/4, W/4    |              524 kB |
+| EigenPlaces VGG16, 24 (conv blocks 1-4) | 512, H/16, W/16  |              131 kB |
+
+so 1000 images at 64x256 and EfficientNet ``freeze=12`` take ~29 MB; 128x512 takes 4x
+as much. Each call rebuilds the cache (a resumed run from the checkpoint's weights); it
+is never written to disk.
+
 Determinism: the run seeds torch (inside ``torch.random.fork_rng``, so the caller's
 global RNG is untouched) and checkpoints save the RNG state, so the same seed and inputs
 give bit-identical weights on the CPU, and a run resumed from a checkpoint ends with the
@@ -65,6 +91,7 @@ __all__ = [
     "checkpoints",
     "freeze_units",
     "load_checkpoint",
+    "split_frozen",
     "to_tensor",
     "train",
 ]
@@ -74,6 +101,8 @@ BN_MODES = ("frozen", "train")
 CHECKPOINT_RE = re.compile(r"^step_(\d{6,})\.pt$")
 #: Bumped when the checkpoint layout changes, so old checkpoints are not resumed.
 CHECKPOINT_VERSION = 1
+#: A part of a network, as :func:`split_frozen` returns it: a tensor in, a tensor out.
+Stage = Callable[[torch.Tensor], torch.Tensor]
 
 
 @dataclass
@@ -82,7 +111,9 @@ class TrainResult:
 
     ``ws[i]`` is the curriculum weight ``w`` at step ``i`` (None for a plain loss).
     ``seconds`` and ``triplets_per_second`` cover the steps run by this call only (a
-    resumed run does not re-time the steps before ``resumed_from``).
+    resumed run does not re-time the steps before ``resumed_from``). With
+    ``cache_frozen``, ``cache_seconds`` is the time spent filling the frozen-prefix
+    cache (not in ``seconds``) and ``cache_bytes`` its size; both are 0 without a cache.
     """
 
     steps: int
@@ -92,6 +123,8 @@ class TrainResult:
     triplets_per_second: float
     checkpoints: list[Path] = field(default_factory=list)
     resumed_from: int = 0
+    cache_seconds: float = 0.0
+    cache_bytes: int = 0
 
 
 def checkpoint_key(config: dict[str, Any], data_fingerprint: str, seed: int) -> str:
@@ -132,6 +165,109 @@ def freeze_units(model: nn.Module) -> list[list[nn.Module]]:
         return units
     parent = backbone if isinstance(backbone, nn.Module) else model
     return [[child] for child in parent.children()]
+
+
+def _is_plain_sequential(module: object) -> bool:
+    """An ``nn.Sequential`` whose forward is the composition of its children."""
+    return isinstance(module, nn.Sequential) and type(module).forward is nn.Sequential.forward
+
+
+def _run_children(children: list[nn.Module], x: torch.Tensor) -> torch.Tensor:
+    for child in children:
+        x = child(x)
+    return x
+
+
+def _efficientnet_units(
+    backbone: nn.Module, x: torch.Tensor, start: int, stop: int
+) -> torch.Tensor:
+    """Units ``start..stop-1`` of ``Backbone.forward``: 0 the stem, ``1 + i`` block ``i``, head.
+
+    Each block gets the drop-connect rate of its index in the full network, and only
+    while the backbone is in train mode, exactly as ``Backbone.forward`` gives it.
+    """
+    from vprbench.describe.efficientnet import NUM_BLOCKS  # the model's module: loaded
+
+    n_blocks = len(backbone._blocks)
+    for unit in range(start, stop):
+        if unit == 0:
+            x = backbone._swish(backbone._bn0(backbone._conv_stem(x)))
+        elif unit <= n_blocks:
+            idx = unit - 1
+            rate = backbone.drop_connect_rate * idx / NUM_BLOCKS if backbone.training else None
+            x = backbone._blocks[idx](x, drop_connect_rate=rate)
+        else:
+            x = backbone._swish(backbone._bn1(backbone._conv_head(x)))
+    return x
+
+
+def split_frozen(model: nn.Module, freeze: int) -> tuple[Stage, Stage]:
+    """``model`` cut after ``freeze`` units: ``(prefix, rest)``, ``rest(prefix(x)) == model(x)``.
+
+    The units are those of :func:`freeze_units`; this lets :func:`train` cache what a
+    frozen prefix computes and train only the rest on it. Both are plain functions over
+    the model's own modules (no copies), so they follow its weights and train/eval
+    modes. Three kinds of model split:
+
+    - the EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet.VPRNet`: ``prefix``
+      runs the stem and blocks ``0..freeze-2``, ``rest`` the remaining blocks (each with
+      its drop-connect rate from its index in the full network), the head and
+      ``model.aggregation``;
+    - a model with a ``backbone`` ``nn.Sequential`` (its children are the units) and an
+      ``aggregation`` module, whose forward is ``aggregation(backbone(x))`` (the
+      EigenPlaces VGG16 layout);
+    - an ``nn.Sequential`` model.
+
+    Any other model raises :class:`~vprbench.errors.VPRBenchError`: its forward is
+    unknown, so no split can be trusted to be the same function.
+
+        >>> net = nn.Sequential(nn.Linear(4, 4), nn.ReLU(), nn.Linear(4, 2))
+        >>> prefix, rest = split_frozen(net, 2)
+        >>> x = torch.ones(1, 4)
+        >>> torch.equal(rest(prefix(x)), net(x))
+        True
+    """
+    units = freeze_units(model)
+    if isinstance(freeze, bool) or not isinstance(freeze, int) or not 0 <= freeze <= len(units):
+        raise VPRBenchError(
+            f"split_frozen: freeze must be an integer in [0, {len(units)}] (this model's "
+            f"units), got {freeze!r}"
+        )
+    backbone = getattr(model, "backbone", None)
+    aggregation = getattr(model, "aggregation", None)
+    if isinstance(backbone, nn.Module) and hasattr(backbone, "_blocks"):
+        if not isinstance(aggregation, nn.Module):
+            raise VPRBenchError(
+                f"split_frozen: {type(model).__name__} has an EfficientNet backbone but no "
+                "'aggregation' module after it"
+            )
+        n = len(units)
+
+        def prefix(x: torch.Tensor) -> torch.Tensor:
+            return _efficientnet_units(backbone, x, 0, freeze)
+
+        def rest(x: torch.Tensor) -> torch.Tensor:
+            return aggregation(_efficientnet_units(backbone, x, freeze, n))
+
+        return prefix, rest
+    if _is_plain_sequential(backbone) and isinstance(aggregation, nn.Module):
+        children = list(backbone.children())
+        return (
+            lambda x: _run_children(children[:freeze], x),
+            lambda x: aggregation(_run_children(children[freeze:], x)),
+        )
+    if _is_plain_sequential(model):
+        children = list(model.children())
+        return (
+            lambda x: _run_children(children[:freeze], x),
+            lambda x: _run_children(children[freeze:], x),
+        )
+    raise VPRBenchError(
+        f"split_frozen: cannot split a {type(model).__name__} into its frozen prefix and the "
+        "rest (supported: the EfficientNet-Lite0 VPRNet, a model with a 'backbone' "
+        "nn.Sequential and an 'aggregation' module, an nn.Sequential); train it with "
+        "cache_frozen=False"
+    )
 
 
 def checkpoints(checkpoint_dir: Path) -> list[Path]:
@@ -238,6 +374,7 @@ def train(
     momentum: float = 0.9,
     weight_decay: float = 0.0,
     freeze: int = 0,
+    cache_frozen: bool = False,
     bn: str = "frozen",
     preprocess: Callable[[np.ndarray], torch.Tensor] = to_tensor,
     device: str | torch.device = "cpu",
@@ -258,6 +395,12 @@ def train(
     (and after its checkpoint is written); an exception there stops the run, which
     resumes from the last checkpoint on the next call.
 
+    ``cache_frozen=True`` (with ``freeze > 0``) runs the frozen prefix once per image and
+    trains the rest on the cached features: the same training, several times faster
+    when the prefix is deep; see the module docstring for the memory it takes. It is
+    part of the config hash (its checkpoints are not mixed with uncached ones) and
+    raises for a model :func:`split_frozen` cannot split.
+
     The model's ``requires_grad`` flags and train/eval mode are restored on return.
     """
     triplets = _check_inputs(images, triplets, batch_size, lr, optimizer)
@@ -269,6 +412,9 @@ def train(
             f"train: freeze must be an integer in [0, {len(units)}] (this model's units), "
             f"got {freeze!r}"
         )
+    if not isinstance(cache_frozen, bool):
+        raise VPRBenchError(f"train: cache_frozen must be True or False, got {cache_frozen!r}")
+    split = split_frozen(model, freeze) if cache_frozen and freeze > 0 else None
     every = checkpoint_every
     if every is not None and (isinstance(every, bool) or not isinstance(every, int) or every < 1):
         raise VPRBenchError(
@@ -290,6 +436,9 @@ def train(
         "bn": bn,
         "seed": seed,
     }
+    if split is not None:
+        # Only when on, so runs without the cache keep the hash (and checkpoints) they had.
+        config["cache_frozen"] = True
     config_hash = hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()
 
     frozen = [m for unit in units[:freeze] for m in unit]
@@ -313,7 +462,7 @@ def train(
         with torch.random.fork_rng(devices=devices):
             torch.manual_seed(seed)
             return _run(
-                model, images, triplets, loss, opt, frozen, bn, preprocess, device,
+                model, images, triplets, loss, opt, frozen, bn, preprocess, device, split,
                 batch_size, total_steps, config_hash, checkpoint_dir, every, progress, callback,
             )  # fmt: skip
     finally:
@@ -332,6 +481,7 @@ def _run(
     bn: str,
     preprocess: Callable[[np.ndarray], torch.Tensor],
     device: torch.device,
+    split: tuple[Stage, Stage] | None,
     batch_size: int,
     total_steps: int,
     config_hash: str,
@@ -370,6 +520,12 @@ def _run(
         path = Path(checkpoint_dir) / f"step_{step:06d}.pt"
         write_atomic(path, lambda tmp: torch.save(state, tmp))
 
+    cache, rows, cache_seconds = None, None, 0.0
+    if split is not None and start < total_steps:
+        began = time.perf_counter()
+        cache, rows = _fill_cache(model, split, images, triplets, preprocess, device,
+                                  3 * batch_size, progress)  # fmt: skip
+        cache_seconds = time.perf_counter() - began
     _set_modes(model, frozen, bn)
     curriculum = hasattr(loss, "set_progress")
     done = start * batch_size
@@ -381,10 +537,14 @@ def _run(
         for step in range(start, total_steps):
             batch = triplets[step * batch_size : (step + 1) * batch_size]  # (B, 3)
             b = len(batch)
-            x = preprocess(images[batch.T.reshape(-1)]).to(device)  # (3B, 3, H, W): a, p, n
+            order = batch.T.reshape(-1)  # (3B,): anchors, positives, negatives
             if curriculum:
                 loss.set_progress(step, total_steps)
-            desc = model(x)  # (3B, D)
+            if cache is None:
+                desc = model(preprocess(images[order]).to(device))  # (3B, 3, H, W) -> (3B, D)
+            else:
+                features = cache[torch.from_numpy(rows[order]).to(device)]  # (3B, C, h, w)
+                desc = split[1](features)  # (3B, D)
             a, p, n = desc[:b], desc[b : 2 * b], desc[2 * b :]
             value = loss(a, p, n)
             if not torch.isfinite(value):
@@ -412,4 +572,66 @@ def _run(
         triplets_per_second=ran / seconds if seconds > 0 and ran else 0.0,
         checkpoints=checkpoints(checkpoint_dir) if checkpoint_dir is not None else [],
         resumed_from=start,
+        cache_seconds=cache_seconds,
+        cache_bytes=0 if cache is None else cache.element_size() * cache.nelement(),
     )
+
+
+def _fill_cache(
+    model: nn.Module,
+    split: tuple[Stage, Stage],
+    images: np.ndarray,
+    triplets: np.ndarray,
+    preprocess: Callable[[np.ndarray], torch.Tensor],
+    device: torch.device,
+    chunk: int,
+    progress: bool,
+) -> tuple[torch.Tensor, np.ndarray]:
+    """The prefix's output for each image the triplets use ``(n, C, h, w)``, and image -> row.
+
+    Every used image, not only those of the steps left after a resume, so a resumed run
+    trains on the same cache, bit for bit. ``chunk`` images at a time: a training step
+    already fits that many through the whole network with gradients. The model is left
+    in eval mode; the RNG state is restored, so the steps draw what uncached ones would.
+    """
+    prefix, rest = split
+    used = np.unique(triplets)
+    rows = np.full(len(images), -1, np.int64)
+    rows[used] = np.arange(len(used))
+    rng = _rng_state(device)
+    model.eval()
+    cache: torch.Tensor | None = None
+    bar = tqdm(total=len(used), unit="image", desc="cache frozen", disable=not progress)
+    with torch.no_grad(), bar:
+        for i in range(0, len(used), chunk):
+            x = preprocess(images[used[i : i + chunk]]).to(device)  # (c, 3, H, W)
+            out = prefix(x)  # (c, C, h, w)
+            if cache is None:
+                _check_split(model, rest, x[:2], out[:2].clone())  # rest may work in place
+                cache = torch.empty((len(used), *out.shape[1:]), dtype=out.dtype, device=device)
+            cache[i : i + len(out)] = out
+            bar.update(len(out))
+    _set_rng_state(rng, device)
+    assert cache is not None  # triplets are never empty
+    return cache, rows
+
+
+def _check_split(model: nn.Module, rest: Stage, x: torch.Tensor, features: torch.Tensor) -> None:
+    """Raise unless ``rest(features) == model(x)`` in eval mode, ``features = prefix(x)``.
+
+    A model with the right layout but another forward (say, an extra step between the
+    backbone and the aggregation) would otherwise silently train a different network.
+    """
+    want, got = model(x), rest(features)
+    same = (
+        isinstance(want, torch.Tensor)
+        and isinstance(got, torch.Tensor)
+        and want.shape == got.shape
+        and torch.allclose(got, want, rtol=1e-3, atol=1e-4 * max(1.0, float(want.abs().max())))
+    )
+    if not same:
+        raise VPRBenchError(
+            f"train: cache_frozen: {type(model).__name__}'s output differs from its frozen "
+            "prefix followed by the rest (its forward is not the composition split_frozen "
+            "assumes); train it with cache_frozen=False"
+        )
