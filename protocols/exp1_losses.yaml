@@ -4,10 +4,12 @@
 # (the seven of Table 1 and the three proposed curricula) plus the untrained baseline;
 # each cell pairs loss L for both stages, so Table 5's R@1 of L runs on coarse model L.
 #
-# Defaults sized for a 2-core CPU (about 25 minutes, see README): 64x256 panoramas,
-# 2,000 triplets per network (not 50,000), and the first 12 of EfficientNet-Lite0's 18
-# units frozen (stem and MBConv blocks 0-10) with their outputs computed once
-# (cache_frozen), so each step runs only blocks 11-15, the head conv and GeM.
+# Defaults sized for a 2-core CPU (see README for the measured time): 64x256 panoramas,
+# 5,000 triplets per network (not 50,000), and the first 16 of EfficientNet-Lite0's 18
+# units frozen (stem and MBConv blocks 0-14) with their outputs computed once
+# (cache_frozen), so each step trains only the last MBConv block (15), the 1x1 head conv
+# and GeM's p: ~130 triplets/s here against ~14 with every layer training
+# (benchmarks/bench_train.py).
 # `vprbench run protocols/exp1_losses.yaml --profile paper` trains as the paper does
 # (50,000 triplets, all layers, 128x512) on a GPU machine.
 name: exp1_losses
@@ -35,12 +37,12 @@ losses:
 training:
   validation: {split: auto, holdout_every: 10}   # every 10th map image picks the checkpoint
   coarse: &stage
-    triplets: 2000
+    triplets: 5000
     batch_size: 8
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
-    freeze: 12
+    freeze: 16
     cache_frozen: true
     checkpoints: 5
   fine:

@@ -75,18 +75,55 @@ def _triplets(stage: str, rows: pd.DataFrame, conf: StageTraining, seed: int) ->
     return fine_triplets(rows, conf.triplets, stage_seed, conf.r_pos, conf.r_neg)
 
 
+class _Embedder:
+    """Descriptors of fixed images for each checkpoint, for validation.
+
+    With a frozen prefix (``freeze > 0`` and ``cache_frozen``) the prefix's outputs are
+    computed once and every checkpoint runs only the trained rest on them, the same
+    function the describer computes (eval mode) at a fraction of the cost.
+    """
+
+    def __init__(self, describer: Describer, images: np.ndarray, conf: StageTraining) -> None:
+        self.describer, self.images = describer, images
+        self.rest = None
+        if conf.cache_frozen and conf.freeze > 0:
+            import torch
+
+            from vprbench.train import split_frozen
+
+            model = describer.model
+            prefix, self.rest = split_frozen(model, conf.freeze)
+            model.eval()
+            step = describer.batch_size
+            with torch.inference_mode():
+                self.features = [
+                    prefix(describer.preprocess(images[i : i + step]))
+                    for i in range(0, len(images), step)
+                ]
+
+    def __call__(self) -> np.ndarray:
+        if self.rest is None:
+            return describe_images(self.describer, self.images)
+        import torch
+
+        from vprbench.describe import l2_normalize
+
+        self.describer.model.eval()
+        with torch.inference_mode():
+            out = [self.rest(f).float().cpu().numpy() for f in self.features]
+        return l2_normalize(np.concatenate(out))
+
+
 def _score(
     stage: str,
-    describer: Describer,
-    train_images: np.ndarray,
+    embed: _Embedder,
     train_rows: pd.DataFrame,
-    val_images: np.ndarray,
     val_rows: pd.DataFrame,
     places: PlaceSet,
     d: float,
 ) -> float:
-    db = describe_images(describer, train_images)
-    q = describe_images(describer, val_images)
+    desc = embed()
+    db, q = desc[: len(train_rows)], desc[len(train_rows) :]
     if stage == "coarse":
         reps = representatives(train_rows, places.room_centers, None)
         dist = descriptor_distances(q, db[reps.index.to_numpy()])
@@ -203,17 +240,21 @@ def finetune(
     if chosen is None:
         scores: dict[str, float] = {}
         if len(val_rows) and len(saved) > 1:
-            val_images = images(val_rows)
+            embed = _Embedder(describer, np.concatenate([train_images, images(val_rows)]), conf)
             for path in saved:
                 load_checkpoint(path, model)
-                scores[path.name] = _score(
-                    stage, describer, train_images, train_rows, val_images, val_rows, places, d
-                )
+                scores[path.name] = _score(stage, embed, train_rows, val_rows, places, d)
             best = max(scores, key=lambda name: (scores[name], -saved.index(directory / name)))
         else:
             best = saved[-1].name
-        chosen = {"checkpoint": best, "scores": scores, "checkpoints": [p.name for p in saved]}
+        # Keep the chosen checkpoint and the last (a rerun resumes from it and finds
+        # training complete); the others are only needed for this selection.
+        keep = [p for p in saved if p.name in (best, saved[-1].name)]
+        chosen = {"checkpoint": best, "scores": scores, "checkpoints": [p.name for p in keep]}
         write_json(selection, chosen)
+        for path in saved:
+            if path not in keep:
+                path.unlink(missing_ok=True)
     load_checkpoint(directory / chosen["checkpoint"], model)
     model.eval()
     info = {

@@ -1,0 +1,31 @@
+# Experiment 1, training-set size (paper Figure 5): the best loss of each stage (paper:
+# coarse CV_TL->BH, fine CV_TL->LT) trained on 25 ... all map images, subsampled evenly
+# along the trajectory; the map used for localization is the same subset, as in the paper
+# (the training images and their descriptors form the visual map). Baseline included.
+name: exp1_train_size
+seed: 0
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params: {height: 64, width: 256}
+map: {conditions: [cloudy]}
+queries: {conditions: [cloudy, night, sunny]}
+describers:
+  - efficientnet-lite0
+losses:
+  - none
+  - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
+training:
+  coarse: &stage {triplets: 5000, batch_size: 8, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
+  fine: *stage
+sweep:
+  train_size: [25, 50, 100, 200, all]
+  train_sampling: even
+localization: {mode: hierarchical, d: 0.5}
+profiles:
+  paper:
+    dataset.params: {height: 128, width: 512}
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0

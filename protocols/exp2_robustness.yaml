@@ -1,0 +1,39 @@
+# Experiment 2 (paper Figures 6-8): robustness of the fine-tuned coarse and fine models to
+# Gaussian noise, black column occlusions and horizontal motion blur, against the untrained
+# baseline. Synthetic office (mirrors FR-A), map cloudy, queries cloudy/night/sunny. As in
+# the authors' code, every effect is applied to the map and the queries ("both"); level 0
+# (kernel 1) is the clean image and shares its descriptors with every clean cell.
+#
+# The fine-tuned pair is Experiment 1's best by the paper (coarse CV_TL->BH, fine
+# CV_TL->LT), trained as in exp1_losses.yaml; sized for a 2-core CPU (see README).
+name: exp2_robustness
+seed: 0
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params: {height: 64, width: 256}
+map: {conditions: [cloudy]}
+queries: {conditions: [cloudy, night, sunny]}
+describers:
+  - efficientnet-lite0
+losses:
+  - none
+  - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
+training:
+  coarse: &stage {triplets: 5000, batch_size: 8, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
+  fine: *stage
+sweep:
+  perturbations:
+    - {name: gaussian_noise, levels: [0, 5, 10, 15, 20, 30, 50], apply_to: both}
+    - {name: occlusion, levels: [0, 16, 32, 64, 128], apply_to: both}
+    - {name: motion_blur, levels: [1, 3, 5, 7, 9, 11], apply_to: both}
+  reference: efficientnet-lite0      # CE = AUC(model) / AUC(untrained baseline)
+  workers: 2
+localization: {mode: hierarchical, d: 0.5}
+profiles:
+  paper:
+    dataset.params: {height: 128, width: 512}
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0

@@ -1,0 +1,30 @@
+# Experiment 3 (paper Figure 9): generalization across environments. For each synthetic
+# environment, the best loss of each stage (paper: coarse CV_TL->BH, fine CV_TL->LT) is
+# trained on that environment's map and compared with the untrained baseline: the three
+# offices/labs hierarchically (room, then position) and the open courtyard single-step
+# (mode auto picks it: the courtyard has no rooms, so only a fine model is trained).
+# Conditions per environment are the environment's own (map: its first condition).
+name: exp3_environments
+seed: 0
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params: {height: 64, width: 256}
+describers:
+  - efficientnet-lite0
+losses:
+  - none
+  - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
+training:
+  coarse: &stage {triplets: 5000, batch_size: 8, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
+  fine: *stage
+sweep:
+  environments: [synth-office-a, synth-office-b, synth-lab-a, synth-courtyard]
+localization: {mode: auto, d: 0.5}
+profiles:
+  paper:
+    dataset.params: {height: 128, width: 512}
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0

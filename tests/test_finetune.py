@@ -1,0 +1,111 @@
+"""Fine-tuning inside a run: trained describers, checkpoints, selection, no retraining."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+
+from vprbench.data import ADAPTERS
+from vprbench.finetune import split_validation
+from vprbench.protocol import ValidationConf, parse_protocol
+from vprbench.run import run_protocol
+
+WORLD = {"height": 32, "width": 128, "map_spacing": 1.0, "query_spacing": 1.0}
+STAGE = {"triplets": 16, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
+TRAINED = {
+    "name": "ft",
+    "dataset": {"adapter": "synthetic", "environment": "synth-office-a", "params": WORLD},
+    "queries": {"conditions": ["cloudy"]},
+    "describers": ["efficientnet-lite0"],
+    "losses": ["none", {"coarse": "TL", "fine": "CV_TL->LT"}],
+    "training": {"coarse": STAGE, "fine": STAGE},
+    "outputs": {"plots": False},
+}
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ft")
+    result = run_protocol(parse_protocol(TRAINED), results_root=root, progress=False)
+    return root, result
+
+
+def test_loss_columns_name_the_losses_and_baseline(trained):
+    _, result = trained
+    s = result.summary.set_index("loss_fine")
+    assert s.loc["none", "loss_coarse"] == "none"
+    assert s.loc["CV_TL->LT", "loss_coarse"] == "TL"
+    assert s.loc["CV_TL->LT", "model"] == "efficientnet-lite0 TL/CV_TL->LT"
+    assert set(result.summary["cell"]) == {
+        "efficientnet-lite0 | loss=none",
+        "efficientnet-lite0 | loss=TL/CV_TL->LT",
+    }
+
+
+def test_checkpoints_are_keyed_selected_and_pruned(trained):
+    root, result = trained
+    info = result.manifest["training"]
+    assert len(info) == 2  # one coarse and one fine model
+    for entry in info.values():
+        folder = root / "ft" / "checkpoints" / entry["checkpoint_dir"].rsplit("/", 1)[-1]
+        assert folder.name.startswith(entry["stage"] + "-")
+        selection = json.loads((folder / "selection.json").read_text())
+        assert selection["checkpoint"] == entry["checkpoint"]
+        # validation scored both checkpoints; the chosen one and the last are kept
+        assert set(selection["scores"]) == {"step_000002.pt", "step_000004.pt"}
+        assert sorted(p.name for p in folder.glob("step_*.pt")) == sorted(
+            set(selection["checkpoints"])
+        )
+        history = pd.read_csv(folder / "history.csv")
+        assert list(history["step"]) == [1, 2, 3, 4] and history["loss"].notna().all()
+        assert entry["n_validation_images"] > 0 and entry["triplets"] == 16
+    fine = next(e for e in info.values() if e["stage"] == "fine")
+    w = pd.read_csv(next((root / "ft" / "checkpoints").glob("fine-*")) / "history.csv")["w"]
+    assert w.iloc[0] == 1.0 and w.iloc[-1] == 0.0  # the curriculum went from easy to hard
+    assert fine["loss"] == "CV_TL->LT"
+
+
+def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
+    root, first = trained
+    s = first.summary.set_index("loss_fine")
+    untrained_fp = first.manifest["describers"]
+    assert untrained_fp  # the describers ran
+    for cell in (root / "ft" / "cells").glob("*.csv"):
+        cell.unlink()
+    again = run_protocol(parse_protocol(TRAINED), results_root=root, progress=False)
+    for entry in again.manifest["training"].values():
+        assert entry["resumed_from"] == entry["steps"]  # loaded, not trained again
+        assert entry["train_seconds"] < 1.0
+    # the trained describer's descriptors are cached under its weights' fingerprint
+    assert again.manifest["cache"]["described"] == 0
+    cols = ["cell", "condition", "room_accuracy", "recall_at_1"]
+    pd.testing.assert_frame_equal(again.summary[cols], first.summary[cols])
+    fps = {e["fingerprint"] for e in again.manifest["training"].values()}
+    assert len(fps) == 2
+    assert s.loc["none", "n_queries"] == s.loc["CV_TL->LT", "n_queries"]
+
+
+def test_holdout_validation_is_every_kth_map_image_and_disjoint(tmp_path):
+    places = ADAPTERS.get("synthetic").load("synth-office-a", WORLD, tmp_path)
+    map_rows = places.table[places.table["role"] == "map"].reset_index(drop=True)
+    train, val = split_validation(map_rows, places, ValidationConf(holdout_every=5))
+    assert len(train) + len(val) == len(map_rows)
+    assert not set(train["id"]) & set(val["id"])
+    assert list(val["id"]) == list(map_rows["id"].iloc[2::5])
+    train, val = split_validation(map_rows, places, ValidationConf(split="none"))
+    assert len(train) == len(map_rows) and val.empty
+
+
+def test_single_step_cells_train_only_the_fine_model(tmp_path):
+    raw = {
+        **TRAINED,
+        "name": "ft-open",
+        "dataset": {"adapter": "synthetic", "environment": "synth-courtyard", "params": WORLD},
+        "queries": {"conditions": ["day"]},
+        "losses": [{"coarse": "TL", "fine": "TL"}],
+    }
+    result = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
+    assert [e["stage"] for e in result.manifest["training"].values()] == ["fine"]
+    assert result.summary["room_accuracy"].isna().all()
