@@ -42,7 +42,7 @@ from vprbench.train import freeze_units, train
 SIZES = ((64, 256), (128, 512))
 #: backbone -> (freeze settings, quick freeze settings)
 FREEZES = {
-    "efficientnet-lite0": ((0, 12, 17), (0, 12, 17)),
+    "efficientnet-lite0": ((0, 12, 16, 17), (0, 12, 16, 17)),  # 16: the shipped protocols
     # vgg16.FREEZE_THROUGH_BLOCK: 10 freezes conv blocks 1-2, 24 blocks 1-4 (EigenPlaces' own)
     "eigenplaces-vgg16": ((0, 10, 24), (0, 24)),
 }

@@ -109,3 +109,15 @@ def test_single_step_cells_train_only_the_fine_model(tmp_path):
     result = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
     assert [e["stage"] for e in result.manifest["training"].values()] == ["fine"]
     assert result.summary["room_accuracy"].isna().all()
+
+
+def test_fine_radii_grow_only_on_a_map_sparser_than_r_pos():
+    from vprbench.finetune import fine_radii
+    from vprbench.protocol import StageTraining
+
+    dense = pd.DataFrame({"x": [0.0, 0.25, 0.5, 0.75], "y": [0.0] * 4})
+    sparse = pd.DataFrame({"x": [0.0, 2.0, 4.0, 6.0, 9.0], "y": [0.0] * 5})
+    conf = StageTraining()
+    assert fine_radii(dense, conf) == (0.4, 0.4)
+    assert fine_radii(sparse, conf) == (3.0, 3.0)  # median spacing 2 m -> 1.5 x 2
+    assert fine_radii(sparse, StageTraining(adapt_radius=False)) == (0.4, 0.4)

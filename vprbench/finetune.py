@@ -66,13 +66,37 @@ def split_validation(
     return map_rows[~held].reset_index(drop=True), map_rows[held].reset_index(drop=True)
 
 
-def _triplets(stage: str, rows: pd.DataFrame, conf: StageTraining, seed: int) -> np.ndarray:
+def fine_radii(rows: pd.DataFrame, conf: StageTraining) -> tuple[float, float]:
+    """(r_pos, r_neg) for the fine triplets of ``rows``.
+
+    A map subsampled for a training-size sweep can be sparser than r_pos, leaving no
+    positive at all; with ``adapt_radius`` both radii then grow to 1.5x the median
+    distance between an image and its nearest neighbour, so each image's neighbours
+    along the trajectory become its positives, as the dense map's are.
+    """
+    xy = rows[["x", "y"]].to_numpy(np.float64)
+    if not conf.adapt_radius or len(xy) < 2:
+        return conf.r_pos, conf.r_neg
+    dist = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    spacing = float(np.median(dist.min(axis=1)))
+    if spacing <= conf.r_pos:
+        return conf.r_pos, conf.r_neg
+    radius = 1.5 * spacing
+    return radius, max(radius, conf.r_neg)
+
+
+def _triplets(
+    stage: str, rows: pd.DataFrame, conf: StageTraining, seed: int
+) -> tuple[np.ndarray, dict[str, float]]:
     from vprbench.train import coarse_triplets, fine_triplets
 
     stage_seed = int.from_bytes(hashlib.sha256(f"{seed}/{stage}".encode()).digest()[:4], "little")
     if stage == "coarse":
-        return coarse_triplets(rows, conf.triplets, stage_seed)
-    return fine_triplets(rows, conf.triplets, stage_seed, conf.r_pos, conf.r_neg)
+        return coarse_triplets(rows, conf.triplets, stage_seed), {}
+    r_pos, r_neg = fine_radii(rows, conf)
+    triplets = fine_triplets(rows, conf.triplets, stage_seed, r_pos, r_neg)
+    return triplets, {"r_pos": r_pos, "r_neg": r_neg}
 
 
 class _Embedder:
@@ -199,7 +223,7 @@ def finetune(
             f"describer '{describer_conf.name}' cannot be fine-tuned (it has no torch model)"
         )
     train_rows, val_rows = split_validation(map_rows, places, validation)
-    triplets = _triplets(stage, train_rows, conf, seed)
+    triplets, radii = _triplets(stage, train_rows, conf, seed)
     label = loss_label(loss_spec)
     directory = checkpoint_dir(
         describer, stage, loss_spec, conf, validation, places, train_rows, val_rows,
@@ -266,6 +290,7 @@ def finetune(
         "n_train_images": len(train_rows),
         "n_validation_images": len(val_rows),
         "triplets": len(triplets),
+        **radii,
         "steps": result.steps,
         "resumed_from": result.resumed_from,
         "train_seconds": result.seconds,

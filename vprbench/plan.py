@@ -148,6 +148,8 @@ def _rates(protocol: Protocol, models: dict[str, ModelPlan], image: np.ndarray) 
                     cache_frozen=conf_t.cache_frozen, preprocess=describer.preprocess,
                     device=describer.torch_device,
                 )  # fmt: skip
+                # filling the frozen-prefix cache is paid once per training run; the
+                # two-step probe would overstate it, so only the step rate is used
                 rates[f"{label} {stage} triplets"] = result.triplets_per_second
     return rates
 

@@ -173,6 +173,11 @@ class StageTraining(_Strict):
     checkpoints: int = Field(default=5, ge=1, description="checkpoints saved and validated")
     r_pos: float = Field(default=0.4, ge=0, description="fine: positives within r_pos m")
     r_neg: float = Field(default=0.4, ge=0, description="fine: negatives beyond r_neg m")
+    adapt_radius: bool = Field(
+        default=True,
+        description="fine: on a map sparser than r_pos (small train sizes), use 1.5x the "
+        "median nearest-neighbour spacing for r_pos and r_neg (recorded in the manifest)",
+    )
 
 
 class TrainingConf(_Strict):

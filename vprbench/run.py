@@ -247,12 +247,8 @@ class _Describe:
     ) -> None:
         self.cache, self.places, self.store, self.progress = cache, places, store, progress
         self.timer, self.workers = timer, workers
-        self.fingerprints: dict[int, tuple[tuple[int, ...], str]] = {}
         self.seconds: dict[str, float] = {}
         self.images: dict[str, int] = {}
-
-    def fingerprint(self, describer: Describer) -> str:
-        return describer.fingerprint()
 
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
@@ -260,7 +256,7 @@ class _Describe:
         perturbation = cell.perturbation.build() if cell.perturbation.touches(which) else None
         identity = perturbation is None or perturbation.is_identity(self.store.width)
         key = self.cache.key(
-            self.fingerprint(describer),
+            describer.fingerprint(),  # the weights' hash: a fine-tuned model is a new one
             self.places.fingerprint,
             "none" if identity else perturbation.fingerprint(),
             None if identity else cell.seed,
