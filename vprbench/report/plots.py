@@ -29,8 +29,10 @@ def plot_condition_bars(
         handles, labels = ax.get_legend_handles_labels()
         ax.get_legend().remove()
     # one legend for all panels, outside the bars it would otherwise hide
-    fig.legend(handles, labels, loc="lower center", ncol=min(len(labels), 4), frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    ncol = min(len(labels), 4)
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, frameon=False)
+    rows = -(-len(labels) // ncol)
+    fig.tight_layout(rect=(0, 0.04 + 0.06 * rows, 1, 1))
     save_figure(fig, path)
     plt.close(fig)
     return path

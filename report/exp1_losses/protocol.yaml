@@ -1,0 +1,127 @@
+name: exp1_losses
+description: ''
+seed: 0
+device: auto
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params:
+    height: 64
+    width: 256
+map:
+  conditions:
+  - cloudy
+  sequences: null
+queries:
+  conditions:
+  - cloudy
+  - night
+  - sunny
+  sequences: null
+describers:
+- coarse:
+    name: efficientnet-lite0
+    conf: {}
+  fine:
+    name: efficientnet-lite0
+    conf: {}
+  label: null
+losses:
+- coarse: none
+  fine: none
+  label: null
+- coarse: TL
+  fine: TL
+  label: null
+- coarse: LE
+  fine: LE
+  label: null
+- coarse: LT
+  fine: LT
+  label: null
+- coarse: SH
+  fine: SH
+  label: null
+- coarse: BH
+  fine: BH
+  label: null
+- coarse: CL
+  fine: CL
+  label: null
+- coarse: AL
+  fine: AL
+  label: null
+- coarse: CV_TL->LT
+  fine: CV_TL->LT
+  label: null
+- coarse: CV_TL->BH
+  fine: CV_TL->BH
+  label: null
+- coarse: CV_LT->BH
+  fine: CV_LT->BH
+  label: null
+training:
+  coarse:
+    triplets: 5000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 16
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+  fine:
+    triplets: 5000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 16
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+  validation:
+    split: auto
+    holdout_every: 10
+sweep:
+  perturbations: []
+  train_size:
+  - all
+  train_sampling: even
+  environments: null
+  seeds: null
+  zip: []
+  reference: null
+  workers: 1
+localization:
+  mode: hierarchical
+  d: 0.5
+  h1: 0.5
+  h2: 0.1
+  confidence:
+    kind: softmax
+    temperature: 0.05
+  k: 5
+outputs:
+  dir: results
+  per_query: csv
+  plots: true
+gate: null
+profiles:
+  paper:
+    dataset.params:
+      height: 128
+      width: 512
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0
+    training.coarse.checkpoints: 10
+    training.fine.checkpoints: 10
