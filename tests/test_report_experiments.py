@@ -404,10 +404,11 @@ class TestEnvironments:
         ]
         md = written[0].read_text().splitlines()
         assert md[2] == "| Environment | Condition | baseline | fine-tuned | gain |"
-        assert md[4] == "| synth-office-a | cloudy | **80.00** | **90.00** | 10.00 |"
-        assert md[9] == "| synth-courtyard | night | 10.00 | 40.00 | **30.00** |"
+        # each row bolds its better model; the gain column is never bold
+        assert md[4] == "| synth-office-a | cloudy | 80.00 | **90.00** | 10.00 |"
+        assert md[9] == "| synth-courtyard | night | 10.00 | **40.00** | 30.00 |"
         assert "Fine-tuned model: vgg16+CV." in md[0]
-        assert r"synth-courtyard & day & 30.00 & 55.25 & 25.25 \\" in written[1].read_text()
+        assert r"synth-courtyard & day & 30.00 & \textbf{55.25} & 25.25 \\" in written[1].read_text()
         assert mpimg.imread(written[2]).ndim == 3
 
 

@@ -320,7 +320,9 @@ def write_environment_report(
     caption = CAPTION_ENVIRONMENTS + _seeds_note(table)
     if "fine_tuned_model" in table.attrs:
         caption += f" Fine-tuned model: {table.attrs['fine_tuned_model']}."
-    written = _write_pair(table, caption, "tab:exp3environments", out_dir / "exp3_environments")
+    # the comparison is baseline vs fine-tuned in each row, so the row's best is bold
+    stem = out_dir / "exp3_environments"
+    written = _write_pair(table, caption, "tab:exp3environments", stem, best="row")
     plot = _plot_environments(table, out_dir / "plots" / "exp3_recall.png", "")
     return [*written, plot]
 
@@ -357,11 +359,12 @@ def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
 # --- formatting ------------------------------------------------------------------------
 
 
-def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2) -> str:
+def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2, best: str = "column") -> str:
     """The caption, a blank line and a Markdown table; best value per column in **bold**.
 
     "Best" is the highest value after rounding to ``digits``, so entries that print the
     same are bold alike (ties all bold; a baseline row competes too). NaN prints "--".
+    ``best="row"`` bolds the best model of each row instead (the gain column never).
     """
     header = [*_index_names(table), *map(str, table.columns)]
     lines = [caption, ""] if caption else []
@@ -369,12 +372,14 @@ def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2) -> str:
         "| " + " | ".join(_md_escape(h) for h in header) + " |",
         "|" + "|".join([":--"] * table.index.nlevels + ["--:"] * table.shape[1]) + "|",
     ]
-    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**"):
+    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**", best):
         lines.append("| " + " | ".join(_md_escape(t) for t in [*keys, *cells]) + " |")
     return "\n".join(lines) + "\n"
 
 
-def table_latex(table: pd.DataFrame, caption: str, label: str, digits: int = 2) -> str:
+def table_latex(
+    table: pd.DataFrame, caption: str, label: str, digits: int = 2, best: str = "column"
+) -> str:
     """A booktabs ``table`` with \\caption and \\label; best value per column in \\textbf.
 
     Bold and NaN as in ``table_markdown``; text is escaped for LaTeX, "->" becomes
@@ -389,7 +394,7 @@ def table_latex(table: pd.DataFrame, caption: str, label: str, digits: int = 2) 
         " & ".join(latex_escape(h) for h in header) + r" \\",
         r"\midrule",
     ]
-    for keys, cells in _formatted(table, digits, lambda text: rf"\textbf{{{text}}}"):
+    for keys, cells in _formatted(table, digits, lambda text: rf"\textbf{{{text}}}", best):
         lines.append(" & ".join([*map(latex_escape, keys), *cells]) + r" \\")
     lines += [
         r"\bottomrule",
@@ -433,30 +438,40 @@ def _index_names(table: pd.DataFrame) -> list[str]:
 
 
 def _formatted(
-    table: pd.DataFrame, digits: int, bold: Callable[[str], str]
+    table: pd.DataFrame, digits: int, bold: Callable[[str], str], best: str = "column"
 ) -> list[tuple[list[str], list[str]]]:
-    """(index texts, cell texts) per row, the best value of each column through ``bold``."""
+    """(index texts, cell texts) per row, the best value (per column or row) through ``bold``."""
+    if best not in ("column", "row"):
+        raise VPRBenchError(f"best must be 'column' or 'row', got {best!r}")
     rounded = table.astype(float).round(digits)
-    best = rounded.max(axis=0)
+    compared = [c for c in rounded.columns if c != GAIN]
+    column_best = rounded.max(axis=0)
     out = []
     for key, row in rounded.iterrows():
         keys = [str(k) for k in (key if isinstance(key, tuple) else (key,))]
+        row_best = row[compared].max()
         cells = []
         for column, value in row.items():
             if pd.isna(value):
                 cells.append("--")
                 continue
             text = f"{value:.{digits}f}"
-            cells.append(bold(text) if value == best[column] else text)
+            if best == "row":
+                top = column != GAIN and value == row_best
+            else:
+                top = value == column_best[column]
+            cells.append(bold(text) if top else text)
         out.append((keys, cells))
     return out
 
 
-def _write_pair(table: pd.DataFrame, caption: str, label: str, stem: Path) -> list[Path]:
+def _write_pair(
+    table: pd.DataFrame, caption: str, label: str, stem: Path, best: str = "column"
+) -> list[Path]:
     """``stem``.md and ``stem``.tex of ``table``."""
     return [
-        write_text(stem.with_suffix(".md"), table_markdown(table, caption)),
-        write_text(stem.with_suffix(".tex"), table_latex(table, caption, label)),
+        write_text(stem.with_suffix(".md"), table_markdown(table, caption, best=best)),
+        write_text(stem.with_suffix(".tex"), table_latex(table, caption, label, best=best)),
     ]
 
 
