@@ -1,0 +1,104 @@
+name: exp1_train_size
+description: ''
+seed: 0
+device: auto
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params:
+    height: 64
+    width: 256
+map:
+  conditions:
+  - cloudy
+  sequences: null
+queries:
+  conditions:
+  - cloudy
+  - night
+  - sunny
+  sequences: null
+describers:
+- coarse:
+    name: efficientnet-lite0
+    conf: {}
+  fine:
+    name: efficientnet-lite0
+    conf: {}
+  label: null
+losses:
+- coarse: none
+  fine: none
+  label: null
+- coarse: CV_TL->BH
+  fine: CV_TL->LT
+  label: curriculum
+training:
+  coarse:
+    triplets: 5000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 16
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+    adapt_radius: true
+  fine:
+    triplets: 5000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 16
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+    adapt_radius: true
+  validation:
+    split: auto
+    holdout_every: 10
+sweep:
+  perturbations: []
+  train_size:
+  - 25
+  - 50
+  - 100
+  - 200
+  - all
+  train_sampling: even
+  environments: null
+  seeds: null
+  zip: []
+  reference: null
+  workers: 1
+localization:
+  mode: hierarchical
+  d: 0.5
+  h1: 0.5
+  h2: 0.1
+  confidence:
+    kind: softmax
+    temperature: 0.05
+  k: 5
+outputs:
+  dir: results
+  per_query: csv
+  plots: true
+gate: null
+profiles:
+  paper:
+    dataset.params:
+      height: 128
+      width: 512
+    training.coarse.triplets: 50000
+    training.fine.triplets: 50000
+    training.coarse.freeze: 0
+    training.fine.freeze: 0
