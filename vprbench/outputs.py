@@ -174,7 +174,9 @@ def _sweep_outputs(
     if plots and protocol.sweep.train_size != ["all"]:
         from vprbench.report.degradation import plot_train_size
 
-        path = plot_train_size(summary, out_dir / "plots" / "train_size.png")
+        sizes = [d.get("n_map") for d in state.get("datasets", {}).values()]
+        map_size = max((n for n in sizes if n), default=None)  # where "all" sits
+        path = plot_train_size(summary, out_dir / "plots" / "train_size.png", map_size)
         if path is not None:
             files.append(path)
     losses_vary = len(protocol.losses) > 1
