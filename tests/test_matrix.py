@@ -152,3 +152,11 @@ def test_profiles_override_keys_and_rename_the_run(tmp_path):
     assert paper.hash() != default.hash()
     with pytest.raises(ProtocolError, match="no profile 'gpu' \\(defined: paper\\)"):
         load_protocol(path, profile="gpu")
+
+
+def test_training_enters_the_hash_only_when_something_is_trained():
+    plain = proto()
+    assert proto(training={"coarse": {"triplets": 7}}).hash() == plain.hash()
+    trained = proto(losses=["TL"])
+    assert proto(losses=["TL"], training={"coarse": {"triplets": 7}}).hash() != trained.hash()
+    assert proto(sweep={"workers": 2}).hash() == plain.hash()

@@ -289,12 +289,19 @@ class Protocol(_Strict):
         return [_as_cell(v) if isinstance(v, (str, dict)) and _bare(v) else v for v in value]
 
     def hash(self) -> str:
-        """sha256 of everything that can change a result (outputs, gate rules, workers excluded)."""
-        payload = self.model_dump(
-            mode="json",
-            exclude={"outputs": True, "description": True, "gate": True, "profiles": True,
-                     "sweep": {"workers"}},
-        )  # fmt: skip
+        """sha256 of everything that can change a result (outputs, gate rules, workers excluded).
+
+        Without a fine-tuned loss the training block cannot change a result, so it stays
+        out too: a protocol that trains nothing keeps its hash when training options are
+        added to the schema.
+        """
+        exclude: dict[str, Any] = {
+            "outputs": True, "description": True, "gate": True, "profiles": True,
+            "sweep": {"workers"},
+        }  # fmt: skip
+        if all(pair.loss_id == "none" for pair in self.losses):
+            exclude["training"] = True
+        payload = self.model_dump(mode="json", exclude=exclude)
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def results_dir(self, root: Path | None = None) -> Path:
