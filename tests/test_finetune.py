@@ -121,3 +121,13 @@ def test_fine_radii_grow_only_on_a_map_sparser_than_r_pos():
     assert fine_radii(dense, conf) == (0.4, 0.4)
     assert fine_radii(sparse, conf) == (3.0, 3.0)  # median spacing 2 m -> 1.5 x 2
     assert fine_radii(sparse, StageTraining(adapt_radius=False)) == (0.4, 0.4)
+
+
+def test_plan_sees_trained_models_and_their_cached_descriptors(trained):
+    from vprbench.plan import plan_protocol
+
+    root, _ = trained
+    plan = plan_protocol(parse_protocol(TRAINED), results_root=root, measure=False)
+    trained_models = [m for m in plan.models.values() if m.trained]
+    assert len(trained_models) == 2 and all(m.status == "trained" for m in trained_models)
+    assert plan.to_describe == 0 and plan.finished == 2

@@ -281,6 +281,10 @@ def finetune(
                 path.unlink(missing_ok=True)
     load_checkpoint(directory / chosen["checkpoint"], model)
     model.eval()
+    if chosen.get("fingerprint") != describer.fingerprint():
+        # lets `vprbench plan` find this model's cached descriptors without loading it
+        chosen["fingerprint"] = describer.fingerprint()
+        write_json(selection, chosen)
     info = {
         "stage": stage,
         "loss": label,

@@ -24,7 +24,7 @@ from vprbench.data import ADAPTERS, select
 from vprbench.finetune import checkpoint_dir, split_validation
 from vprbench.matrix import Cell, expand
 from vprbench.protocol import Protocol
-from vprbench.run import Models, cell_slug, subsample_map
+from vprbench.run import Models, _cell_tag, cell_slug, subsample_map
 
 __all__ = ["Plan", "plan_protocol"]
 
@@ -40,6 +40,7 @@ class ModelPlan:
     status: str = ""
     triplets: int = 0
     validation_passes: int = 0
+    fingerprint: str | None = None  # of a trained model, once it is trained
 
 
 @dataclass
@@ -89,7 +90,7 @@ class Plan:
         lines.append(f"  {'model'.ljust(width)}  {'images':>8}  {'cached':>8}  {'to describe':>11}")
         for m in self.models.values():
             name = f"{m.label} [{m.stage}]".ljust(width)
-            cached = "?" if m.trained and m.status != "trained" else m.cached
+            cached = "?" if m.trained and m.fingerprint is None else m.cached
             lines.append(
                 f"  {name}  {len(m.images):>8}  {cached!s:>8}  {len(m.images) - m.cached:>11}"
             )
@@ -180,9 +181,19 @@ def plan_protocol(
         )
         if first_image is None and measure:
             first_image = places.load(map_all.iloc[:1])[0]
+        base_fps = {
+            getattr(c.describers, stage).label: helper.untrained(
+                getattr(c.describers, stage)
+            ).fingerprint()
+            for c in cells
+            for stage in Models.stages(c)
+        }
+        # finished = stored with the tag a run would accept (same check as run.py)
         finished += sum(
-            (out_dir / "cells" / f"{cell_slug(c.cell_id)}.json").exists() for c in cells
-        )
+            _is_finished(out_dir / "cells" / f"{cell_slug(c.cell_id)}.json",
+                         _cell_tag(protocol, c, places, base_fps))
+            for c in cells
+        )  # fmt: skip
         for cell in cells:
             map_rows = subsample_map(
                 map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed
@@ -222,12 +233,16 @@ def plan_protocol(
                             len(train_rows) + len(val_rows)
                         )
                     model.status = _training_status(directory, training.checkpoints)
+                    model.fingerprint = _trained_fingerprint(directory)
         for key, model in models.items():
-            if not model.trained and model.images and key.endswith(f"@{env}"):
-                conf = _conf(cells, model.describer)
-                if conf is None:
-                    continue  # a model of another environment
-                fingerprint = helper.untrained(conf).fingerprint()
+            if model.images and key.endswith(f"@{env}"):
+                if model.trained:
+                    fingerprint = model.fingerprint
+                else:
+                    conf = _conf(cells, model.describer)
+                    fingerprint = None if conf is None else helper.untrained(conf).fingerprint()
+                if fingerprint is None:
+                    continue  # not trained yet: nothing of it can be cached
                 by_perturbation: dict[str, list[str]] = {}
                 for image_id, pkey in model.images:
                     by_perturbation.setdefault(pkey, []).append(image_id)
@@ -245,6 +260,15 @@ def plan_protocol(
     return plan
 
 
+def _is_finished(meta: Path, tag: str) -> bool:
+    import json
+
+    try:
+        return json.loads(meta.read_text()).get("tag") == tag and meta.with_suffix(".csv").exists()
+    except (OSError, ValueError):
+        return False
+
+
 def _conf(cells: list[Cell], label: str) -> Any:
     for cell in cells:
         for stage in ("coarse", "fine"):
@@ -252,6 +276,15 @@ def _conf(cells: list[Cell], label: str) -> Any:
             if conf.label == label:
                 return conf
     return None
+
+
+def _trained_fingerprint(directory: Path) -> str | None:
+    import json
+
+    try:
+        return json.loads((directory / "selection.json").read_text()).get("fingerprint")
+    except (OSError, ValueError):
+        return None
 
 
 def _training_status(directory: Path, wanted: int) -> str:
