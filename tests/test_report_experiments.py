@@ -408,7 +408,8 @@ class TestEnvironments:
         assert md[4] == "| synth-office-a | cloudy | 80.00 | **90.00** | 10.00 |"
         assert md[9] == "| synth-courtyard | night | 10.00 | **40.00** | 30.00 |"
         assert "Fine-tuned model: vgg16+CV." in md[0]
-        assert r"synth-courtyard & day & 30.00 & \textbf{55.25} & 25.25 \\" in written[1].read_text()
+        tex = written[1].read_text()
+        assert r"synth-courtyard & day & 30.00 & \textbf{55.25} & 25.25 \\" in tex
         assert mpimg.imread(written[2]).ndim == 3
 
 
