@@ -1,0 +1,108 @@
+name: quickstart
+description: ''
+seed: 0
+device: auto
+dataset:
+  adapter: synthetic
+  environment: synth-office-a
+  params: {}
+map:
+  conditions:
+  - cloudy
+  sequences: null
+queries:
+  conditions:
+  - cloudy
+  - night
+  - sunny
+  sequences: null
+describers:
+- coarse:
+    name: raw
+    conf: {}
+  fine:
+    name: raw
+    conf: {}
+  label: null
+- coarse:
+    name: fourier
+    conf: {}
+  fine:
+    name: fourier
+    conf: {}
+  label: null
+- coarse:
+    name: hog
+    conf: {}
+  fine:
+    name: hog
+    conf: {}
+  label: null
+- coarse:
+    name: efficientnet-lite0
+    conf: {}
+  fine:
+    name: efficientnet-lite0
+    conf: {}
+  label: null
+losses:
+- coarse: none
+  fine: none
+  label: null
+training:
+  coarse:
+    triplets: 50000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 0
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+    adapt_radius: true
+  fine:
+    triplets: 50000
+    batch_size: 8
+    optimizer: sgd
+    lr: 0.001
+    momentum: 0.9
+    weight_decay: 0.0
+    freeze: 0
+    bn: frozen
+    cache_frozen: true
+    checkpoints: 5
+    r_pos: 0.4
+    r_neg: 0.4
+    adapt_radius: true
+  validation:
+    split: auto
+    holdout_every: 10
+sweep:
+  perturbations: []
+  train_size:
+  - all
+  train_sampling: even
+  environments: null
+  seeds: null
+  zip: []
+  reference: null
+  workers: 1
+localization:
+  mode: hierarchical
+  d: 0.5
+  h1: 0.5
+  h2: 0.1
+  confidence:
+    kind: softmax
+    temperature: 0.05
+  k: 5
+outputs:
+  dir: results
+  per_query: csv
+  plots: true
+gate: null
+profiles: {}
