@@ -149,3 +149,22 @@ def test_one_or_two_workers_write_identical_results(tmp_path):
         tables[workers] = (protocol.hash(), result.records.drop(columns=timing))
     assert tables[1][0] == tables[2][0]  # workers do not change what a result means
     pd.testing.assert_frame_equal(tables[1][1], tables[2][1])
+
+
+def test_plan_and_report_commands(swept, capsys, tmp_path):
+    import yaml
+
+    from vprbench.cli import main
+
+    root, _, _, _ = swept
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(SWEEP))
+    args = ["--results", str(root / "r"), "--cache", str(root / "c"), "--no-estimate"]
+    assert main(["plan", str(path), *args]) == 0
+    out = capsys.readouterr().out
+    assert "4 cells" in out and "0 still to run" in out and "4 already finished" in out
+    assert main(["report", str(root / "r" / "sweep")]) == 0
+    html = (root / "r" / "sweep" / "report.html").read_text()
+    assert "robustness" in html.lower() and (root / "r" / "sweep" / "report.md").exists()
+    assert main(["report", str(tmp_path)]) == 1  # not a results folder: one-line error
+    assert "not a vprbench results folder" in capsys.readouterr().err

@@ -227,7 +227,7 @@ def _robustness_blocks(results_dir: Path) -> list[Block]:
     table = read_table(path)
     for col in ("environment", "model", "perturbation", "apply_to", "train_size", "reference"):
         if col in table:
-            table[col] = table[col].fillna("").astype(str)
+            table[col] = table[col].astype(object).fillna("").astype(str)
     if table.empty:
         return [Block("heading", "Robustness"), Block("text", "robustness.csv has no rows.")]
     reference = next((r for r in table.get("reference", []) if r), "")
