@@ -8,8 +8,8 @@
 # 5,000 triplets per network (not 50,000), and the first 16 of EfficientNet-Lite0's 18
 # units frozen (stem and MBConv blocks 0-14) with their outputs computed once
 # (cache_frozen), so each step trains only the last MBConv block (15), the 1x1 head conv
-# and GeM's p: ~130 triplets/s here against ~14 with every layer training
-# (benchmarks/bench_train.py).
+# and GeM's p: 191 triplets/s here against 16 with every layer training
+# (python benchmarks/bench_train.py --quick).
 # `vprbench run protocols/exp1_losses.yaml --profile paper` trains as the paper does
 # (50,000 triplets, all layers, 128x512) on a GPU machine.
 name: exp1_losses

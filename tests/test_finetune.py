@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 
 from vprbench.data import ADAPTERS
+from vprbench.describe import build_describer
 from vprbench.finetune import split_validation
 from vprbench.protocol import ValidationConf, parse_protocol
 from vprbench.run import run_protocol
@@ -70,8 +71,6 @@ def test_checkpoints_are_keyed_selected_and_pruned(trained):
 def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
     root, first = trained
     s = first.summary.set_index("loss_fine")
-    untrained_fp = first.manifest["describers"]
-    assert untrained_fp  # the describers ran
     for cell in (root / "ft" / "cells").glob("*.csv"):
         cell.unlink()
     again = run_protocol(parse_protocol(TRAINED), results_root=root, progress=False)
@@ -83,7 +82,8 @@ def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
     cols = ["cell", "condition", "room_accuracy", "recall_at_1"]
     pd.testing.assert_frame_equal(again.summary[cols], first.summary[cols])
     fps = {e["fingerprint"] for e in again.manifest["training"].values()}
-    assert len(fps) == 2
+    untrained = build_describer("efficientnet-lite0", {}, device="cpu").fingerprint()
+    assert len(fps) == 2 and untrained not in fps  # both stages moved off the ImageNet weights
     assert s.loc["none", "n_queries"] == s.loc["CV_TL->LT", "n_queries"]
 
 

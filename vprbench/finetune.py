@@ -33,7 +33,7 @@ from vprbench.errors import ProtocolError, VPRBenchError
 from vprbench.localize import descriptor_distances
 from vprbench.matrix import config_hash
 from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
-from vprbench.results import read_table, write_json, write_table
+from vprbench.results import write_json, write_table
 
 __all__ = ["TrainedModel", "finetune", "split_validation"]
 
@@ -315,7 +315,3 @@ def _read_selection(path: Path, saved: list[Path]) -> dict[str, Any] | None:
     if chosen.get("checkpoints") != [p.name for p in saved]:
         return None  # training went on since: validate again
     return chosen
-
-
-def training_history(directory: Path) -> pd.DataFrame:
-    return read_table(Path(directory) / "history.csv")

@@ -17,6 +17,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +25,15 @@ from vprbench.data import ADAPTERS, EnvironmentInfo
 from vprbench.errors import ProtocolError
 from vprbench.protocol import CellConf, LossPair, Protocol
 
-__all__ = ["Cell", "Matrix", "PerturbationLevel", "Setting", "expand", "is_trainable"]
+__all__ = [
+    "Cell",
+    "Matrix",
+    "PerturbationLevel",
+    "Setting",
+    "cell_slug",
+    "expand",
+    "is_trainable",
+]
 
 #: The clean "perturbation" of a protocol that sweeps none.
 CLEAN = "none"
@@ -279,6 +288,14 @@ def _unrunnable(cell: Cell) -> str:
         if loss != "none" and not is_trainable(describer.name):
             return f"describer '{describer.name}' cannot be fine-tuned (loss {loss})"
     return ""
+
+
+def cell_slug(cell_id: str) -> str:
+    """A file-name-safe, still readable form of a cell id."""
+    slug = re.sub(r"[^A-Za-z0-9_.=+-]+", "_", cell_id).strip("_")
+    if len(slug) > 120:  # file names have limits; the hash keeps long ids apart
+        slug = f"{slug[:100]}-{config_hash(cell_id)[:12]}"
+    return slug
 
 
 def config_hash(payload: Any) -> str:

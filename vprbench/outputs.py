@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from vprbench.matrix import Matrix
+from vprbench.matrix import Matrix, cell_slug
 from vprbench.metrics import CELL_KEYS, summarize
 from vprbench.protocol import Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
@@ -138,8 +138,6 @@ def _foundation_plots(
         map_rows = state.get("map_rows", {}).get(env)
         if map_rows is None:
             continue
-        from vprbench.run import cell_slug
-
         for cell in cells:
             cell_records = records[records["cell"] == cell.cell_id]
             path = out_dir / "plots" / f"map_{cell_slug(cell.cell_id)}.png"

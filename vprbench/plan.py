@@ -22,9 +22,9 @@ import pandas as pd
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, select
 from vprbench.finetune import checkpoint_dir, split_validation
-from vprbench.matrix import Cell, expand
+from vprbench.matrix import Cell, cell_slug, expand
 from vprbench.protocol import Protocol
-from vprbench.run import Models, _cell_tag, cell_slug, subsample_map
+from vprbench.run import Models, _cell_tag, is_finished, subsample_map
 
 __all__ = ["Plan", "plan_protocol"]
 
@@ -115,7 +115,9 @@ def _perturbation_key(cell: Cell, which: str) -> str:
     return f"{p.build().fingerprint()}|{cell.seed}"
 
 
-def _rates(protocol: Protocol, models: dict[str, ModelPlan], image: np.ndarray) -> dict[str, float]:
+def _rates(
+    protocol: Protocol, cells: list[Cell], models: dict[str, ModelPlan], image: np.ndarray
+) -> dict[str, float]:
     """Images per second of each describer and triplets per second of each training stage."""
     from vprbench.describe import build_describer
 
@@ -125,7 +127,7 @@ def _rates(protocol: Protocol, models: dict[str, ModelPlan], image: np.ndarray) 
         (cell.describers.coarse if stage == "coarse" else cell.describers.fine).label: getattr(
             cell.describers, stage
         )
-        for cell in expand(protocol).cells
+        for cell in cells
         for stage in Models.stages(cell)
     }
     for label, conf in confs.items():
@@ -190,7 +192,7 @@ def plan_protocol(
         }
         # finished = stored with the tag a run would accept (same check as run.py)
         finished += sum(
-            _is_finished(out_dir / "cells" / f"{cell_slug(c.cell_id)}.json",
+            is_finished(out_dir / "cells" / f"{cell_slug(c.cell_id)}.csv",
                          _cell_tag(protocol, c, places, base_fps))
             for c in cells
         )  # fmt: skip
@@ -255,18 +257,9 @@ def plan_protocol(
                     model.cached += cache.cached(block, ids)
     plan = Plan(protocol, matrix.cells, matrix.skipped, finished, models, list(matrix.settings))
     if measure and first_image is not None:
-        plan.rates = _rates(protocol, models, first_image)
+        plan.rates = _rates(protocol, matrix.cells, models, first_image)
         plan.estimate_s = _estimate(plan)
     return plan
-
-
-def _is_finished(meta: Path, tag: str) -> bool:
-    import json
-
-    try:
-        return json.loads(meta.read_text()).get("tag") == tag and meta.with_suffix(".csv").exists()
-    except (OSError, ValueError):
-        return False
 
 
 def _conf(cells: list[Cell], label: str) -> Any:

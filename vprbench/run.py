@@ -13,7 +13,6 @@ image is described twice by the same model under the same perturbation.
 from __future__ import annotations
 
 import json
-import re
 import resource
 import time
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
-from vprbench.matrix import Cell, Matrix, Setting, config_hash, expand
+from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
@@ -45,7 +44,7 @@ from vprbench.results import (
     write_text,
 )
 
-__all__ = ["RunResult", "cell_slug", "run_protocol", "subsample_map"]
+__all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
 
 
 @dataclass
@@ -56,14 +55,6 @@ class RunResult:
     files: list[Path] = field(default_factory=list)
     skipped_cells: list[str] = field(default_factory=list)
     manifest: dict[str, Any] = field(default_factory=dict)
-
-
-def cell_slug(cell_id: str) -> str:
-    """A file-name-safe, still readable form of a cell id."""
-    slug = re.sub(r"[^A-Za-z0-9_.=+-]+", "_", cell_id).strip("_")
-    if len(slug) > 120:  # file names have limits; the hash keeps long ids apart
-        slug = f"{slug[:100]}-{config_hash(cell_id)[:12]}"
-    return slug
 
 
 class _Timer:
@@ -201,13 +192,19 @@ class Models:
                 self.trained.pop(key, None)
 
 
-def _finished_cell(path: Path, tag: str) -> pd.DataFrame | None:
+def is_finished(path: Path, tag: str) -> bool:
+    """A cell's records are stored at ``path`` with the tag this run would give them."""
     meta = path.with_suffix(".json")
-    if not (path.exists() and meta.exists()):
+    try:
+        return path.exists() and json.loads(meta.read_text()).get("tag") == tag
+    except (OSError, ValueError):
+        return False
+
+
+def _finished_cell(path: Path, tag: str) -> pd.DataFrame | None:
+    if not is_finished(path, tag):
         return None
     try:
-        if json.loads(meta.read_text()).get("tag") != tag:
-            return None
         return restore_strings(read_table(path))
     except (OSError, ValueError, pd.errors.ParserError):
         return None  # unreadable: recompute the cell
