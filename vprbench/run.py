@@ -250,7 +250,11 @@ class _Describe:
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
     ) -> np.ndarray:
-        perturbation = cell.perturbation.build() if cell.perturbation.touches(which) else None
+        perturbation = (
+            cell.perturbation.build().bind(self.places.meta)  # a view needs the camera model
+            if cell.perturbation.touches(which)
+            else None
+        )
         identity = perturbation is None or perturbation.is_identity(self.store.width)
         key = self.cache.key(
             describer.fingerprint(),  # the weights' hash: a fine-tuned model is a new one
@@ -445,7 +449,8 @@ def _examples(
         if (p.name, p.level, p.params_json) in seen:
             continue
         seen.add((p.name, p.level, p.params_json))
-        out = p.build().apply_batch(image, first["id"].tolist(), cell.seed)[0]
+        built = p.build().bind(store.places.meta)
+        out = built.apply_batch(image, first["id"].tolist(), cell.seed)[0]
         examples.setdefault(p.name, []).append((float(p.level), out))
     return examples
 

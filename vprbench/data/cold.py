@@ -191,6 +191,9 @@ class ColdAdapter(Adapter):
                     f"{EXPECTED_NAME}"
                 )
         meta: dict[str, Any] = {"ignored": sorted(ignored)}
+        # unwrapped COLD panoramas are cylindrical; their vertical FOV depends on the unwrap
+        # radii, so a ``view`` needs params.vfov (the camera model names none)
+        meta["camera"] = {"projection": "cylindrical", "vfov": None, "forward": "column0"}
         if "repimages" in sets:
             meta["representatives"], extra = _representatives(sets["repimages"][0], reps, records)
             records.extend(extra)

@@ -247,7 +247,10 @@ class Loc360Adapter(Adapter):
         )
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
         info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d)
-        meta = {"default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER)}
+        meta = {
+            "default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER),
+            "camera": {"projection": "equirectangular", "forward": "centre"},
+        }
         return build_placeset("360Loc", records, info, p, cache_dir, progress, meta)
 
 

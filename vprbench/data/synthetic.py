@@ -53,7 +53,15 @@ class SyntheticAdapter(Adapter):
             info=info,
             room_centers={r.name: tuple(r.center) for r in world.rooms} or None,
             draw_plan=world.draw_plan,
-            meta={"world_params": world.params.model_dump()},
+            meta={
+                "world_params": world.params.model_dump(),
+                # the renderer's camera (world/render.py), for the ``view`` transform
+                "camera": {
+                    "projection": "cylindrical",
+                    "vfov": world.params.vfov,
+                    "forward": "column0",
+                },
+            },
         )
 
 

@@ -34,7 +34,7 @@ image sets (``"both"``); a yaw shift models a query taken facing elsewhere
 (``"queries"``).
 """
 
-from vprbench.perturb import albu, builtins  # noqa: F401  (registers the built-ins)
+from vprbench.perturb import albu, builtins, exposure, view  # noqa: F401  (registers them)
 from vprbench.perturb.albu import Albumentations
 from vprbench.perturb.base import (
     PERTURBATIONS,

@@ -93,13 +93,21 @@ class Perturbation:
     def _apply(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         raise NotImplementedError
 
+    def output_shape(self, shape: tuple[int, ...]) -> tuple[int, ...]:
+        """Shape of the output for an input of ``shape`` (a camera view may resize)."""
+        return shape
+
+    def bind(self, meta: Mapping[str, Any]) -> Perturbation:
+        """This perturbation with what it needs from the environment (``PlaceSet.meta``)."""
+        return self
+
     def apply(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Perturb one uint8 ``(H, W, 3)`` image; at the identity, return ``image`` itself."""
         image = check_image(image)
         if self.is_identity(image.shape[1]):
             return image
         out = self._apply(image, rng)
-        if out.shape != image.shape or out.dtype != np.uint8:
+        if out.shape != self.output_shape(image.shape) or out.dtype != np.uint8:
             raise VPRBenchError(
                 f"perturbation '{self.name}' changed the image to {out.dtype} {out.shape}"
             )
@@ -135,7 +143,7 @@ class Perturbation:
         if self.is_identity(images.shape[2]):
             return images
         ids = list(ids)  # positional, also for a pandas Series
-        out = np.empty_like(images)  # (N, H, W, 3)
+        out = np.empty((len(images), *self.output_shape(images.shape[1:])), np.uint8)
 
         def run(bounds: tuple[int, int], perturbation: Perturbation = self) -> None:
             for i in range(*bounds):
