@@ -700,3 +700,47 @@ def test_adapters_are_registered():
     assert ADAPTERS.get("folder") is FOLDER
     with pytest.raises(RegistryError, match="did you mean 'cold'"):
         ADAPTERS.get("colt")
+
+
+def test_360loc_cross_device_queries(tmp_path):
+    root = loc360_tree(tmp_path / "360Loc")
+    s = root / "atrium"
+    for k in range(2):  # two crops of pinhole frame 0000, listed by the frame's name
+        write_image(s / "query_pinhole" / "daytime_pinhole_1" / f"0000_{k}.jpg", seed=20 + k)
+    write_image(s / "query_fisheye2" / "nighttime_fisheye_0" / "0003_1.jpg", seed=30)
+    (s / "pose" / "query_gt_pinhole_day.txt").write_text(pose_line("0000.jpg", 1.0, 2.0, 45.0))
+    (s / "pose" / "query_gt_fisheye2_night.txt").write_text(
+        pose_line("nighttime_fisheye_0/0003_1.jpg", 5.0, 6.0, -90.0)
+    )
+    params = {"root": str(root), "size": SIZE}
+    info = LOC360.describe_environment("atrium", params)
+    assert info.conditions == ("day", "night", "fisheye2-night", "pinhole-day")
+    places = LOC360.load("atrium", params, tmp_path / "cache")
+    t = places.table.set_index("id")
+    crops = t[t["condition"] == "pinhole-day"]
+    assert sorted(crops.index) == [
+        "query_pinhole/daytime_pinhole_1/0000_0.jpg",
+        "query_pinhole/daytime_pinhole_1/0000_1.jpg",
+    ]
+    assert (crops["x"] == 1.0).all() and (crops["y"] == 2.0).all()
+    assert crops["yaw"].to_numpy() == pytest.approx([45.0, 45.0])
+    assert set(crops["sequence"]) == {"pinhole/daytime_pinhole_1"}
+    assert set(crops["role"]) == {"query"}
+    fish = t.loc["query_fisheye2/nighttime_fisheye_0/0003_1.jpg"]
+    assert (fish.condition, fish.x, fish.y) == ("fisheye2-night", 5.0, 6.0)
+    assert fish.yaw == pytest.approx(-90.0)
+    assert places.meta["camera"]["projection"] == "equirectangular"
+    assert places.load(places.table).shape == (9, *SIZE, 3)
+    # a protocol compares the devices against the 360 map like lighting conditions
+    raw = protocol("360loc", "atrium", {"root": str(root), "size": SIZE}, map_condition="day")
+    raw["queries"] = {"conditions": ["day", "pinhole-day", "fisheye2-night"]}
+    parse_protocol(raw)
+
+
+def test_360loc_cross_device_pose_naming_a_missing_crop(tmp_path):
+    root = loc360_tree(tmp_path)
+    s = root / "atrium"
+    (s / "query_pinhole" / "daytime_pinhole_1").mkdir(parents=True)
+    (s / "pose" / "query_gt_pinhole_day.txt").write_text(pose_line("0007.jpg", 1.0, 2.0, 0.0))
+    with pytest.raises(VPRBenchError, match=r"query_gt_pinhole_day.txt line 1: image '0007.jpg'"):
+        LOC360.load("atrium", {"root": str(root), "size": SIZE}, tmp_path / "cache")

@@ -28,6 +28,8 @@ skipped; the image name may contain spaces (the last seven fields are the number
   directly in it). Condition: ``day``/``night`` from the sequence name
   (``daytime_360_1`` -> day); a query whose sequence says otherwise than its pose file is
   an error; map images in sequences without a day/night name are day.
+- Cross-device queries (``query_pinhole/``, ``query_fisheye1..3/``): see
+  :mod:`vprbench.data.loc360_devices` (conditions ``pinhole-day``, ``fisheye1-night``, ...).
 - No rooms: ``EnvironmentInfo(has_rooms=False)``, so protocols use ``mode: global``.
 - ``PlaceSet.meta["default_d"]``: the success radius the paper uses for the scene, 10 m
   (5 m for concourse). The protocol keeps its own ``localization.d``; set it to this.
@@ -49,6 +51,7 @@ from vprbench.data.images import (
     locate_environment,
     parse_params,
 )
+from vprbench.data.loc360_devices import device_conditions, device_records
 from vprbench.data.places import EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError, VPRBenchError
 
@@ -191,6 +194,7 @@ class Loc360Adapter(Adapter):
             named = [condition_of(d.name) for d in mapping.iterdir() if d.is_dir()]
             conditions |= {c for c in named if c}
         conditions |= {cond for _, cond in self._query_files(scene)}
+        conditions |= device_conditions(scene)  # pinhole-day, fisheye1-night, ...
         ordered = sorted(conditions, key=lambda c: (c != "day", c != "night", c))
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
         return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d)
@@ -240,6 +244,7 @@ class Loc360Adapter(Adapter):
                         where=where,
                     )
                 )
+        records.extend(device_records(scene, listed))  # pinhole and fisheye queries
         if not any(r.role == "map" for r in records):
             raise VPRBenchError(f"{scene / MAP_POSES}: no pose lines; expected {EXPECTED_LINE}")
         conditions = sorted(
