@@ -60,3 +60,6 @@ __all__ = [
     "check_image",
     "image_rng",
 ]
+
+# The pinned corruption suite registers its ``vprc.<type>`` perturbations (built on the above).
+from vprbench import suite as _suite  # noqa: E402, F401
