@@ -16,7 +16,14 @@ from pathlib import Path
 from typing import Any, Literal
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from vprbench.errors import ProtocolError, RegistryError
 from vprbench.gate import GateRules
@@ -219,6 +226,26 @@ class SweepConf(_Strict):
     zip: list[list[Literal[AXES]]] = Field(default_factory=list)  # type: ignore[valid-type]
     reference: str | None = Field(default=None, description="model label CE is relative to")
     workers: int = Field(default=1, description="joblib workers for image work (-1: all)")
+    suite: str | None = Field(
+        default=None, description="pinned corruption suite (vprc-1): adds its perturbation axes"
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _expand_suite(cls, value: Any) -> Any:
+        """``suite: vprc-1`` appends the suite's axes (vprbench/suite); an axis the protocol
+        already lists (the protocol as run lists them all) is not added twice."""
+        if not isinstance(value, dict) or value.get("suite") is None:
+            return value
+        from vprbench.suite import suite_axes
+
+        try:
+            axes = suite_axes(str(value["suite"]))
+        except Exception as exc:  # VPRBenchError: reported at sweep.suite
+            raise ValueError(str(exc)) from None
+        given = list(value.get("perturbations") or [])
+        names = {a.get("name") if isinstance(a, dict) else None for a in given}
+        return {**value, "perturbations": given + [a for a in axes if a["name"] not in names]}
 
     @field_validator("perturbations", mode="before")
     @classmethod

@@ -13,12 +13,18 @@ the conditions at each level, as in the paper's tables. With E(s) = 100 - metric
   (auc_error - clean_error) / (ref auc_error - ref clean_error), ImageNet-C's corruption
   error and relative CE (Hendrycks & Dietterich 2019) with the sum over severities
   replaced by the normalized area. They only mean something against a pinned reference.
+
+With ``area="severities"`` (the corruption suite, :mod:`vprbench.suite.report`) the area
+is instead the mean error over every level but the smallest (the clean one): then ``ce``
+is ImageNet-C's sum_s E(s) / sum_s E_ref(s) over severities 1-5 exactly, and
+``relative_ce`` its sum_s (E(s) - E_clean) / sum_s (E_ref(s) - E_ref_clean).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import pandas as pd
@@ -54,6 +60,7 @@ def robustness_table(
     summary: pd.DataFrame,
     reference: str | None = None,
     metrics: Sequence[str] = ("room_accuracy", "recall_at_1"),
+    area: Literal["trapezoid", "severities"] = "trapezoid",
 ) -> pd.DataFrame:
     """One row per degradation curve of ``summary`` (columns ``COLUMNS``).
 
@@ -78,7 +85,7 @@ def robustness_table(
 
     curve = [*CURVE_KEYS, "condition", "metric"]
     rows = [
-        {**dict(zip(curve, key, strict=True)), **_curve(group)}
+        {**dict(zip(curve, key, strict=True)), **_curve(group, area)}
         for key, group in long.groupby(curve, sort=False, dropna=False)
     ]
     table = pd.DataFrame(rows)
@@ -158,14 +165,17 @@ def attach_clean_rows(frame: pd.DataFrame) -> pd.DataFrame:
     return pd.concat([frame[~loose], clean], ignore_index=True)
 
 
-def _curve(group: pd.DataFrame) -> dict[str, float]:
+def _curve(group: pd.DataFrame, area: str = "trapezoid") -> dict[str, float]:
     """The numbers of one curve (rows: level, value)."""
     group = group.sort_values("level")
     levels = group["level"].to_numpy(dtype=np.float64)
     values = group["value"].to_numpy(dtype=np.float64)
     errors = 100.0 - values
     span = levels[-1] - levels[0]
-    auc = float(np.trapezoid(errors, levels) / span) if span > 0 else float(errors[0])
+    if area == "severities":
+        auc = float(errors[1:].mean()) if len(errors) > 1 else float(errors[0])
+    else:
+        auc = float(np.trapezoid(errors, levels) / span) if span > 0 else float(errors[0])
     clean, worst = float(values[0]), float(values[-1])
     return {
         "n_levels": len(levels),
