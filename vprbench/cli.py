@@ -119,14 +119,38 @@ def _cmd_list(args: argparse.Namespace) -> int:
         conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
         print(f"  {name}: {conf}")
     print("perturbations (severity = level):")
-    for name in PERTURBATIONS.names():
+    for name in [n for n in PERTURBATIONS.names() if not n.startswith("vprc.")]:
         cls = PERTURBATIONS.get(name)
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
         print(f"  {name}: applied to {cls.default_apply_to} by default. {doc}")
+    from vprbench.suite import print_suite
+
+    print_suite()
     print("losses (for fine-tuning):")
     for name, params, doc in describe_losses():
         conf = ", ".join(f"{k}={v}" for k, v in params.items())
         print(f"  {name}: {conf}. {doc}")
+    return 0
+
+
+def _cmd_export_corruptions(args: argparse.Namespace) -> int:
+    from vprbench.suite.export import export_corruptions, verify_export
+
+    if args.verify:
+        bad = verify_export(Path(args.verify))
+        if bad:
+            raise UsageError(
+                f"{Path(args.verify) / 'manifest.json'}: {len(bad)} file(s) do not match their "
+                f"sha256, first {bad[0]}"
+            )
+        print(f"ok: {args.verify}: every file matches the manifest")
+        return 0
+    if not args.protocol or not args.out:
+        raise UsageError("export-corruptions: give PROTOCOL and --out (or --verify DIR)")
+    protocol = _load(args)
+    cache = Path(args.cache) if args.cache else Path(protocol.outputs.dir) / "cache"
+    manifest = export_corruptions(protocol, Path(args.out), cache, str(args.protocol))
+    print(f"wrote {len(manifest['files'])} images and {Path(args.out) / 'manifest.json'}")
     return 0
 
 
@@ -244,6 +268,16 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("list", help="list registered datasets, environments and describers")
     p.set_defaults(func=_cmd_list)
+
+    p = sub.add_parser(
+        "export-corruptions", help="write a protocol's perturbed query sets as PNG + sha256"
+    )
+    p.add_argument("protocol", nargs="?", help="protocol YAML file (e.g. protocols/vprc.yaml)")
+    p.add_argument("--out", help="output folder")
+    p.add_argument("--cache", help="render/image cache folder (default: outputs.dir/cache)")
+    p.add_argument("--verify", metavar="DIR", help="check an export against its manifest")
+    overrides(p)
+    p.set_defaults(func=_cmd_export_corruptions)
 
     p = sub.add_parser("render", help="write a synthetic environment to disk (COLD layout)")
     p.add_argument("environment", help="synthetic environment name (see 'vprbench list')")

@@ -279,3 +279,11 @@ def suite_table() -> list[dict[str, Any]]:
         }
         for c in _TYPES
     ]
+
+
+def print_suite() -> None:
+    """The suite as ``vprbench list`` shows it."""
+    print(f"corruption suite {SUITE} (protocols/vprc.yaml; sweep.suite: {SUITE}; queries only):")
+    for c in _TYPES:
+        values = ", ".join(str(v) for v in c.values)
+        print(f"  {PREFIX}{c.name} [{c.family}]: {c.parameter} = {values}; {c.source}")
