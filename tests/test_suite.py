@@ -1,0 +1,242 @@
+"""The pinned corruption suite vprc-1: its definition, the protocol key, mCE / mRR, export."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import yaml
+
+from vprbench.cli import main
+from vprbench.data.synthetic import SYNTHETIC
+from vprbench.describe import build_describer
+from vprbench.errors import ProtocolError
+from vprbench.perturb import PERTURBATIONS, build_perturbation
+from vprbench.protocol import load_protocol, parse_protocol
+from vprbench.suite import CORRUPTIONS, SEVERITIES, SUITE, suite_axes, suite_table
+from vprbench.suite.export import export_corruptions, read_png, verify_export
+from vprbench.suite.report import REFERENCE_MODEL, suite_tables
+
+ROOT = Path(__file__).resolve().parents[1]
+WORLD = {"height": 16, "width": 64, "map_spacing": 2.0, "query_spacing": 3.0}
+
+
+def _images(n: int = 3, shape: tuple[int, int] = (64, 256)) -> np.ndarray:
+    rng = np.random.default_rng(7)
+    # blocks of 3 pixels: blur shows, and no pixelation grid reproduces them exactly
+    base = rng.integers(0, 256, (n, shape[0] // 3 + 1, shape[1] // 3 + 1, 3)).astype(np.uint8)
+    return np.repeat(np.repeat(base, 3, axis=1), 3, axis=2)[:, : shape[0], : shape[1]].copy()
+
+
+def test_every_type_has_five_fixed_values_and_is_registered():
+    assert SUITE == "vprc-1" and len(CORRUPTIONS) == 18
+    for name, c in CORRUPTIONS.items():
+        assert len(c.values) == len(SEVERITIES) == 5, name
+        assert f"vprc.{name}" in PERTURBATIONS.names()
+    assert [r["type"] for r in suite_table()] == list(CORRUPTIONS)
+    axes = suite_axes()
+    assert all(a["levels"] == [0, 1, 2, 3, 4, 5] and a["apply_to"] == "queries" for a in axes)
+
+
+@pytest.mark.parametrize("name", sorted(CORRUPTIONS))
+def test_each_type_is_clean_at_0_and_changes_images_deterministically(name):
+    images, ids = _images(), ["a", "b", "c"]
+    camera = {"camera": {"projection": "cylindrical", "vfov": 90.0, "forward": "column0"}}
+    clean = build_perturbation(f"vprc.{name}", 0).bind(camera)
+    assert clean.apply_batch(images, ids, seed=0) is images
+    for severity in (1, 5):
+        p = build_perturbation(f"vprc.{name}", severity).bind(camera)
+        out = p.apply_batch(images, ids, seed=0)
+        assert out.shape == images.shape and out.dtype == np.uint8
+        assert not np.array_equal(out, images), (name, severity)
+        again = build_perturbation(f"vprc.{name}", severity).bind(camera)
+        assert np.array_equal(again.apply_batch(images[::-1], ids[::-1], seed=0), out[::-1])
+
+
+def test_severity_out_of_range():
+    with pytest.raises(Exception, match="severity must be 0-5"):
+        build_perturbation("vprc.fog", 6)
+
+
+def test_suite_key_expands_to_the_axes_once():
+    protocol = load_protocol(ROOT / "protocols" / "vprc.yaml")
+    names = [a.name for a in protocol.sweep.perturbations]
+    assert names == [f"vprc.{n}" for n in CORRUPTIONS]
+    # the protocol as run lists the axes and the key: parsing it again adds nothing
+    again = parse_protocol(protocol.model_dump(mode="json"))
+    assert [a.name for a in again.sweep.perturbations] == names
+    raw = yaml.safe_load((ROOT / "protocols" / "vprc.yaml").read_text())
+    raw["sweep"]["suite"] = "vprc-9"
+    with pytest.raises(ProtocolError, match=r"sweep.*unknown corruption suite 'vprc-9'"):
+        parse_protocol(raw)
+
+
+def _summary(values: dict[tuple[str, str], list[float]], model: str) -> pd.DataFrame:
+    """Summary rows: (type, condition) -> metric at severities 0..5 (both metrics equal)."""
+    rows = []
+    for (kind, condition), curve in values.items():
+        for level, v in enumerate(curve):
+            rows.append(
+                {
+                    "environment": "env",
+                    "model": model,
+                    "perturbation": f"vprc.{kind}",
+                    "level": level,
+                    "apply_to": "queries" if level else "none",
+                    "train_size": "all",
+                    "seed": 0,
+                    "condition": condition,
+                    "room_accuracy": v,
+                    "recall_at_1": v,
+                }
+            )
+    return pd.DataFrame(rows)
+
+
+def test_mce_relative_mce_and_mrr_against_hand_computed_values():
+    ref_curves = {
+        ("fog", "day"): [90, 80, 70, 60, 50, 40],
+        ("jpeg", "day"): [90, 88, 86, 84, 82, 80],
+    }
+    mine = {
+        ("fog", "day"): [95, 90, 85, 80, 75, 70],
+        ("jpeg", "day"): [80, 80, 79, 78, 77, 76],
+    }
+    ref_summary = _summary(ref_curves, "ref")
+    reference = {
+        "environment": "env",
+        "fingerprint": "fp",
+        "rows": ref_summary[["perturbation", "level", "condition", "room_accuracy", "recall_at_1"]]
+        .to_dict("records"),
+    }
+    per_type, overall = suite_tables(_summary(mine, "me"), {"env": "fp"}, reference)
+
+    def ce(m, r):  # ImageNet-C: sums over severities 1-5 of the error
+        return sum(100 - v for v in m[1:]) / sum(100 - v for v in r[1:])
+
+    def rel(m, r):
+        return sum(v - m[0] for v in m[1:]) / sum(v - r[0] for v in r[1:]) * 1  # sign cancels
+
+    def rr(m):
+        return sum(m[1:]) / 5 / m[0]
+
+    got = per_type[(per_type["model"] == "me") & (per_type["metric"] == "recall_at_1")]
+    got = got[got["condition"] == "day"].set_index("type")
+    for kind in ("fog", "jpeg"):
+        m, r = mine[(kind, "day")], ref_curves[(kind, "day")]
+        assert got.loc[kind, "ce"] == pytest.approx(ce(m, r))
+        assert got.loc[kind, "relative_ce"] == pytest.approx(rel(m, r))
+        assert got.loc[kind, "rr"] == pytest.approx(rr(m))
+    row = overall[(overall["model"] == "me") & (overall["metric"] == "recall_at_1")]
+    row = row[row["condition"] == "day"].iloc[0]
+    expect_mce = np.mean([ce(mine[(k, "day")], ref_curves[(k, "day")]) for k in ("fog", "jpeg")])
+    expect_rel = np.mean([rel(mine[(k, "day")], ref_curves[(k, "day")]) for k in ("fog", "jpeg")])
+    assert row["mce"] == pytest.approx(expect_mce)
+    assert row["relative_mce"] == pytest.approx(expect_rel)
+    assert row["mrr"] == pytest.approx(np.mean([rr(mine[(k, "day")]) for k in ("fog", "jpeg")]))
+    assert row["suite"] == SUITE
+    ref_row = overall[(overall["model"] == REFERENCE_MODEL) & (overall["condition"] == "day")]
+    assert ref_row["mce"].to_numpy() == pytest.approx([1.0, 1.0])
+
+
+def test_no_ce_on_another_world():
+    reference = {"environment": "env", "fingerprint": "other", "rows": []}
+    per_type, overall = suite_tables(
+        _summary({("fog", "day"): [90, 80, 70, 60, 50, 40]}, "me"), {"env": "fp"}, reference
+    )
+    assert overall["mce"].isna().all() and overall["mrr"].notna().all()
+    assert (per_type["model"] != REFERENCE_MODEL).all()
+
+
+def test_shipped_reference_is_the_suite_world():
+    from vprbench.suite.reference import REFERENCE
+
+    assert REFERENCE is not None and REFERENCE["suite"] == SUITE
+    protocol = load_protocol(ROOT / "protocols" / "vprc.yaml")
+    assert REFERENCE["dataset_params"] == protocol.dataset.params
+    kinds = {r["perturbation"] for r in REFERENCE["rows"]}
+    assert kinds == {f"vprc.{n}" for n in CORRUPTIONS}
+    conditions = {r["condition"] for r in REFERENCE["rows"]}
+    assert conditions == set(protocol.queries.conditions)
+    assert len(REFERENCE["rows"]) == 18 * 6 * 3
+    assert all(0 <= r["recall_at_1"] <= 100 for r in REFERENCE["rows"])
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    raw = {
+        "name": "export",
+        "dataset": {"adapter": "synthetic", "environment": "synth-office-a", "params": WORLD},
+        "queries": {"conditions": ["cloudy", "night"]},
+        "describers": ["raw"],
+        "sweep": {
+            "perturbations": [
+                {"name": "vprc.jpeg", "levels": [0, 3]},
+                {"name": "vprc.partial_fov", "levels": [0, 4]},
+                {"name": "vprc.gaussian_noise", "levels": [5]},
+            ]
+        },
+        "outputs": {"plots": False},
+    }
+    protocol = parse_protocol(raw)
+    manifest = export_corruptions(protocol, root / "out", root / "cache")
+    return root, protocol, manifest
+
+
+def test_exported_descriptors_equal_the_in_memory_ones(exported):
+    root, protocol, manifest = exported
+    places = SYNTHETIC.load("synth-office-a", WORLD, root / "cache")
+    queries = places.table[
+        (places.table["role"] == "query") & places.table["condition"].isin(["cloudy", "night"])
+    ].reset_index(drop=True)
+    images = places.load(queries)
+    raw = build_describer("raw")
+    by_id = {
+        (e["perturbation"], e["level"], e["id"]): rel for rel, e in manifest["files"].items()
+    }
+    for name, level in (("vprc.jpeg", 3), ("vprc.partial_fov", 4), ("vprc.gaussian_noise", 5)):
+        p = build_perturbation(name, level).bind(places.meta)
+        memory = raw.describe(p.apply_batch(images, queries["id"].tolist(), protocol.seed))
+        files = [root / "out" / by_id[(name, level, i)] for i in queries["id"]]
+        disk = raw.describe(np.stack([read_png(f) for f in files]))
+        assert np.array_equal(memory, disk), name
+    # the dataset's layout: COLD sets and rooms, PNG
+    some = next(rel for rel, e in manifest["files"].items() if e["perturbation"] == "vprc.jpeg")
+    parts = Path(some).parts
+    assert parts[:3] == ("synth-office-a", "vprc.jpeg", "3") and parts[3].startswith("Test")
+    assert some.endswith(".png")
+    n_q, n_map = len(queries), int((places.table["role"] == "map").sum())
+    assert len(manifest["files"]) == n_map + n_q + 3 * n_q  # clean map + queries, 3 levels
+
+
+def test_manifest_detects_an_altered_file(exported, capsys):
+    root, _, manifest = exported
+    out = root / "out"
+    assert verify_export(out) == []
+    assert main(["export-corruptions", "--verify", str(out)]) == 0
+    victim = next(iter(manifest["files"]))
+    path = out / victim
+    data = bytearray(path.read_bytes())
+    data[-20] ^= 0xFF
+    path.write_bytes(bytes(data))
+    assert verify_export(out) == [victim]
+    assert main(["export-corruptions", "--verify", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "do not match their sha256" in err and victim in err
+    (out / victim).unlink()
+    assert verify_export(out) == [victim]
+    assert json.loads((out / "manifest.json").read_text())["protocol"] == "export"
+
+
+def test_export_needs_a_perturbation(tmp_path):
+    raw = {
+        "name": "plain",
+        "dataset": {"adapter": "synthetic", "environment": "synth-office-a", "params": WORLD},
+        "describers": ["raw"],
+    }
+    with pytest.raises(ProtocolError, match="nothing to export"):
+        export_corruptions(parse_protocol(raw), tmp_path / "o", tmp_path / "c")
