@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 WORLD = {"height": 16, "width": 64, "map_spacing": 2.0, "query_spacing": 3.0}
 
 
-def _images(n: int = 3, shape: tuple[int, int] = (64, 256)) -> np.ndarray:
+def _images(n: int = 3, shape: tuple[int, int] = (32, 128)) -> np.ndarray:
     rng = np.random.default_rng(7)
     # blocks of 3 pixels: blur shows, and no pixelation grid reproduces them exactly
     base = rng.integers(0, 256, (n, shape[0] // 3 + 1, shape[1] // 3 + 1, 3)).astype(np.uint8)

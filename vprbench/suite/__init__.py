@@ -10,7 +10,7 @@ default: the map is the clean database a robot has already built).
 
 Values that are sizes are fractions of the image (``rel.`` in :data:`CORRUPTIONS`), so
 the suite means the same at any working resolution; the pinned reference is computed at
-the suite protocol's 64x256.
+the suite protocol's 32x128 (the reference sizes of the values).
 
     >>> from vprbench.suite import CORRUPTIONS
     >>> CORRUPTIONS["jpeg"].values
@@ -85,27 +85,27 @@ _TYPES = [
         _albu("ISONoise", lambda v: {"intensity": [v, v], "color_shift": [0.05, 0.05]}),
     ),
     Corruption(
-        "gaussian_blur", "blur", "albumentations.GaussianBlur", "sigma (px at 64 rows; rel.)",
+        "gaussian_blur", "blur", "albumentations.GaussianBlur", "sigma (px at 32 rows; rel.)",
         (0.5, 1.0, 1.5, 2.0, 3.0),
         # sigma scales with the image height so the blur is the same angular size
         lambda v, shape: build_perturbation(
             "albumentations", 1, transform="GaussianBlur",
-            params={"sigma_limit": [v * shape[0] / 64] * 2, "blur_limit": 0},
+            params={"sigma_limit": [v * shape[0] / 32] * 2, "blur_limit": 0},
         ),
     ),
     Corruption(
-        "defocus_blur", "blur", "albumentations.Defocus", "radius (px at 64 rows; rel.)",
+        "defocus_blur", "blur", "albumentations.Defocus", "radius (px at 32 rows; rel.)",
         (1, 2, 3, 4, 6),
         lambda v, shape: build_perturbation(
             "albumentations", 1, transform="Defocus",
-            params={"radius": [max(1, round(v * shape[0] / 64))] * 2, "alias_blur": [0.1, 0.1]},
+            params={"radius": [max(1, round(v * shape[0] / 32))] * 2, "alias_blur": [0.1, 0.1]},
         ),
     ),
     Corruption(
         "motion_blur", "blur", "vprbench motion_blur (horizontal, wraps the seam; paper)",
-        "kernel (px at 256 columns; rel.)",
+        "kernel (px at 128 columns; rel.)",
         (3, 5, 7, 11, 15),
-        _ours("motion_blur", lambda v, shape: max(1, round(v * shape[1] / 256)) | 1),
+        _ours("motion_blur", lambda v, shape: max(1, round(v * shape[1] / 128)) | 1),
     ),
     Corruption(
         "jpeg", "digital", "albumentations.ImageCompression", "JPEG quality",
