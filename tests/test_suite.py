@@ -109,8 +109,9 @@ def test_mce_relative_mce_and_mrr_against_hand_computed_values():
     reference = {
         "environment": "env",
         "fingerprint": "fp",
-        "rows": ref_summary[["perturbation", "level", "condition", "room_accuracy", "recall_at_1"]]
-        .to_dict("records"),
+        "rows": ref_summary[
+            ["perturbation", "level", "condition", "room_accuracy", "recall_at_1"]
+        ].to_dict("records"),
     }
     per_type, overall = suite_tables(_summary(mine, "me"), {"env": "fp"}, reference)
 
@@ -195,9 +196,7 @@ def test_exported_descriptors_equal_the_in_memory_ones(exported):
     ].reset_index(drop=True)
     images = places.load(queries)
     raw = build_describer("raw")
-    by_id = {
-        (e["perturbation"], e["level"], e["id"]): rel for rel, e in manifest["files"].items()
-    }
+    by_id = {(e["perturbation"], e["level"], e["id"]): rel for rel, e in manifest["files"].items()}
     for name, level in (("vprc.jpeg", 3), ("vprc.partial_fov", 4), ("vprc.gaussian_noise", 5)):
         p = build_perturbation(name, level).bind(places.meta)
         memory = raw.describe(p.apply_batch(images, queries["id"].tolist(), protocol.seed))

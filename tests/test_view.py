@@ -100,7 +100,7 @@ def test_pitch_moves_the_horizon_up_or_down():
 
 def test_fisheye_is_equidistant_and_black_outside_its_circle():
     view = build_perturbation("view", 180, model="fisheye", size=[63, 64], **EQUI)
-    col, row, valid = view.maps((H, W))
+    col, _, valid = view.maps((H, W))
     f = 32 / (math.pi / 2)
     # along the horizontal through the centre, azimuth = (u - cx) / f exactly (radians)
     for u in (0, 10, 40, 63):

@@ -62,4 +62,4 @@ __all__ = [
 ]
 
 # The pinned corruption suite registers its ``vprc.<type>`` perturbations (built on the above).
-from vprbench import suite as _suite  # noqa: E402, F401
+from vprbench import suite as _suite  # noqa: F401

@@ -103,7 +103,9 @@ class View(Perturbation):
                 f"view projection must be one of {', '.join(PROJECTIONS)}, got {projection!r}"
             )
         if forward is not None and forward not in FORWARD:
-            raise VPRBenchError(f"view forward must be one of {', '.join(FORWARD)}, got {forward!r}")
+            raise VPRBenchError(
+                f"view forward must be one of {', '.join(FORWARD)}, got {forward!r}"
+            )
         if vfov is not None and not 0 < as_number(vfov, "view vfov") < 180:
             raise VPRBenchError(f"view vfov must be in (0, 180) degrees, got {vfov}")
         params: dict[str, Any] = {"model": model, "yaw": yaw, "pitch": pitch}

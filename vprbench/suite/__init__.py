@@ -70,55 +70,85 @@ _DOWNSCALE = {"downscale": 3, "upscale": 0}  # cv2.INTER_AREA down, INTER_NEARES
 
 _TYPES = [
     Corruption(
-        "gaussian_noise", "noise", "albumentations.GaussNoise", "std (0-1 units)",
+        "gaussian_noise",
+        "noise",
+        "albumentations.GaussNoise",
+        "std (0-1 units)",
         (0.04, 0.08, 0.12, 0.18, 0.26),
         _albu("GaussNoise", lambda v: {"std_range": [v, v]}),
     ),
     Corruption(
-        "shot_noise", "noise", "albumentations.ShotNoise", "scale (1 / photons per unit)",
+        "shot_noise",
+        "noise",
+        "albumentations.ShotNoise",
+        "scale (1 / photons per unit)",
         (0.005, 0.01, 0.02, 0.035, 0.06),
         _albu("ShotNoise", lambda v: {"scale_range": [v, v]}),
     ),
     Corruption(
-        "iso_noise", "noise", "albumentations.ISONoise", "intensity (colour shift 0.05)",
+        "iso_noise",
+        "noise",
+        "albumentations.ISONoise",
+        "intensity (colour shift 0.05)",
         (0.2, 0.4, 0.6, 0.8, 1.0),
         _albu("ISONoise", lambda v: {"intensity": [v, v], "color_shift": [0.05, 0.05]}),
     ),
     Corruption(
-        "gaussian_blur", "blur", "albumentations.GaussianBlur", "sigma (px at 32 rows; rel.)",
+        "gaussian_blur",
+        "blur",
+        "albumentations.GaussianBlur",
+        "sigma (px at 32 rows; rel.)",
         (0.5, 1.0, 1.5, 2.0, 3.0),
         # sigma scales with the image height so the blur is the same angular size
         lambda v, shape: build_perturbation(
-            "albumentations", 1, transform="GaussianBlur",
+            "albumentations",
+            1,
+            transform="GaussianBlur",
             params={"sigma_limit": [v * shape[0] / 32] * 2, "blur_limit": 0},
         ),
     ),
     Corruption(
-        "defocus_blur", "blur", "albumentations.Defocus", "radius (px at 32 rows; rel.)",
+        "defocus_blur",
+        "blur",
+        "albumentations.Defocus",
+        "radius (px at 32 rows; rel.)",
         (1, 2, 3, 4, 6),
         lambda v, shape: build_perturbation(
-            "albumentations", 1, transform="Defocus",
+            "albumentations",
+            1,
+            transform="Defocus",
             params={"radius": [max(1, round(v * shape[0] / 32))] * 2, "alias_blur": [0.1, 0.1]},
         ),
     ),
     Corruption(
-        "motion_blur", "blur", "vprbench motion_blur (horizontal, wraps the seam; paper)",
+        "motion_blur",
+        "blur",
+        "vprbench motion_blur (horizontal, wraps the seam; paper)",
         "kernel (px at 128 columns; rel.)",
         (3, 5, 7, 11, 15),
         _ours("motion_blur", lambda v, shape: max(1, round(v * shape[1] / 128)) | 1),
     ),
     Corruption(
-        "jpeg", "digital", "albumentations.ImageCompression", "JPEG quality",
+        "jpeg",
+        "digital",
+        "albumentations.ImageCompression",
+        "JPEG quality",
         (60, 40, 25, 15, 8),
         _albu("ImageCompression", lambda v: {"quality_range": [v, v]}),
     ),
     Corruption(
-        "pixelate", "digital", "albumentations.Downscale (area down, nearest up)", "scale",
+        "pixelate",
+        "digital",
+        "albumentations.Downscale (area down, nearest up)",
+        "scale",
         (0.6, 0.5, 0.4, 0.3, 0.25),
         _albu("Downscale", lambda v: {"scale_range": [v, v], "interpolation_pair": _DOWNSCALE}),
     ),
     Corruption(
-        "brightness", "photometric", "albumentations.RandomBrightnessContrast", "brightness",
+        "brightness",
+        "photometric",
+        "albumentations.RandomBrightnessContrast",
+        "brightness",
         (0.1, 0.2, 0.3, 0.4, 0.5),
         _albu(
             "RandomBrightnessContrast",
@@ -126,7 +156,10 @@ _TYPES = [
         ),
     ),
     Corruption(
-        "contrast", "photometric", "albumentations.RandomBrightnessContrast", "contrast",
+        "contrast",
+        "photometric",
+        "albumentations.RandomBrightnessContrast",
+        "contrast",
         (-0.2, -0.35, -0.5, -0.65, -0.8),
         _albu(
             "RandomBrightnessContrast",
@@ -134,16 +167,23 @@ _TYPES = [
         ),
     ),
     Corruption(
-        "fog", "weather", "albumentations.RandomFog (alpha 0.16)", "fog coefficient",
+        "fog",
+        "weather",
+        "albumentations.RandomFog (alpha 0.16)",
+        "fog coefficient",
         (0.3, 0.45, 0.6, 0.8, 1.0),
         _albu("RandomFog", lambda v: {"fog_coef_range": [v, v], "alpha_coef": 0.16}),
     ),
     Corruption(
-        "rain", "weather", "albumentations.RandomRain (drops 1/8 of the height)",
+        "rain",
+        "weather",
+        "albumentations.RandomRain (drops 1/8 of the height)",
         "rain type / brightness",
         ("drizzle/0.9", "default/0.85", "heavy/0.8", "heavy/0.7", "torrential/0.65"),
         lambda v, shape: build_perturbation(
-            "albumentations", 1, transform="RandomRain",
+            "albumentations",
+            1,
+            transform="RandomRain",
             params={
                 **_RAIN,
                 "rain_type": v.split("/")[0],
@@ -153,7 +193,10 @@ _TYPES = [
         ),
     ),
     Corruption(
-        "snow", "weather", "albumentations.RandomSnow (bleach, brightness 2.0)", "snow point",
+        "snow",
+        "weather",
+        "albumentations.RandomSnow (bleach, brightness 2.0)",
+        "snow point",
         (0.1, 0.2, 0.3, 0.4, 0.5),
         _albu(
             "RandomSnow",
@@ -161,11 +204,15 @@ _TYPES = [
         ),
     ),
     Corruption(
-        "sun_flare", "weather", "albumentations.RandomSunFlare (physics-based, upper half)",
+        "sun_flare",
+        "weather",
+        "albumentations.RandomSunFlare (physics-based, upper half)",
         "source radius (fraction of the height)",
         (0.25, 0.5, 0.75, 1.0, 1.5),
         lambda v, shape: build_perturbation(
-            "albumentations", 1, transform="RandomSunFlare",
+            "albumentations",
+            1,
+            transform="RandomSunFlare",
             params={
                 "src_radius": max(1, round(v * shape[0])),
                 "flare_roi": [0, 0, 1, 0.5],
@@ -175,24 +222,33 @@ _TYPES = [
         ),
     ),
     Corruption(
-        "occlusion", "panorama", "vprbench occlusion (one run of black columns, wraps)",
+        "occlusion",
+        "panorama",
+        "vprbench occlusion (one run of black columns, wraps)",
         "fraction of the columns",
         (0.0625, 0.125, 0.25, 0.375, 0.5),
         _ours("occlusion", lambda v, shape: round(v * shape[1])),
     ),
     Corruption(
-        "yaw_shift", "panorama", "vprbench rotation (seam moves: circular column shift)",
+        "yaw_shift",
+        "panorama",
+        "vprbench rotation (seam moves: circular column shift)",
         "degrees",
         (30, 60, 90, 135, 180),
         _ours("rotation", lambda v, shape: v),
     ),
     Corruption(
-        "exposure", "panorama", "vprbench exposure (linear light, gamma 2.2)", "stops (EV)",
+        "exposure",
+        "panorama",
+        "vprbench exposure (linear light, gamma 2.2)",
+        "stops (EV)",
         (-0.5, -1.0, -1.5, -2.0, -2.5),
         _ours("exposure", lambda v, shape: v),
     ),
     Corruption(
-        "partial_fov", "panorama", "vprbench view (cylindrical strip at the input size)",
+        "partial_fov",
+        "panorama",
+        "vprbench view (cylindrical strip at the input size)",
         "horizontal FOV (degrees)",
         (300, 240, 180, 120, 90),
         _ours("view", lambda v, shape: v, model="cylindrical"),
@@ -262,8 +318,7 @@ def suite_axes(version: str = SUITE) -> list[dict[str, Any]]:
     if version != SUITE:
         raise VPRBenchError(f"unknown corruption suite {version!r}; known: {SUITE}")
     return [
-        {"name": PREFIX + c.name, "levels": [0, *SEVERITIES], "apply_to": "queries"}
-        for c in _TYPES
+        {"name": PREFIX + c.name, "levels": [0, *SEVERITIES], "apply_to": "queries"} for c in _TYPES
     ]
 
 
