@@ -10,7 +10,7 @@ seed: 0
 dataset:
   adapter: synthetic
   environment: synth-office-a
-  params: {height: 32, width: 128, map_spacing: 0.5, query_spacing: 2.0}
+  params: {height: 32, width: 128, map_spacing: 0.5, query_spacing: 5.0}
 map: {conditions: [cloudy]}
 queries: {conditions: [cloudy, night, sunny]}
 describers: [efficientnet-lite0, fourier]

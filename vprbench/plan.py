@@ -108,11 +108,12 @@ class Plan:
         return "\n".join(lines)
 
 
-def _perturbation_key(cell: Cell, which: str) -> str:
+def _perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
     p = cell.perturbation
     if not p.touches(which) or p.build().is_identity(None):
         return "none"
-    return f"{p.build().fingerprint()}|{cell.seed}"
+    # bound to the environment's camera as run.py binds it, so the cache keys agree
+    return f"{p.build().bind(meta or {}).fingerprint()}|{cell.seed}"
 
 
 def _rates(
@@ -217,7 +218,7 @@ def plan_protocol(
                     ),
                 )
                 for rows, which in ((map_rows, "map"), (queries, "queries")):
-                    pkey = _perturbation_key(cell, which)
+                    pkey = _perturbation_key(cell, which, places.meta)
                     model.images.update((i, pkey) for i in rows["id"])
                 if trained and not model.status:
                     training = getattr(protocol.training, stage)

@@ -7,7 +7,7 @@ were computed once with::
     python -m vprbench.suite.reference --results /tmp/vprc-ref --cache /tmp/vprc-cache
 
 which runs ``protocols/vprc.yaml`` (its pinned, reduced world: synth-office-a at 32x128,
-map every 0.5 m, queries every 2 m) with ``describers: [efficientnet-lite0]`` and writes
+map every 0.5 m, queries every 5 m) with ``describers: [efficientnet-lite0]`` and writes
 that module. The stored dataset fingerprint ties the numbers to that world: a run on
 another world or other world parameters gets no CE (see :mod:`vprbench.suite.report`).
 """
