@@ -239,3 +239,10 @@ def test_export_needs_a_perturbation(tmp_path):
     }
     with pytest.raises(ProtocolError, match="nothing to export"):
         export_corruptions(parse_protocol(raw), tmp_path / "o", tmp_path / "c")
+
+
+def test_list_shows_the_suite(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert f"corruption suite {SUITE}" in out and "vprc.partial_fov" in out
+    assert out.count("vprc.fog") == 1  # in the suite's section, not again among perturbations

@@ -53,7 +53,10 @@ def reference_from_run(summary: Any, manifest: dict[str, Any]) -> dict[str, Any]
         "environment": str(environment),
         "fingerprint": environments[environment]["fingerprint"],
         "dataset_params": manifest["dataset"]["params"],
-        "versions": {k: manifest["versions"].get(k) for k in ("albumentations", "opencv-python-headless", "torch")},
+        "versions": {
+            k: manifest["versions"].get(k)
+            for k in ("albumentations", "opencv-python-headless", "torch")
+        },
         "rows": records,
     }
 
