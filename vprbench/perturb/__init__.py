@@ -27,6 +27,11 @@ Built-ins (registered in ``PERTURBATIONS``, ``Registry("perturbation")``):
   columns; multiples of 360 are the identity.
 - ``albumentations(level, transform, params, level_param)``: any albumentations
   transform by class name, applied with p = 1 and seeded per image.
+- ``view(fov, model, yaw, pitch, size)``: a pinhole, fisheye or cylindrical-strip camera
+  image rendered from the panorama (``perturb/view.py``), with the environment's camera
+  model bound by the harness (``Perturbation.bind``); queries only by default.
+- ``exposure(stops)``: an exposure change in linear light (gamma 2.2).
+- ``vprc.<type>(severity)``: the pinned corruption suite (``vprbench/suite``).
 - ``none``: the identity (the clean cell).
 
 ``default_apply_to`` follows the paper: the authors' code applies every effect to all
@@ -45,17 +50,21 @@ from vprbench.perturb.base import (
     image_rng,
 )
 from vprbench.perturb.builtins import GaussianNoise, Identity, MotionBlur, Occlusion, Rotation
+from vprbench.perturb.exposure import Exposure
+from vprbench.perturb.view import View
 
 __all__ = [
     "PERTURBATIONS",
     "Albumentations",
     "ApplyTo",
+    "Exposure",
     "GaussianNoise",
     "Identity",
     "MotionBlur",
     "Occlusion",
     "Perturbation",
     "Rotation",
+    "View",
     "build_perturbation",
     "check_image",
     "image_rng",
