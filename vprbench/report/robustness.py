@@ -202,8 +202,10 @@ def _with_ce(table: pd.DataFrame, reference: str | None) -> pd.DataFrame:
     ref = ref.rename(columns={"auc_error": "ref_auc", "clean_error": "ref_clean"})
     merged = table.merge(ref, on=match, how="left")
     ref_gap = merged["ref_auc"] - merged["ref_clean"]
-    merged["ce"] = merged["auc_error"] / merged["ref_auc"].where(merged["ref_auc"] != 0)
+    # means of percentages carry ~1e-14 of rounding: a gap that small is a zero gap
+    eps = 1e-9
+    merged["ce"] = merged["auc_error"] / merged["ref_auc"].where(merged["ref_auc"].abs() > eps)
     merged["relative_ce"] = (merged["auc_error"] - merged["clean_error"]) / ref_gap.where(
-        ref_gap != 0
+        ref_gap.abs() > eps
     )
     return merged.drop(columns=["ref_auc", "ref_clean"])
