@@ -155,11 +155,15 @@ class Matrix:
 
 
 def is_trainable(describer_name: str) -> bool:
-    """A describer can be fine-tuned when it exposes a torch ``model`` and ``preprocess``."""
-    from vprbench.describe import DESCRIBERS
+    """A describer is meant to be fine-tuned (``preprocess`` or a TrainableDescriber).
 
-    cls = DESCRIBERS.get(describer_name)
-    return callable(getattr(cls, "preprocess", None))
+    The cells of the others (``raw``, ``hog``) are skipped; a describer meant to be
+    trained that breaks the contract is an error (``vprbench.plugins``), not a skip.
+    """
+    from vprbench.describe import DESCRIBERS
+    from vprbench.describe.contract import claims_trainable
+
+    return claims_trainable(DESCRIBERS.get(describer_name))
 
 
 def resolve_setting(protocol: Protocol, environment: str, source: str = "") -> Setting:

@@ -12,14 +12,20 @@ from __future__ import annotations
 import difflib
 import hashlib
 import json
+from collections import Counter
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
-from vprbench.errors import ProtocolError, RegistryError
+from vprbench.errors import ProtocolError, RegistryError, excerpt
 from vprbench.gate import GateRules
+from vprbench.plugins import check_describers, check_trainable_cells
+
+#: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
+SEED_MAX = 2**32 - 1
+Seed = Annotated[int, Field(ge=0, le=SEED_MAX)]
+NAME_MAX = 100
 
 
 class _Strict(BaseModel):
@@ -215,7 +221,7 @@ class SweepConf(_Strict):
     train_size: list[int | Literal["all"]] = Field(default_factory=lambda: ["all"])
     train_sampling: Literal["even", "random"] = "even"
     environments: list[str] | None = None
-    seeds: list[int] | None = None
+    seeds: list[Seed] | None = None
     zip: list[list[Literal[AXES]]] = Field(default_factory=list)  # type: ignore[valid-type]
     reference: str | None = Field(default=None, description="model label CE is relative to")
     workers: int = Field(default=1, description="joblib workers for image work (-1: all)")
@@ -258,9 +264,11 @@ class OutputsConf(_Strict):
 
 
 class Protocol(_Strict):
-    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+    # The name is a folder name (results/<name>, plus "-<profile>"): keep it well under
+    # the 255 bytes a file name may have.
+    name: str = Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=NAME_MAX)
     description: str = ""
-    seed: int = 0
+    seed: Seed = 0
     device: str = "auto"
     dataset: DatasetConf = Field(default_factory=DatasetConf)
     map: SelectionConf = Field(default_factory=SelectionConf)
@@ -342,23 +350,27 @@ def _bare(value: Any) -> bool:
 
 def apply_overrides(raw: dict[str, Any], overrides: list[str], source: str) -> dict[str, Any]:
     """Apply ``key.path=value`` overrides (value parsed as YAML) to a raw protocol dict."""
+    from vprbench.protocol_input import MAX_DEPTH, load_yaml
+
     for item in overrides:
         key, sep, text = item.partition("=")
+        shown = excerpt(item)
         if not sep or not key:
-            raise ProtocolError(f"--set {item!r}: expected KEY.PATH=VALUE")
-        try:
-            value = yaml.safe_load(text)
-        except yaml.YAMLError:
-            raise ProtocolError(f"--set {item!r}: value is not valid YAML") from None
+            raise ProtocolError(f"--set {shown!r}: expected KEY.PATH=VALUE")
+        value = load_yaml(text, f"--set {shown!r}")
         node: Any = raw
         parts = key.split(".")
+        if len(parts) > MAX_DEPTH:
+            raise ProtocolError(f"--set {shown!r}: key path deeper than {MAX_DEPTH} levels")
         for depth, part in enumerate(parts[:-1]):
             if isinstance(node, list) and part.isdigit() and int(part) < len(node):
                 node = node[int(part)]
                 continue
             if not isinstance(node, dict):
                 path = ".".join(parts[: depth + 1])
-                raise ProtocolError(f"--set {item!r}: '{path}' is not a mapping in {source}")
+                raise ProtocolError(
+                    f"--set {shown!r}: '{excerpt(path)}' is not a mapping in {source}"
+                )
             node = node.setdefault(part, {})
         last = parts[-1]
         if isinstance(node, list) and last.isdigit() and int(last) < len(node):
@@ -367,7 +379,9 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str], source: str) -> d
             node[last] = value
         else:
             parent = ".".join(parts[:-1])
-            raise ProtocolError(f"--set {item!r}: '{parent}' is not a mapping in {source}")
+            raise ProtocolError(
+                f"--set {shown!r}: '{excerpt(parent)}' is not a mapping in {source}"
+            )
     return raw
 
 
@@ -407,7 +421,7 @@ def parse_protocol(raw: Any, source: str = "<protocol>") -> Protocol:
         if err["type"] == "extra_forbidden":
             msg = "unknown key" + _suggest_key(loc)
         elif "input" in err and err["type"] not in ("missing",):
-            msg = f"{msg} (got {err['input']!r})"
+            msg = f"{msg} (got {excerpt(err['input'])})"
         more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
         raise ProtocolError(f"{source}: {_format_loc(loc)}: {msg}{more}") from None
     check_names(protocol, source)
@@ -437,10 +451,12 @@ def check_names(protocol: Protocol, source: str) -> None:
         ("describers", protocol.describers, lambda c: c.cell_id),
         ("losses", protocol.losses, lambda c: c.loss_id),
     ):
-        ids = [ident(item) for item in items]
-        dupes = sorted({c for c in ids if ids.count(c) > 1})
+        # a Counter, not ids.count per id: that made validation quadratic in the entries
+        counts = Counter(ident(item) for item in items)
+        dupes = sorted(c for c, n in counts.items() if n > 1)
         if dupes:
-            fail(key, f"duplicate entry {dupes[0]!r}; give one of them a 'label'")
+            fail(key, f"duplicate entry {excerpt(dupes[0])!r}; give one of them a 'label'")
+    check_describers(protocol, fail)
     _check_losses(protocol, fail)
     _check_perturbations(protocol, fail, VPRBenchError)
     environments = protocol.sweep.environments or [protocol.dataset.environment]
@@ -465,6 +481,7 @@ def check_names(protocol: Protocol, source: str) -> None:
     from vprbench.matrix import expand
 
     matrix = expand(protocol, source)
+    check_trainable_cells(protocol, matrix, fail)
     reference = protocol.sweep.reference
     models = sorted({cell.model for cell in matrix.cells})
     if reference is not None and reference not in models:
@@ -521,25 +538,20 @@ def apply_profile(raw: dict[str, Any], profile: str, source: str) -> dict[str, A
 def load_protocol(
     path: str | Path, overrides: list[str] | None = None, profile: str | None = None
 ) -> Protocol:
-    """Read, apply a profile and overrides, and validate a protocol file.
+    """Read (bounded: see :mod:`vprbench.protocol_input`), apply a profile and overrides,
+    and validate a protocol file.
 
     A profile (``--profile paper``) renames the run ``<name>-<profile>``, so its results
     never mix with the default run's.
     """
+    from vprbench.protocol_input import load_yaml, read_text
+    from vprbench.registry import add_search_path
+
     path = Path(path)
     source = str(path)
-    try:
-        text = path.read_text()
-    except FileNotFoundError:
-        raise ProtocolError(f"{source}: no such protocol file") from None
-    except OSError as exc:
-        raise ProtocolError(f"{source}: cannot read: {exc.strerror}") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" (line {mark.line + 1})" if mark else ""
-        raise ProtocolError(f"{source}: not valid YAML{where}") from None
+    raw = load_yaml(read_text(path, source), source)
+    # "module:attr" plug-ins next to the protocol import without PYTHONPATH
+    add_search_path(path.parent)
     if raw is None:
         raise ProtocolError(f"{source}: empty protocol file")
     if isinstance(raw, dict):

@@ -27,7 +27,9 @@ class Adapter:
         raise NotImplementedError
 
 
-ADAPTERS: Registry[Adapter] = Registry("dataset")
+ADAPTERS: Registry[Adapter] = Registry(
+    "dataset", expect=lambda obj: isinstance(obj, Adapter), expected="a vprbench.data Adapter"
+)
 ADAPTERS.register("synthetic", "vprbench.data.synthetic:SYNTHETIC")
 ADAPTERS.register("cold", "vprbench.data.cold:COLD")
 ADAPTERS.register("360loc", "vprbench.data.loc360:LOC360")

@@ -8,7 +8,9 @@ Built-in describers (``DESCRIBERS`` names):
 - ``efficientnet-lite0``: ImageNet EfficientNet-Lite0 + GeM (imports torch on first use)
 - ``eigenplaces-vgg16``: EigenPlaces VGG16 + GeM + Linear; needs conf ``weights`` (a local file)
 
-Your own describer is a :class:`Describer` subclass named by ``"mypkg.mod:MyDescriber"``.
+Your own describer is a :class:`Describer` (or, to fine-tune it,
+:class:`TrainableDescriber`) subclass named by ``"mypkg.mod:MyDescriber"``; the contract
+is in :mod:`vprbench.describe.base`.
 
     >>> import numpy as np
     >>> d = build_describer("raw", {"size": [8, 32]})
@@ -20,7 +22,13 @@ from __future__ import annotations
 
 from typing import Any
 
-from vprbench.describe.base import Describer, check_images, describe_images, l2_normalize
+from vprbench.describe.base import (
+    Describer,
+    TrainableDescriber,
+    check_images,
+    describe_images,
+    l2_normalize,
+)
 from vprbench.describe.fourier import Fourier
 from vprbench.describe.hog import HOG
 from vprbench.describe.raw import Raw
@@ -30,13 +38,19 @@ from vprbench.registry import Registry
 __all__ = [
     "DESCRIBERS",
     "Describer",
+    "TrainableDescriber",
     "build_describer",
     "check_images",
     "describe_images",
     "l2_normalize",
 ]
 
-DESCRIBERS: Registry[type[Describer]] = Registry("describer")
+DESCRIBERS: Registry[type[Describer]] = Registry(
+    "describer",
+    expect=lambda obj: isinstance(obj, type) and issubclass(obj, Describer),
+    expected="a subclass of vprbench.describe.Describer (subclass it and implement dim and "
+    "_describe)",
+)
 DESCRIBERS.register("raw", Raw)
 DESCRIBERS.register("hog", HOG)
 DESCRIBERS.register("fourier", Fourier)

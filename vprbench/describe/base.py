@@ -1,16 +1,47 @@
-"""Describer base class and the batched driver that feeds it.
+"""Describer base classes (the plug-in contract) and the batched driver that feeds them.
 
 A describer maps a batch of RGB panoramas, uint8 ``(N, H, W, 3)``, to global descriptors,
 float32 ``(N, D)``, one unit-norm row per image. One subclass per method (hloc-style):
 ``default_conf`` is merged into the user's conf and unknown keys are errors.
+
+The contract
+------------
+**Describer** (subclass :class:`Describer`):
+
+- ``name: str`` (class attribute; defaults to the class name), ``version: int`` (bump
+  when outputs change for an unchanged conf), ``default_conf: dict[str, Any]`` (every
+  accepted conf key with its default; ``batch_size`` is inherited);
+- ``__init__(conf: dict | None = None, device: str = "auto")`` calling ``super().__init__``;
+- ``dim -> int`` (property), the descriptor length D;
+- ``_describe(images: np.ndarray) -> np.ndarray``: uint8 ``(B, H, W, 3)`` -> ``(B, D)``.
+- optional ``check_conf(conf) -> dict`` (classmethod): extra value checks that run at
+  ``validate`` time without building the describer (no weights loaded).
+
+**Trainable describer** (subclass :class:`TrainableDescriber`), also:
+
+- ``model: torch.nn.Module``, the network fine-tuning updates in place; ``model(x)``
+  gives ``(B, D)`` descriptors;
+- ``preprocess(images: np.ndarray) -> torch.Tensor``: uint8 ``(B, H, W, 3)`` ->
+  float ``(B, C, H', W')`` on ``torch_device``, differentiable w.r.t. nothing (input only);
+- ``torch_device: torch.device``, where ``model`` lives;
+- ``batch_size: int`` (from the conf);
+- for ``training.<stage>.freeze: k > 0``: ``model`` cut into units by
+  :func:`vprbench.train.freeze_units` (a ``backbone`` attribute's children, else the
+  model's children); with ``cache_frozen`` (the default) also one of the layouts
+  :func:`vprbench.train.split_frozen` splits (an ``nn.Sequential``, or a ``backbone``
+  ``nn.Sequential`` followed by an ``aggregation`` module).
+
+``TrainableDescriber`` implements ``_describe`` as ``model(preprocess(images))`` in eval
+mode. :func:`vprbench.describe.contract.trainability_problem` says in one line what a
+class or instance misses. The harness derives the :meth:`Describer.fingerprint` (the
+cache key of a describer's outputs) itself: class, version, conf, the code of the
+plug-in's package or folder, and a hash of ``model``'s actual tensors.
 """
 
 from __future__ import annotations
 
 import difflib
-import functools
 import hashlib
-import inspect
 import json
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -19,7 +50,8 @@ from typing import Any, ClassVar
 import numpy as np
 from tqdm import tqdm
 
-from vprbench.errors import VPRBenchError
+from vprbench.describe.fingerprint import code_hash, tensor_hash
+from vprbench.errors import VPRBenchError, excerpt
 
 Loader = Callable[[np.ndarray], np.ndarray]
 
@@ -69,26 +101,6 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"conf value {obj!r} is not JSON-serialisable")
 
 
-@functools.cache
-def _source_hash(cls: type) -> str:
-    """sha256 of the files defining ``cls`` and its bases: an edited describer is a new one.
-
-    Cached descriptors then never outlive a code change nobody remembered to mark by
-    bumping ``version``.
-    """
-    digest = hashlib.sha256()
-    for klass in cls.__mro__:
-        if klass is object:
-            continue
-        try:
-            path = inspect.getsourcefile(klass)
-        except TypeError:
-            continue
-        if path:
-            digest.update(Path(path).read_bytes())
-    return digest.hexdigest()
-
-
 class Describer:
     """Base class of global image describers.
 
@@ -121,23 +133,33 @@ class Describer:
             cls.name = cls.__name__
 
     def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
-        defaults = self.defaults()
+        self.conf: dict[str, Any] = self.check_conf(conf)
+        self.device = device
+        self._int("batch_size")
+
+    @classmethod
+    def check_conf(cls, conf: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The conf merged into the defaults; unknown keys are errors with a did-you-mean.
+
+        Cheap (nothing is built or loaded): ``validate`` calls it for every describer.
+        Subclasses may extend it with value checks that need no weights.
+        """
+        defaults = cls.defaults()
         if conf is not None and not isinstance(conf, Mapping):
             raise VPRBenchError(
-                f"describer '{self.name}': conf must be a mapping, got {type(conf).__name__}"
+                f"describer '{cls.name}': conf must be a mapping, got {type(conf).__name__}"
             )
         conf = dict(conf or {})
         for key in conf:
             if key not in defaults:
-                close = difflib.get_close_matches(key, defaults, n=1, cutoff=0.5)
+                close = difflib.get_close_matches(str(key), defaults, n=1, cutoff=0.5)
                 hint = f"; did you mean '{close[0]}'?" if close else ""
                 known = ", ".join(sorted(defaults))
                 raise VPRBenchError(
-                    f"describer '{self.name}': unknown conf key '{key}'{hint} (known: {known})"
+                    f"describer '{cls.name}': unknown conf key '{excerpt(key)}'{hint} "
+                    f"(known: {known})"
                 )
-        self.conf: dict[str, Any] = {**defaults, **conf}
-        self.device = device
-        self._int("batch_size")
+        return {**defaults, **conf}
 
     @classmethod
     def defaults(cls) -> dict[str, Any]:
@@ -151,7 +173,7 @@ class Describer:
 
     def _conf_error(self, key: str, message: str) -> VPRBenchError:
         return VPRBenchError(
-            f"describer '{self.name}': conf '{key}' {message}, got {self.conf[key]!r}"
+            f"describer '{self.name}': conf '{key}' {message}, got {excerpt(self.conf[key])}"
         )
 
     def _int(self, key: str, minimum: int = 1) -> int:
@@ -199,7 +221,10 @@ class Describer:
         return l2_normalize(out)
 
     def weights_hash(self) -> str:
-        """sha256 of the weights the describer uses; empty for handcrafted ones."""
+        """Optional: a hash of state the harness cannot see (weights outside ``model``).
+
+        Not needed for a torch ``model``: :meth:`fingerprint` hashes its tensors itself.
+        """
         return ""
 
     def _fingerprint_conf(self) -> dict[str, Any]:
@@ -207,19 +232,70 @@ class Describer:
         return {k: v for k, v in self.conf.items() if k != "batch_size"}
 
     def fingerprint(self) -> str:
-        """sha256 hex of class, version, resolved conf and weights: a cache key for outputs."""
+        """sha256 hex of what determines the outputs: a cache key for descriptors and cells.
+
+        Derived by the harness, not by the plug-in: class, ``version``, resolved conf,
+        the code of the class (:func:`~vprbench.describe.fingerprint.code_hash`: its
+        package or folder, or the ``vprbench`` modules it imports), the actual tensors of
+        ``self.model`` when it is a torch module (so fine-tuning changes it), and
+        :meth:`weights_hash` for anything else a plug-in wants covered.
+        """
         payload = {
             "describer": f"{type(self).__module__}.{type(self).__qualname__}",
             "version": self.version,
             "conf": self._fingerprint_conf(),
             "weights": self.weights_hash(),
-            "code": _source_hash(type(self)),
+            "tensors": tensor_hash(self),
+            "code": code_hash(type(self)),
         }
         text = json.dumps(payload, sort_keys=True, default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.conf})"
+
+
+class TrainableDescriber(Describer):
+    """Base class of describers the harness can fine-tune (see the module docstring).
+
+    A subclass builds ``self.model`` (an ``nn.Module`` giving ``(B, D)``) and sets
+    ``self.torch_device`` in ``__init__``, and implements ``preprocess`` and ``dim``;
+    ``_describe`` runs ``model(preprocess(images))`` in eval mode without gradients.
+
+        >>> import torch
+        >>> class Tiny(TrainableDescriber):
+        ...     dim = 4
+        ...     def __init__(self, conf=None, device="auto"):
+        ...         super().__init__(conf, device)
+        ...         self.torch_device = torch.device("cpu")
+        ...         self.model = torch.nn.Sequential(
+        ...             torch.nn.AdaptiveAvgPool2d(1), torch.nn.Flatten(), torch.nn.Linear(3, 4)
+        ...         )
+        ...     def preprocess(self, images):
+        ...         return torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255
+        >>> Tiny().describe(np.zeros((2, 8, 32, 3), np.uint8)).shape
+        (2, 4)
+    """
+
+    #: The network fine-tuning updates in place (set in ``__init__``).
+    model: Any
+    #: The ``torch.device`` ``model`` and ``preprocess``'s output live on.
+    torch_device: Any
+
+    def preprocess(self, images: np.ndarray) -> Any:
+        """uint8 ``(B, H, W, 3)`` RGB -> the model's float input tensor on ``torch_device``."""
+        raise NotImplementedError
+
+    def _describe(self, images: np.ndarray) -> np.ndarray:
+        import torch
+
+        was_training = self.model.training
+        self.model.eval()  # BatchNorm running stats: rows independent of the batch
+        try:
+            with torch.inference_mode():
+                return self.model(self.preprocess(images)).float().cpu().numpy()
+        finally:
+            self.model.train(was_training)
 
 
 def describe_images(

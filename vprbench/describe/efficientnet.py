@@ -19,7 +19,7 @@ import torch
 from efficientnet_lite_pytorch import EfficientNet
 from torch import nn
 
-from vprbench.describe.base import Describer
+from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
@@ -187,7 +187,7 @@ def state_dict_sha256(module: nn.Module) -> str:
     return digest.hexdigest()
 
 
-class EfficientNetLite0(Describer):
+class EfficientNetLite0(TrainableDescriber):
     """ImageNet EfficientNet-Lite0 features aggregated by GeM into one unit vector.
 
     d = L2(W . GeM_p(L2_c(f(norm(I))))), f = trunk cut after ``layer`` ("head": the
@@ -245,7 +245,6 @@ class EfficientNetLite0(Describer):
         mean, std = NORMALIZATIONS[c["normalize"]]
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
         self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
-        self._hash_cache: tuple[tuple[int, ...], str] | None = None
 
     @property
     def dim(self) -> int:
@@ -269,15 +268,6 @@ class EfficientNetLite0(Describer):
                 return self.model(self.preprocess(images)).float().cpu().numpy()
         finally:
             self.model.train(was_training)
-
-    def weights_hash(self) -> str:
-        """sha256 of the network's current state dict (so fine-tuning changes it)."""
-        # Every in-place update (optimizer step, load_state_dict) bumps a tensor's
-        # _version, so the ~20 ms hash is recomputed only when the weights changed.
-        versions = tuple(t._version for t in self.model.state_dict(keep_vars=True).values())
-        if self._hash_cache is None or self._hash_cache[0] != versions:
-            self._hash_cache = (versions, state_dict_sha256(self.model))
-        return self._hash_cache[1]
 
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.

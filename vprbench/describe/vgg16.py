@@ -38,8 +38,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from vprbench.describe.base import Describer
-from vprbench.describe.efficientnet import _mismatch, state_dict_sha256
+from vprbench.describe.base import TrainableDescriber
+from vprbench.describe.efficientnet import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
@@ -203,7 +203,7 @@ def load_weights(model: EigenPlacesNet, path: Path) -> str:
     )
 
 
-class EigenPlacesVGG16(Describer):
+class EigenPlacesVGG16(TrainableDescriber):
     """EigenPlaces VGG16: GeM over conv5_3 features, projected to ``fc_dim``, unit norm.
 
     d = L2(W . GeM_p(L2_c(f(norm(I))))), f = VGG16 ``features[:-2]`` (Simonyan &
@@ -260,7 +260,6 @@ class EigenPlacesVGG16(Describer):
         mean, std = NORMALIZATIONS[c["normalize"]]
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
         self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
-        self._hash_cache: tuple[tuple[int, ...], str] | None = None
 
     @property
     def dim(self) -> int:
@@ -284,14 +283,6 @@ class EigenPlacesVGG16(Describer):
                 return self.model(self.preprocess(images)).float().cpu().numpy()
         finally:
             self.model.train(was_training)
-
-    def weights_hash(self) -> str:
-        """sha256 of the network's current state dict (so fine-tuning changes it)."""
-        # In-place updates bump each tensor's _version: rehash (~0.1 s) only after a change.
-        versions = tuple(t._version for t in self.model.state_dict(keep_vars=True).values())
-        if self._hash_cache is None or self._hash_cache[0] != versions:
-            self._hash_cache = (versions, state_dict_sha256(self.model))
-        return self._hash_cache[1]
 
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.

@@ -116,7 +116,9 @@ __all__ = [
 ]
 
 # Lazy entries: listing names or checking a protocol does not import torch.
-LOSSES: Registry[Any] = Registry("loss")
+LOSSES: Registry[Any] = Registry(
+    "loss", expect=callable, expected="a loss class, factory or module (callable)"
+)
 LOSSES.register("TL", "vprbench.losses.triplet:TripletMargin")
 LOSSES.register("LE", "vprbench.losses.triplet:LiftedEmbedding")
 LOSSES.register("LT", "vprbench.losses.triplet:LazyTriplet")

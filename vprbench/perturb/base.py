@@ -19,7 +19,11 @@ from vprbench.registry import Registry
 
 ApplyTo = Literal["queries", "map", "both"]
 
-PERTURBATIONS: Registry[type[Perturbation]] = Registry("perturbation")
+PERTURBATIONS: Registry[type[Perturbation]] = Registry(
+    "perturbation",
+    expect=lambda obj: isinstance(obj, type) and issubclass(obj, Perturbation),
+    expected="a vprbench.perturb.Perturbation subclass",
+)
 
 
 def did_you_mean(name: str, options: Sequence[str]) -> str:

@@ -19,7 +19,11 @@ class EnvironmentSpec:
     description: str
 
 
-ENVIRONMENTS: Registry[EnvironmentSpec] = Registry("environment")
+ENVIRONMENTS: Registry[EnvironmentSpec] = Registry(
+    "environment",
+    expect=lambda obj: isinstance(obj, EnvironmentSpec),
+    expected="an EnvironmentSpec",
+)
 
 for _spec in (
     EnvironmentSpec(

@@ -1,0 +1,173 @@
+"""What a describer's fingerprint hashes besides its conf: the code it runs and its weights.
+
+Both are derived by the harness, never asked of the plug-in, so a plug-in cannot forget
+them:
+
+- :func:`code_hash`: the Python files the class depends on. For a plug-in, every ``.py``
+  file of the top-level package it lives in, or, for a single-module plug-in, the module
+  and the modules of its folder that it imports (transitively). For a built-in, the
+  ``vprbench`` modules its class hierarchy imports (transitively), so editing a helper
+  such as ``describe/layers.py`` expires the descriptors of every model that uses it,
+  while editing the report code expires nothing.
+- :func:`tensor_hash`: sha256 of the names, dtypes, shapes and values of every parameter
+  and buffer of a torch ``nn.Module``, recomputed only when a tensor changed (every
+  in-place update, an optimizer step or ``load_state_dict``, bumps its ``_version``).
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+import hashlib
+import inspect
+import sys
+from pathlib import Path
+from typing import Any
+
+#: A package with more files than this is hashed through its imports only (a plug-in
+#: that lives inside some huge package should not read all of it).
+MAX_PACKAGE_FILES = 2000
+
+
+def _module_file(root: Path, name: str) -> Path | None:
+    """The file of module ``name`` under ``root`` (a ``sys.path``-style folder), if any."""
+    parts = name.split(".")
+    base = root.joinpath(*parts)
+    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def _imported_names(path: Path, module: str) -> set[str]:
+    """Absolute names of the modules ``path`` (module ``module``) imports, statically."""
+    try:
+        tree = ast.parse(path.read_bytes())
+    except (OSError, SyntaxError, ValueError):
+        return set()
+    package = module if path.name == "__init__.py" else module.rpartition(".")[0]
+    names: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                parts = package.split(".") if package else []
+                base_parts = parts[: len(parts) - (node.level - 1)] if node.level > 1 else parts
+                base = ".".join(base_parts)
+                target = f"{base}.{node.module}" if node.module else base
+            else:
+                target = node.module or ""
+            if target:
+                names.add(target)
+                # ``from pkg import sub`` may name a submodule
+                names.update(f"{target}.{alias.name}" for alias in node.names)
+    return names
+
+
+def _import_closure(root: Path, module: str, allowed: Any) -> list[Path]:
+    """Files of ``module`` and of the modules under ``root`` it imports, transitively."""
+    seen: dict[str, Path] = {}
+    todo = [module]
+    while todo:
+        name = todo.pop()
+        if name in seen or not allowed(name):
+            continue
+        path = _module_file(root, name)
+        if path is None:
+            continue
+        seen[name] = path
+        todo.extend(_imported_names(path, name))
+    return sorted(set(seen.values()))
+
+
+def _source_root(module: str, path: Path) -> Path:
+    """The ``sys.path`` folder ``module`` was imported from."""
+    root = path.parent
+    for _ in range(module.count(".") + (path.name == "__init__.py")):
+        root = root.parent
+    return root
+
+
+def files_of(cls: type) -> list[Path]:
+    """The source files :func:`code_hash` reads for ``cls`` (see the module docstring)."""
+    files: set[Path] = set()
+    for klass in cls.__mro__:
+        if klass is object:
+            continue
+        module = klass.__module__
+        try:
+            source = inspect.getsourcefile(klass)
+        except TypeError:  # a builtin or C extension class
+            continue
+        if not source:
+            continue
+        path = Path(source).resolve()
+        root = _source_root(module, path)
+        top = module.split(".")[0]
+        if top == "vprbench":
+            files.update(_import_closure(root, module, lambda n: n.split(".")[0] == "vprbench"))
+            continue
+        mod = sys.modules.get(top)
+        package_dir = root / top
+        if getattr(mod, "__path__", None) and package_dir.is_dir():
+            found = sorted(p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts)
+            if len(found) <= MAX_PACKAGE_FILES:
+                files.update(p.resolve() for p in found)
+                continue
+        # A single module (or a huge package): it and what it imports from its folder.
+        files.update(_import_closure(root, module, lambda n: n.split(".")[0] != "vprbench"))
+        files.add(path)
+    return sorted(files)
+
+
+@functools.cache
+def code_hash(cls: type) -> str:
+    """sha256 over the files of :func:`files_of` (paths relative to their folder, bytes).
+
+    Cached per class for the process: the code that runs is the code imported at
+    start, whatever happens to the files later.
+    """
+    digest = hashlib.sha256()
+    for path in files_of(cls):
+        try:
+            data = path.read_bytes()
+        except OSError:
+            continue
+        digest.update(f"{path.name}|{len(data)}|".encode())
+        digest.update(data)
+    return digest.hexdigest()
+
+
+def _is_torch_module(obj: Any) -> bool:
+    torch = sys.modules.get("torch")  # no torch imported: no torch model to hash
+    return torch is not None and isinstance(obj, torch.nn.Module)
+
+
+def tensor_hash(owner: Any, attr: str = "model") -> str:
+    """sha256 of the parameters and buffers of ``owner.<attr>`` if it is an ``nn.Module``.
+
+    Empty when there is no torch model. The hash is kept on ``owner`` with the tensors'
+    identities and ``_version`` counters, so it is recomputed only after a change.
+    """
+    model = getattr(owner, attr, None)
+    if not _is_torch_module(model):
+        return ""
+    import torch
+
+    tensors = model.state_dict(keep_vars=True)
+    stamp = tuple((k, id(t), t._version) for k, t in tensors.items())
+    cache_attr = f"_vprbench_tensor_hash_{attr}"
+    cached = owner.__dict__.get(cache_attr) if hasattr(owner, "__dict__") else None
+    if cached is not None and cached[0] == stamp:
+        return cached[1]
+    digest = hashlib.sha256()
+    for key in sorted(tensors):
+        t = tensors[key].detach().cpu().contiguous()
+        digest.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
+        # numpy has no bfloat16; a float32 copy holds the same values.
+        digest.update((t.float() if t.dtype == torch.bfloat16 else t).numpy().tobytes())
+    value = digest.hexdigest()
+    if hasattr(owner, "__dict__"):
+        owner.__dict__[cache_attr] = (stamp, value)
+    return value

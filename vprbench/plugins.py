@@ -1,0 +1,98 @@
+"""The plug-in checks every command runs before any work (``validate``, ``plan``, ``run``).
+
+:func:`vprbench.protocol.parse_protocol` calls :func:`check_describers` and
+:func:`check_trainable_cells`, so the three commands share one code path and
+``validate`` cannot pass what ``run`` rejects:
+
+- every describer is imported (a ``"module:attr"`` reference too) and must be a
+  :class:`~vprbench.describe.Describer` subclass;
+- its conf is checked against its declared defaults (``check_conf``: unknown keys are
+  errors with a did-you-mean) without building it; a handcrafted describer (cheap: no
+  weights) is also built on the CPU so its value checks run;
+- every describer a loss other than ``none`` applies to (per stage, in the cells that
+  run) must satisfy the trainable contract (:mod:`vprbench.describe.contract`); a
+  class that declares ``model`` and ``torch_device`` is checked without building it.
+
+Losses and perturbations are built by :mod:`vprbench.protocol` itself (cheap). Each
+check costs one import and one conf merge per distinct describer, so validation stays
+linear in the size of the protocol.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from vprbench.errors import RegistryError, VPRBenchError, excerpt
+
+Fail = Callable[[str, str], None]
+
+
+def _crash(name: str, exc: Exception) -> str:
+    what = f"{type(exc).__name__}: {excerpt(str(exc), 120)}"
+    return f"building describer '{excerpt(name)}' failed: {what}"
+
+
+def describer_class(name: str) -> type:
+    """The describer class ``name`` (registered or ``"module:attr"``) resolves to."""
+    from vprbench.describe import DESCRIBERS
+
+    return DESCRIBERS.get(name)  # RegistryError unless a Describer subclass
+
+
+def check_describers(protocol: Any, fail: Fail) -> None:
+    """Import every describer of ``protocol`` and check its conf (see the module docstring)."""
+    from vprbench.describe.contract import claims_trainable
+
+    checked: set[str] = set()
+    for i, cell in enumerate(protocol.describers):
+        for stage in ("coarse", "fine"):
+            conf = getattr(cell, stage)
+            path = f"describers.{i}.{stage}"
+            if conf.label in checked:
+                continue
+            checked.add(conf.label)
+            try:
+                cls = describer_class(conf.name)
+            except RegistryError as exc:
+                fail(f"{path}.name", str(exc))
+            try:
+                cls.check_conf(conf.conf)
+                if not claims_trainable(cls):
+                    cls(conf.conf, device="cpu")  # handcrafted: cheap, runs the value checks
+            except VPRBenchError as exc:
+                fail(f"{path}.conf", str(exc))
+            except Exception as exc:  # a plug-in's own bug: still one line
+                fail(f"{path}.conf", _crash(conf.name, exc))
+
+
+def check_trainable_cells(protocol: Any, matrix: Any, fail: Fail) -> None:
+    """Every describer a fine-tuning loss applies to satisfies the trainable contract."""
+    from vprbench.describe.contract import check_trainable, trainability_problem
+
+    index = {id(cell): i for i, cell in enumerate(protocol.describers)}
+    seen: set[tuple[str, str]] = set()
+    for cell in matrix.cells:
+        stages = ("coarse", "fine") if cell.hierarchical else ("fine",)
+        for stage in stages:
+            conf = getattr(cell.describers, stage)
+            if cell.stage_loss(stage) == "none" or (stage, conf.label) in seen:
+                continue
+            seen.add((stage, conf.label))
+            path = f"describers.{index.get(id(cell.describers), '?')}.{stage}"
+            cls = describer_class(conf.name)
+            problem = trainability_problem(cls)
+            training = getattr(protocol.training, stage)
+            plugin = not cls.__module__.startswith("vprbench.")
+            if problem or (plugin and training.freeze):
+                # ``model`` is set in __init__ without a declaration, or a plug-in's
+                # freeze prefix needs its model: build it (on the CPU) and look.
+                try:
+                    describer = cls(conf.conf, device="cpu")
+                except VPRBenchError as exc:
+                    fail(f"{path}.conf", str(exc))
+                except Exception as exc:
+                    fail(f"{path}.conf", _crash(conf.name, exc))
+                problem = check_trainable(describer, training.freeze, training.cache_frozen)
+            if problem:
+                fail(path, f"{problem} (loss {cell.losses.loss_id} fine-tunes its {stage} stage)")
