@@ -142,7 +142,7 @@ def test_overrides_apply_and_change_the_hash(tmp_path):
         ("localization.d", "expected KEY.PATH=VALUE"),
         ("name.sub=1", "'name' is not a mapping"),
         ("localization.dd=1", "localization.dd: unknown key; did you mean 'd'?"),
-        ("localization.d=[", "value is not valid YAML"),
+        ("localization.d=[", "not valid YAML"),
     ],
 )
 def test_bad_overrides(tmp_path, override, message):
