@@ -96,7 +96,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
-    from vprbench.losses import describe_losses
+    from vprbench.losses import LOSSES, describe_losses
     from vprbench.perturb import PERTURBATIONS
     from vprbench.world import ENVIRONMENTS, get_world
 
@@ -113,20 +113,21 @@ def _cmd_list(args: argparse.Namespace) -> int:
         images = ", ".join(f"{seq} {n}" for seq, n in sizes.items())
         print(f"  {name}: {spec.description}")
         print(f"      conditions {', '.join(spec.conditions)}; {rooms}; {images}")
-    print("describers:")
+    print("describers [where from]:")
     for name in DESCRIBERS.names():
         cls = DESCRIBERS.get(name)
         conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
-        print(f"  {name}: {conf}")
-    print("perturbations (severity = level):")
+        print(f"  {name} [{DESCRIBERS.origin(name)}]: {conf}")
+    print("perturbations (severity = level) [where from]:")
     for name in PERTURBATIONS.names():
         cls = PERTURBATIONS.get(name)
         doc = (cls.__doc__ or "").strip().splitlines()[0] if cls.__doc__ else ""
-        print(f"  {name}: applied to {cls.default_apply_to} by default. {doc}")
-    print("losses (for fine-tuning):")
+        origin = PERTURBATIONS.origin(name)
+        print(f"  {name} [{origin}]: applied to {cls.default_apply_to} by default. {doc}")
+    print("losses (for fine-tuning) [where from]:")
     for name, params, doc in describe_losses():
         conf = ", ".join(f"{k}={v}" for k, v in params.items())
-        print(f"  {name}: {conf}. {doc}")
+        print(f"  {name} [{LOSSES.origin(name)}]: {conf}. {doc}")
     return 0
 
 

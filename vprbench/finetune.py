@@ -29,7 +29,7 @@ import pandas as pd
 
 from vprbench.data import PlaceSet, representatives
 from vprbench.describe import Describer, build_describer, describe_images
-from vprbench.errors import ProtocolError, VPRBenchError
+from vprbench.errors import ProtocolError
 from vprbench.localize import descriptor_distances
 from vprbench.matrix import config_hash
 from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
@@ -213,15 +213,15 @@ def finetune(
 
     ``images(rows) -> uint8 (N, H, W, 3)`` gives the pixels of table rows.
     """
+    from vprbench.describe.contract import check_trainable
     from vprbench.losses import build_loss
     from vprbench.train import checkpoints, load_checkpoint, train
 
     describer = build_describer(describer_conf.name, describer_conf.conf, device=device)
-    model = getattr(describer, "model", None)
-    if model is None or not callable(getattr(describer, "preprocess", None)):
-        raise VPRBenchError(
-            f"describer '{describer_conf.name}' cannot be fine-tuned (it has no torch model)"
-        )
+    problem = check_trainable(describer, conf.freeze, conf.cache_frozen)
+    if problem:
+        raise ProtocolError(f"training.{stage}: {problem}")
+    model = describer.model
     train_rows, val_rows = split_validation(map_rows, places, validation)
     triplets, radii = _triplets(stage, train_rows, conf, seed)
     label = loss_label(loss_spec)

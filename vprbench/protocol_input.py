@@ -44,7 +44,7 @@ def read_text(path: Path, source: str) -> str:
         size = path.stat().st_size
         if size > MAX_BYTES:
             raise ProtocolError(
-                f"{source}: the file has {size} bytes, more than the {MAX_BYTES} a protocol "
+                f"{source}: the file has {size} bytes, more than the {MAX_BYTES} bytes a protocol "
                 "may have"
             )
         if not path.is_file():
@@ -178,9 +178,10 @@ def load_yaml(text: str, source: str) -> Any:
     """Parse ``text`` as one YAML document within the limits of this module."""
     if len(text) > MAX_BYTES:
         raise ProtocolError(f"{source}: more than the {MAX_BYTES} characters a protocol may have")
-    loader = _BoundedLoader(text)
-    loader.source = source
+    loader: _BoundedLoader | None = None
     try:
+        loader = _BoundedLoader(text)  # the reader checks the first characters already
+        loader.source = source
         node = loader.get_single_node()
         if node is None:
             return None
@@ -198,6 +199,7 @@ def load_yaml(text: str, source: str) -> Any:
         # e.g. an integer of more digits than Python converts
         raise ProtocolError(f"{source}: unreadable value: {excerpt(str(exc), 80)}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
     _check_plain(value, source)
     return value

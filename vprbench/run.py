@@ -338,6 +338,13 @@ def _run_environment(
     progress: bool,
     state: dict[str, Any],
 ) -> dict[str, pd.DataFrame]:
+    # The describers first: a bad conf or weights file fails before any rendering.
+    models = Models(protocol, out_dir / "checkpoints", progress)
+    base_fps: dict[str, str] = {}
+    for cell in cells:
+        for stage in Models.stages(cell):
+            conf = getattr(cell.describers, stage)
+            base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
     with timer("load"):
         adapter = ADAPTERS.get(protocol.dataset.adapter)
         places = adapter.load(
@@ -353,12 +360,6 @@ def _run_environment(
             protocol.queries.sequences,
             "queries",
         )
-    models = Models(protocol, out_dir / "checkpoints", progress)
-    base_fps: dict[str, str] = {}
-    for cell in cells:
-        for stage in Models.stages(cell):
-            conf = getattr(cell.describers, stage)
-            base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
     done: dict[str, pd.DataFrame] = {}
     pending = []
     for cell in cells:

@@ -1,0 +1,289 @@
+"""Protocol loading is bounded: every bad input is one short ProtocolError line, exit 2."""
+
+from __future__ import annotations
+
+import string
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from vprbench.cli import main
+from vprbench.errors import ProtocolError
+from vprbench.protocol import SEED_MAX, load_protocol
+from vprbench.protocol_input import MAX_BYTES, MAX_DEPTH, MAX_NODES, load_yaml
+
+GOOD = "name: t\ndescribers: [raw]\n"
+
+
+def write(tmp_path, content: str | bytes, name: str = "p.yaml"):
+    path = tmp_path / name
+    if isinstance(content, bytes):
+        path.write_bytes(content)
+    else:
+        path.write_text(content, encoding="utf-8")
+    return path
+
+
+def cli_error(capsys, *args) -> str:
+    """Run the CLI, expect exit 2 and exactly one stderr line without a traceback."""
+    code = main([str(a) for a in args])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+def test_a_good_protocol_still_loads(tmp_path):
+    protocol = load_protocol(write(tmp_path, GOOD))
+    assert protocol.name == "t"
+
+
+def test_non_utf8_names_the_byte_offset_and_line(tmp_path, capsys):
+    data = GOOD.encode() + b"description: caf\xe9\n"
+    offset = data.index(b"\xe9")
+    line = cli_error(capsys, "validate", write(tmp_path, data))
+    assert f"byte offset {offset}" in line and "(line 3)" in line
+    assert "UTF-8" in line
+
+
+def test_utf16_is_refused_and_a_utf8_bom_accepted(tmp_path, capsys):
+    assert "not UTF-8" in cli_error(capsys, "validate", write(tmp_path, GOOD.encode("utf-16")))
+    assert load_protocol(write(tmp_path, b"\xef\xbb\xbf" + GOOD.encode())).name == "t"
+
+
+def test_file_size_is_capped_before_reading(tmp_path, capsys):
+    big = GOOD + "description: '" + "x" * MAX_BYTES + "'\n"
+    line = cli_error(capsys, "validate", write(tmp_path, big))
+    assert f"more than the {MAX_BYTES} bytes" in line and len(line) < 300
+
+
+@pytest.mark.parametrize("depth", [MAX_DEPTH + 1, 500, 5000])
+def test_deep_nesting_is_one_line_in_the_file(tmp_path, capsys, depth):
+    text = GOOD + "dataset: {params: {x: " + "[" * depth + "]" * depth + "}}\n"
+    line = cli_error(capsys, "validate", write(tmp_path, text))
+    assert f"nested deeper than {MAX_DEPTH} levels" in line and len(line) < 300
+
+
+def test_deep_nesting_is_one_line_in_a_set_value_and_a_key_path(tmp_path, capsys):
+    path = write(tmp_path, GOOD)
+    line = cli_error(capsys, "validate", path, "--set", "dataset.params.x=" + "[" * 500)
+    assert "nested deeper" in line and len(line) < 300
+    line = cli_error(capsys, "validate", path, "--set", ".".join(["a"] * 500) + "=1")
+    assert "key path deeper" in line and len(line) < 300
+
+
+def test_nesting_up_to_the_limit_is_fine():
+    value = load_yaml("x: " + "[" * (MAX_DEPTH - 2) + "]" * (MAX_DEPTH - 2), "<t>")
+    depth, node = 0, value["x"]
+    while node:
+        node, depth = node[0], depth + 1
+    assert depth == MAX_DEPTH - 3
+
+
+def billion_laughs(levels: int = 9) -> str:
+    lines = ['a0: &a0 ["lol","lol","lol","lol","lol","lol","lol","lol","lol"]']
+    for i in range(1, levels):
+        refs = ",".join([f"*a{i - 1}"] * 9)
+        lines.append(f"a{i}: &a{i} [{refs}]")
+    return GOOD + "\n".join(lines) + "\n"
+
+
+def test_alias_bomb_fails_fast_with_a_short_line(tmp_path, capsys):
+    line = cli_error(capsys, "validate", write(tmp_path, billion_laughs()))
+    assert f"more than {MAX_NODES} values" in line and len(line) < 300
+
+
+def test_small_aliases_still_work():
+    value = load_yaml("a: &x {margin: 1}\nb: *x\nc: {<<: *x, margin: 2}\n", "<t>")
+    assert value == {"a": {"margin": 1}, "b": {"margin": 1}, "c": {"margin": 2}}
+
+
+def test_recursive_alias_is_refused():
+    with pytest.raises(ProtocolError, match="recursive value"):
+        load_yaml("a: &x [1, *x]\n", "<t>")
+
+
+@pytest.mark.parametrize(
+    "text, key, line, first",
+    [
+        ("name: t\nname: u\ndescribers: [raw]\n", "name", 2, 1),
+        (GOOD + "localization:\n  h1: 0.5\n  k: 3\n  h1: 0.4\n", "h1", 6, 4),
+        (GOOD + "dataset: {params: {a: {b: 1, b: 2}}}\n", "b", 3, 3),
+        (GOOD + "losses:\n  - {name: TL, margin: 1}\n  - name: BH\n    name: TL\n", "name", 6, 5),
+    ],
+)
+def test_duplicate_keys_at_any_depth_name_the_key_and_lines(
+    tmp_path, capsys, text, key, line, first
+):
+    msg = cli_error(capsys, "validate", write(tmp_path, text))
+    assert f"line {line}: duplicate key '{key}' (first on line {first})" in msg
+
+
+def test_bad_values_are_never_echoed_in_full(tmp_path, capsys):
+    huge = "x" * 20_000
+    cases = [
+        ("name", huge),  # too long and a bad pattern
+        ("seed", huge),
+        ("localization.h1", huge),
+        ("describers", f"[{huge}]"),
+        ("dataset.environment", huge),
+        ("dataset.adapter", huge),
+        ("losses", f"[{huge}]"),
+    ]
+    path = write(tmp_path, GOOD)
+    for key, value in cases:
+        line = cli_error(capsys, "validate", path, "--set", f"{key}={value}")
+        assert len(line) < 400, (key, line[:500])
+        assert "x" * 80 not in line
+
+
+def test_environment_resolving_to_a_function_is_one_line(tmp_path, capsys):
+    line = cli_error(
+        capsys, "validate", write(tmp_path, GOOD), "--set", "dataset.environment=json:loads"
+    )
+    assert "dataset.environment" in line and "not an EnvironmentSpec" in line
+
+
+@pytest.mark.parametrize("key", ["seed", "sweep.seeds"])
+@pytest.mark.parametrize("bad", [-1, SEED_MAX + 1, 2**63, 2**64])
+def test_seeds_must_fit_the_rngs(tmp_path, capsys, key, bad):
+    value = f"[{bad}]" if key == "sweep.seeds" else str(bad)
+    line = cli_error(capsys, "validate", write(tmp_path, GOOD), "--set", f"{key}={value}")
+    assert key.split(".")[0] in line
+
+
+def test_the_largest_seed_is_usable_by_numpy_and_torch(tmp_path):
+    import numpy as np
+    import torch
+
+    protocol = load_protocol(write(tmp_path, GOOD), [f"seed={SEED_MAX}"])
+    np.random.seed(protocol.seed)
+    torch.manual_seed(protocol.seed)
+
+
+def test_name_must_fit_a_file_name(tmp_path, capsys):
+    line = cli_error(capsys, "validate", write(tmp_path, GOOD), "--set", "name=" + "a" * 5000)
+    assert "name: String should have at most 100 characters" in line and len(line) < 300
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        (GOOD + "description: !!binary aGVsbG8=\n", "not plain data"),
+        (GOOD + "dataset: {params: {1: a}}\n", "is not a string"),
+        (GOOD + "localization: {d: .inf}\n", "not a finite number"),
+        (GOOD + "seed: " + "9" * 5000 + "\n", "unreadable value"),
+        ("- just\n- a list\n", "mapping at the top level"),
+        ("", "empty protocol"),
+        ("name: [unclosed\n", "not valid YAML"),
+        ("name: t\n\tdescribers: [raw]\n", "not valid YAML"),
+    ],
+)
+def test_other_bad_inputs_are_one_line(tmp_path, capsys, text, message):
+    assert message in cli_error(capsys, "validate", write(tmp_path, text))
+
+
+def test_dates_stay_strings():
+    assert load_yaml("description: 2020-01-01\n", "<t>") == {"description": "2020-01-01"}
+
+
+# ----------------------------------------------------------------------------- properties
+
+FRAGMENTS = [
+    "name: t\n",
+    "describers: [raw]\n",
+    "describers:\n  - ",
+    "{name: hog, conf: {cell: 8}}",
+    "seed: ",
+    "-1",
+    "4294967296",
+    "1e999",
+    ".nan",
+    "&a ",
+    "*a",
+    "[",
+    "]",
+    "{",
+    "}",
+    ": ",
+    "- ",
+    "\n",
+    "  ",
+    "<<: ",
+    "!!binary ",
+    "!!python/object:os.system ",
+    "'",
+    '"',
+    "#",
+    "%YAML 1.1\n",
+    "---\n",
+    "...\n",
+    "losses: [TL]\n",
+    "dataset: {environment: json:loads}\n",
+    "localization: {h1: 2}\n",
+    "sweep: {seeds: [1, 2]}\n",
+    "\t",
+    "\x00",
+    "é",
+    "? ",
+    "|\n",
+    "9" * 50,
+]
+
+
+@settings(
+    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(st.lists(st.sampled_from(FRAGMENTS), max_size=30))
+def test_yamlish_input_only_ever_raises_protocol_error(tmp_path, parts):
+    path = write(tmp_path, "".join(parts))
+    try:
+        load_protocol(path)
+    except ProtocolError as exc:
+        assert "\n" not in str(exc) and len(str(exc)) < 1000
+    except Exception as exc:  # pragma: no cover - the property being tested
+        pytest.fail(f"{type(exc).__name__} for {''.join(parts)!r}: {exc}")
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(st.binary(max_size=300))
+def test_random_bytes_only_ever_raise_protocol_error(tmp_path, data):
+    path = write(tmp_path, data)
+    try:
+        load_protocol(path)
+    except ProtocolError as exc:
+        assert "\n" not in str(exc)
+
+
+JSONISH = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(string.printable, max_size=8),
+    lambda children: (
+        st.lists(children, max_size=4)
+        | st.dictionaries(st.text(string.ascii_letters, max_size=6), children, max_size=4)
+    ),
+    max_leaves=20,
+)
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.dictionaries(
+        st.sampled_from(["name", "seed", "describers", "losses", "dataset", "sweep", "x"]),
+        JSONISH,
+        max_size=5,
+    )
+)
+def test_random_documents_only_ever_raise_protocol_error(tmp_path, doc):
+    path = write(tmp_path, yaml.safe_dump(doc))
+    try:
+        load_protocol(path, ["describers=[raw]"] if "describers" not in doc else [])
+    except ProtocolError as exc:
+        assert "\n" not in str(exc)
