@@ -150,7 +150,8 @@ class Registry(Generic[T]):
         if self._entry_points_loaded:
             return
         self._entry_points_loaded = True
-        for group in (f"vprbench.{self.kind}s", f"vprbench.{self.kind}"):
+        plural = f"{self.kind}es" if self.kind.endswith("s") else f"{self.kind}s"
+        for group in (f"vprbench.{plural}", f"vprbench.{self.kind}"):
             for ep in entry_points(group=group):
                 if ep.name not in self._entries:  # a built-in name keeps its built-in
                     self._entries[ep.name] = ep.value
