@@ -197,6 +197,13 @@ def test_check_conf_does_not_build_a_trainable_describer(monkeypatch):
 
     monkeypatch.setattr(cls, "__init__", boom)
     parse_protocol({**BASE, "describers": ["efficientnet-lite0"], "losses": ["none", "TL"]})
+    for conf, message in (
+        ({"layer": 99}, "conf 'layer' must be 'head' or a block index 0..15, got 99"),
+        ({"weights": "/no/such.pt"}, "weights file '/no/such.pt' not found"),
+        ({"size": [8, 8]}, r"conf 'size' must be \[height, width\], integers >= 32"),
+    ):
+        with pytest.raises(ProtocolError, match=message):
+            parse_protocol({**BASE, "describers": [{"name": "efficientnet-lite0", "conf": conf}]})
     with pytest.raises(ProtocolError, match="unknown conf key 'layr'; did you mean 'layer'"):
         parse_protocol(
             {**BASE, "describers": [{"name": "efficientnet-lite0", "conf": {"layr": 3}}]}

@@ -22,7 +22,7 @@ from torch import nn
 from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.device import resolve_device
-from vprbench.errors import VPRBenchError
+from vprbench.errors import VPRBenchError, excerpt
 
 ARCH = "efficientnet-lite0"
 NUM_BLOCKS = 16
@@ -214,29 +214,51 @@ class EfficientNetLite0(TrainableDescriber):
     }
     min_size = 32
 
-    def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
-        super().__init__(conf, device)
-        c = self.conf
+    @classmethod
+    def check_conf(cls, conf: Any) -> dict[str, Any]:
+        """The conf's values checked without building the network (``validate`` runs this)."""
+        c = super().check_conf(conf)
+
+        def bad(key: str, message: str) -> VPRBenchError:
+            return VPRBenchError(
+                f"describer '{cls.name}': conf '{key}' {message}, got {excerpt(c[key])}"
+            )
+
+        def integer(value: Any, minimum: int) -> bool:
+            return not isinstance(value, bool) and isinstance(value, int) and value >= minimum
+
         layer = c["layer"]
         if layer != "head" and (
             isinstance(layer, bool) or not isinstance(layer, int) or not 0 <= layer < NUM_BLOCKS
         ):
-            raise self._conf_error("layer", f"must be 'head' or a block index 0..{NUM_BLOCKS - 1}")
+            raise bad("layer", f"must be 'head' or a block index 0..{NUM_BLOCKS - 1}")
         if isinstance(c["p"], bool) or not isinstance(c["p"], (int, float)) or c["p"] <= 0:
-            raise self._conf_error("p", "must be a positive number")
-        if c["dim"] is not None:
-            self._int("dim")
+            raise bad("p", "must be a positive number")
+        if c["dim"] is not None and not integer(c["dim"], 1):
+            raise bad("dim", "must be an integer >= 1")
         if c["normalize"] not in NORMALIZATIONS:
-            raise self._conf_error("normalize", f"must be one of {sorted(NORMALIZATIONS)}")
+            raise bad("normalize", f"must be one of {sorted(NORMALIZATIONS)}")
+        size = c["size"]
+        if size is not None and not (
+            isinstance(size, (list, tuple))
+            and len(size) == 2
+            and all(integer(v, cls.min_size) for v in size)
+        ):
+            raise bad("size", f"must be [height, width], integers >= {cls.min_size}")
+        path = default_weights_path() if c["weights"] is None else Path(c["weights"]).expanduser()
+        if not path.is_file():
+            raise VPRBenchError(f"describer '{cls.name}': weights file '{path}' not found")
+        return c
+
+    def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
+        super().__init__(conf, device)  # check_conf has checked every value
+        c = self.conf
+        layer = c["layer"]
         self.size = None if c["size"] is None else self._size("size", minimum=self.min_size)
         if c["weights"] is None:
             self.weights_path = default_weights_path()
         else:
             self.weights_path = Path(c["weights"]).expanduser()
-        if not self.weights_path.is_file():
-            raise VPRBenchError(
-                f"describer '{self.name}': weights file '{self.weights_path}' not found"
-            )
 
         self.torch_device = resolve_device(device)
         self.model = build_model(layer, p=float(c["p"]), dim=c["dim"])
