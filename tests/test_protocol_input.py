@@ -148,12 +148,12 @@ def test_environment_resolving_to_a_function_is_one_line(tmp_path, capsys):
     assert "dataset.environment" in line and "not an EnvironmentSpec" in line
 
 
-@pytest.mark.parametrize("key", ["seed", "sweep.seeds"])
+@pytest.mark.parametrize("key", ["seed", "sweep.seeds", "dataset.params.seed"])
 @pytest.mark.parametrize("bad", [-1, SEED_MAX + 1, 2**63, 2**64])
 def test_seeds_must_fit_the_rngs(tmp_path, capsys, key, bad):
     value = f"[{bad}]" if key == "sweep.seeds" else str(bad)
     line = cli_error(capsys, "validate", write(tmp_path, GOOD), "--set", f"{key}={value}")
-    assert key.split(".")[0] in line
+    assert key.rpartition(".")[0] in line and "seed" in line
 
 
 def test_the_largest_seed_is_usable_by_numpy_and_torch(tmp_path):
@@ -285,5 +285,30 @@ def test_random_documents_only_ever_raise_protocol_error(tmp_path, doc):
     path = write(tmp_path, yaml.safe_dump(doc))
     try:
         load_protocol(path, ["describers=[raw]"] if "describers" not in doc else [])
+    except ProtocolError as exc:
+        assert "\n" not in str(exc)
+
+
+@settings(
+    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(
+        st.tuples(
+            st.lists(
+                st.sampled_from(["name", "seed", "dataset", "params", "0", "describers", "x", ""]),
+                min_size=1,
+                max_size=4,
+            ),
+            st.lists(st.sampled_from(FRAGMENTS), max_size=6),
+        ),
+        max_size=4,
+    )
+)
+def test_random_overrides_only_ever_raise_protocol_error(tmp_path, sets):
+    path = write(tmp_path, GOOD)
+    overrides = [".".join(key) + "=" + "".join(value) for key, value in sets]
+    try:
+        load_protocol(path, overrides)
     except ProtocolError as exc:
         assert "\n" not in str(exc)

@@ -30,7 +30,10 @@ class WorldParams(BaseModel):
     texel_size: float | None = Field(
         None, gt=0.005, le=0.2, description="texture resolution (m); None: from the width"
     )
-    seed: int = Field(0, ge=0, description="extra seed mixed with the environment's seed")
+    # bounded like every seed of a protocol (np.random.seed's range)
+    seed: int = Field(
+        0, ge=0, le=2**32 - 1, description="extra seed mixed with the environment's seed"
+    )
 
     def resolved_texel_size(self) -> float:
         """Texel edge (m) matched to the angular pixel size, so textures neither blur nor alias."""
