@@ -469,3 +469,16 @@ def test_protocol_folder_search_path_survives_into_run(tmp_path, capsys):
         1,
         1024,
     )
+
+
+def test_comments_docstrings_and_layout_do_not_change_the_code_hash(tmp_path, monkeypatch):
+    name = unique("layout")
+    body = "from vprbench.describe.raw import Raw\n\nclass R(Raw):\n    pass\n"
+    write_module(tmp_path, name, body)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    before = code_hash(importlib.import_module(name).R)
+    write_module(tmp_path, name, '"""Docs."""\n# a comment\n' + body.replace("pass", '"""R."""'))
+    same = code_hash(importlib.reload(sys.modules[name]).R)
+    write_module(tmp_path, name, body.replace("pass", "version = 2"))
+    changed = code_hash(importlib.reload(sys.modules[name]).R)
+    assert same == before != changed

@@ -22,7 +22,7 @@ The contract
 - ``model: torch.nn.Module``, the network fine-tuning updates in place; ``model(x)``
   gives ``(B, D)`` descriptors;
 - ``preprocess(images: np.ndarray) -> torch.Tensor``: uint8 ``(B, H, W, 3)`` ->
-  float ``(B, C, H', W')`` on ``torch_device``, differentiable w.r.t. nothing (input only);
+  float ``(B, C, H', W')`` on ``torch_device``;
 - ``torch_device: torch.device``, where ``model`` lives;
 - ``batch_size: int`` (from the conf);
 - for ``training.<stage>.freeze: k > 0``: ``model`` cut into units by

@@ -3,9 +3,10 @@
 Both are derived by the harness, never asked of the plug-in, so a plug-in cannot forget
 them:
 
-- :func:`code_hash`: the Python files the class depends on. For a plug-in, every ``.py``
-  file of the top-level package it lives in, or, for a single-module plug-in, the module
-  and the modules of its folder that it imports (transitively). For a built-in, the
+- :func:`code_hash`: the code (comments, docstrings and layout left out) of the Python
+  files the class depends on. For a plug-in, every ``.py`` file of the top-level
+  package it lives in, or, for a single-module plug-in, the module and the modules of
+  its folder that it imports (transitively). For a built-in, the
   ``vprbench`` modules its class hierarchy imports (transitively), so editing a helper
   such as ``describe/layers.py`` expires the descriptors of every model that uses it,
   while editing the report code expires nothing.
@@ -121,9 +122,33 @@ def files_of(cls: type) -> list[Path]:
     return sorted(files)
 
 
+def _code_of(data: bytes) -> bytes:
+    """The code of a Python file without comments, docstrings and layout.
+
+    Reformatting a file or editing its documentation does not change what it computes,
+    so it should not expire every cached descriptor and checkpoint of the models using
+    it. A file that does not parse is hashed as it is.
+    """
+    try:
+        tree = ast.parse(data)
+    except (SyntaxError, ValueError):
+        return data
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (
+            isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+            and body
+            and isinstance(body[0], ast.Expr)
+            and isinstance(body[0].value, ast.Constant)
+            and isinstance(body[0].value.value, str)
+        ):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree, include_attributes=False).encode()
+
+
 @functools.cache
 def code_hash(cls: type) -> str:
-    """sha256 over the files of :func:`files_of` (paths relative to their folder, bytes).
+    """sha256 over the code (:func:`_code_of`) of the files of :func:`files_of`.
 
     Cached per class for the process: the code that runs is the code imported at
     start, whatever happens to the files later.
@@ -131,11 +156,11 @@ def code_hash(cls: type) -> str:
     digest = hashlib.sha256()
     for path in files_of(cls):
         try:
-            data = path.read_bytes()
+            code = _code_of(path.read_bytes())
         except OSError:
             continue
-        digest.update(f"{path.name}|{len(data)}|".encode())
-        digest.update(data)
+        digest.update(f"{path.name}|{len(code)}|".encode())
+        digest.update(code)
     return digest.hexdigest()
 
 
