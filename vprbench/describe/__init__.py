@@ -7,6 +7,10 @@ Built-in describers (``DESCRIBERS`` names):
 - ``fourier``: rotation-invariant Fourier signature of a panorama
 - ``efficientnet-lite0``: ImageNet EfficientNet-Lite0 + GeM (imports torch on first use)
 - ``eigenplaces-vgg16``: EigenPlaces VGG16 + GeM + Linear; needs conf ``weights`` (a local file)
+- the model zoo (:mod:`vprbench.describe.zoo`; each needs conf ``weights``, a local file of
+  its official release): ``cosplace``, ``eigenplaces`` (ResNet-50 + GeM + FC), ``mixvpr``
+  (ResNet-50 + MixVPR), ``salad``, ``boq`` (DINOv2 ViT-B/14 + SALAD / BoQ), ``netvlad``
+  (VGG16 + NetVLAD), and ``torchhub`` (any model of a local ``torch.hub`` directory)
 
 Your own describer is a :class:`Describer` subclass named by ``"mypkg.mod:MyDescriber"``.
 
@@ -42,6 +46,11 @@ DESCRIBERS.register("hog", HOG)
 DESCRIBERS.register("fourier", Fourier)
 DESCRIBERS.register("efficientnet-lite0", "vprbench.describe.efficientnet:EfficientNetLite0")
 DESCRIBERS.register("eigenplaces-vgg16", "vprbench.describe.vgg16:EigenPlacesVGG16")
+# The model zoo (vprbench.describe.zoo): weights only from local files the user names.
+for _name, _cls in (("cosplace", "CosPlace"), ("eigenplaces", "EigenPlaces"),
+                    ("mixvpr", "MixVPR"), ("salad", "SALAD"), ("boq", "BoQ"),
+                    ("netvlad", "NetVLAD"), ("torchhub", "TorchHub")):  # fmt: skip
+    DESCRIBERS.register(_name, f"vprbench.describe.zoo:{_cls}")
 
 
 def build_describer(

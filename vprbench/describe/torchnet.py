@@ -1,0 +1,343 @@
+"""What every trainable torch describer of the zoo needs, written once.
+
+A zoo model is a :class:`ZooNet`: ``aggregation(backbone(x))`` with ``backbone`` an
+``nn.Sequential`` of freezable units (see :mod:`vprbench.describe.backbones`) and
+``aggregation`` a head (:mod:`vprbench.describe.heads`), so ``vprbench.train`` can
+freeze (``freeze=k``), cache the frozen prefix (``cache_frozen``) and fine-tune it with
+the paper's losses. :class:`ZooDescriber` adds, for every model:
+
+- **weights** from a local file only (conf ``weights``; ``${VAR}`` names an environment
+  variable), read as tensors (never pickled code) and checked strictly against each
+  :class:`Layout` the model declares (its official release's key names, and the
+  harness's own for a saved fine-tuned model); a mismatch is one line naming the first
+  bad key;
+- **panorama** handling (conf ``panorama``): ``full`` resizes the whole panorama to the
+  model's input (``size``, or the class default, rounded to the model's multiple);
+  ``{crops: k}`` cuts it into k sectors of 360/k degrees, resizes each to ``size``, lays
+  them side by side, and the network describes each sector and averages the unit
+  descriptors (then L2). The option is part of the conf, hence of the fingerprint;
+- ImageNet input normalisation, the device, eval-mode inference and the weights hash.
+
+With ``crops`` the forward is no longer ``aggregation(backbone(x))``: fine-tuning works,
+frozen-prefix caching does not (the trainer detects it and says so).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, ClassVar
+
+import cv2
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from vprbench.describe.base import Describer
+from vprbench.describe.weights import expand_weights
+from vprbench.device import resolve_device
+from vprbench.errors import VPRBenchError
+
+#: (mean, std) per RGB channel in 0..255 units; every zoo release trains with ImageNet's.
+IMAGENET = ((123.675, 116.28, 103.53), (58.395, 57.12, 57.375))
+
+Rename = tuple[str, str | Callable[[re.Match[str]], str]]
+
+
+def _load_error(exc: Exception) -> str:
+    """The informative first sentence of a ``torch.load`` error (they span many lines)."""
+    text = str(exc)
+    found = re.search(r"WeightsUnpickler error:\s*(.+)", text)
+    text = found.group(1) if found else text
+    line = next((t.strip() for t in text.splitlines() if t.strip()), type(exc).__name__)
+    return re.sub(r"\x1b\[[0-9;]*m", "", line).split(". ")[0]
+
+
+def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
+    """Read a tensor state dict (never pickled code), unwrapped and without ``module.``."""
+    try:
+        obj = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for bad or pickled files
+        raise VPRBenchError(
+            f"cannot read weights file '{path}' as a torch state dict: {_load_error(exc)}"
+        ) from None
+    # Lightning and training checkpoints hold the weights one level down.
+    for wrapper in ("model_state_dict", "state_dict"):
+        if isinstance(obj, dict) and isinstance(obj.get(wrapper), dict):
+            obj = obj[wrapper]
+    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
+        raise VPRBenchError(
+            f"weights file '{path}' does not hold a state dict (a mapping of names to tensors)"
+        )
+    return {str(k).removeprefix("module."): v for k, v in obj.items()}
+
+
+def state_dict_sha256(module: nn.Module) -> str:
+    """sha256 of a module's state dict (names, dtypes, shapes, values), device-independent."""
+    digest = hashlib.sha256()
+    for key, tensor in sorted(module.state_dict().items()):
+        t = tensor.detach().cpu().contiguous()
+        digest.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
+        digest.update((t.float() if t.dtype == torch.bfloat16 else t).numpy().tobytes())
+    return digest.hexdigest()
+
+
+@dataclass(frozen=True)
+class Layout:
+    """How a released checkpoint names this network's tensors.
+
+    ``renames`` map the network's own keys to the release's, first matching pattern wins
+    (``re.sub`` on the whole key, count 1); ``ignore`` are key prefixes of the release
+    that the network does not use (e.g. a norm the head skips). Identity renames: the
+    harness's own layout (a saved :class:`ZooNet` state dict).
+    """
+
+    name: str
+    renames: tuple[Rename, ...] = ()
+    ignore: tuple[str, ...] = ()
+
+    def official(self, key: str) -> str:
+        for pattern, repl in self.renames:
+            new, n = re.subn(pattern, repl, key, count=1)
+            if n:
+                return new
+        return key
+
+
+OWN = Layout("vprbench")
+
+
+def _first_problem(got: Mapping[str, torch.Tensor], want: Mapping[str, tuple[int, ...]]) -> str:
+    """'' when keys and shapes agree, else the first bad key (in ``want``'s order) and a count."""
+    problems: list[str] = []
+    for key, shape in want.items():
+        if key not in got:
+            problems.append(f"'{key}' is missing")
+        elif tuple(got[key].shape) != shape:
+            problems.append(f"'{key}' has shape {tuple(got[key].shape)}, expected {shape}")
+    problems += [f"'{key}' is unexpected" for key in got if key not in want]
+    if not problems:
+        return ""
+    more = f" ({len(problems)} bad keys in all)" if len(problems) > 1 else ""
+    return f"first bad key {problems[0]}{more}"
+
+
+def load_layouts(model: nn.Module, path: Path, layouts: tuple[Layout, ...], what: str) -> str:
+    """Load ``path`` into ``model`` strictly in the best-matching layout; return its name.
+
+    The layout sharing most key names with the file is checked key by key and shape by
+    shape (in the release's names); any difference raises one line naming the first bad
+    key, and nothing is loaded.
+    """
+    state = read_state_dict(path)
+    own = {k: tuple(v.shape) for k, v in model.state_dict().items()}
+    best: tuple[int, Layout, dict[str, str]] | None = None
+    for layout in layouts:
+        names = {layout.official(k): k for k in own}
+        overlap = len(names.keys() & state.keys())
+        if best is None or overlap > best[0]:
+            best = (overlap, layout, names)
+    assert best is not None
+    overlap, layout, names = best
+    if overlap == 0:
+        options = ", ".join(lay.name for lay in layouts)
+        first = next(iter(state), None)
+        raise VPRBenchError(
+            f"weights file '{path}' holds no key of {what} in any known layout ({options}); "
+            f"first key: {first!r}"
+        )
+    got = {k: v for k, v in state.items() if not k.startswith(layout.ignore)}
+    problem = _first_problem(got, {o: own[k] for o, k in names.items()})
+    if problem:
+        raise VPRBenchError(
+            f"weights file '{path}' does not match {what} in the {layout.name} layout: {problem}"
+        )
+    model.load_state_dict({names[k]: v for k, v in got.items()}, strict=True)
+    return layout.name
+
+
+class ZooNet(nn.Module):
+    """``aggregation(backbone(x))``, or with ``views = k > 1`` the mean over k side-by-side views.
+
+    x (B, 3, H, k * W): view j is columns ``[j W, (j + 1) W)``; each is described alone,
+    the k unit descriptors are averaged and L2-normalised, ``(B, D)``.
+    """
+
+    def __init__(self, backbone: nn.Sequential, aggregation: nn.Module, dim: int,
+                 views: int = 1) -> None:  # fmt: skip
+        super().__init__()
+        self.backbone = backbone
+        self.aggregation = aggregation
+        self.dim = dim
+        self.views = views
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.views == 1:
+            return self.aggregation(self.backbone(x))  # (B, D)
+        b, c, h, kw = x.shape
+        k = self.views
+        x = x.reshape(b, c, h, k, kw // k).permute(0, 3, 1, 2, 4).reshape(b * k, c, h, kw // k)
+        d = self.aggregation(self.backbone(x))  # (B * k, D)
+        return F.normalize(d.reshape(b, k, -1).mean(dim=1), dim=-1)
+
+
+@dataclass(frozen=True)
+class InputSpec:
+    """A model's input constraints: default view sizes and the multiple sides must have."""
+
+    full: tuple[int, int] | None = None  # None: keep the panorama's size
+    crop: tuple[int, int] | None = None  # None: a sector keeps its size
+    multiple: int = 1
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+class ZooDescriber(Describer):
+    """Base of the zoo's describers: a subclass builds its :class:`ZooNet` and names its layouts.
+
+    Subclasses set ``layouts`` (release layouts first), ``inputs`` and ``what`` and
+    implement :meth:`build_net` (random weights at the view size ``self.view_size``).
+    ``self.model``, ``self.preprocess``, ``self.torch_device`` and ``self.batch_size`` are
+    what ``vprbench.train`` fine-tunes.
+    """
+
+    default_conf: ClassVar[dict[str, Any]] = {
+        "batch_size": 4,
+        "weights": None,  # required: a local checkpoint file ('${VAR}': an environment variable)
+        "panorama": "full",  # or {crops: k}: k sectors around the circle, descriptors averaged
+        "size": None,  # [height, width] of one view; None: the model's default
+    }
+    layouts: ClassVar[tuple[Layout, ...]] = (OWN,)
+    inputs: ClassVar[InputSpec] = InputSpec()
+    #: What the checkpoint is, for messages and the README.
+    what: ClassVar[str] = ""
+    #: False: the subclass loads what it needs itself in build_net (torchhub).
+    weights_required: ClassVar[bool] = True
+    min_size = 32
+
+    def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
+        super().__init__(conf, device)
+        self.views = self._views()
+        self.view_size = self._view_size()
+        self.weights_path = self._weights_path()
+        self.torch_device = resolve_device(device)
+        if self.weights_required:
+            # Loading sets every tensor: build without memory or random init (~10 s for a
+            # ViT-B on 2 cores), then allocate.
+            with torch.device("meta"):
+                net = self.build_net()
+            net.to_empty(device="cpu")
+        else:
+            net = self.build_net()
+        self.weights_layout = ""
+        if self.weights_required:
+            self.weights_layout = load_layouts(net, self.weights_path, self.layouts,
+                                               self.what or self.name)  # fmt: skip
+        self.model = net.to(self.torch_device).eval()
+        mean, std = IMAGENET
+        self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
+        self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
+        self._hash_cache: tuple[tuple[int, ...], str] | None = None
+
+    # -- conf ------------------------------------------------------------------------
+    def _views(self) -> int:
+        value = self.conf["panorama"]
+        if value == "full":
+            return 1
+        crops = value.get("crops") if isinstance(value, Mapping) and len(value) == 1 else None
+        if isinstance(crops, bool) or not isinstance(crops, int) or crops < 2:
+            raise self._conf_error("panorama", "must be 'full' or {crops: k} with an integer k >= 2")
+        return crops
+
+    def _view_size(self) -> tuple[int, int] | None:
+        if self.conf["size"] is not None:
+            size = self._size("size", minimum=self.min_size)
+        else:
+            size = self.inputs.full if self.views == 1 else self.inputs.crop
+        m = self.inputs.multiple
+        if size is not None and (size[0] % m or size[1] % m):
+            raise self._conf_error("size", f"must be multiples of {m} pixels")
+        return size
+
+    def _weights_path(self) -> Path:
+        value = self.conf["weights"]
+        if value is not None and not isinstance(value, (str, Path)):
+            raise self._conf_error("weights", "must be the path of a local checkpoint file")
+        path = expand_weights(value)
+        if path is None:
+            raise VPRBenchError(
+                f"describer '{self.name}': no weights file given; conf 'weights' must name a "
+                f"local {self.what or 'checkpoint'} (weights are never downloaded)"
+            )
+        if not path.is_file():
+            raise VPRBenchError(f"describer '{self.name}': weights file '{path}' not found")
+        return path
+
+    def _number(self, key: str, minimum: float = 0.0) -> float:
+        value = self.conf[key]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= minimum:
+            raise self._conf_error(key, f"must be a number > {minimum}")
+        return float(value)
+
+    # -- network ---------------------------------------------------------------------
+    def build_net(self) -> ZooNet:
+        """The network with random weights, ``views = self.views``."""
+        raise NotImplementedError
+
+    @property
+    def dim(self) -> int:
+        return int(self.model.dim)
+
+    def _resize(self, image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+        h, w = image.shape[:2]
+        if size is None:
+            m = self.inputs.multiple
+            size = (max(m, h // m * m), max(m, w // m * m))
+        if (h, w) == size:
+            return image
+        shrink = size[0] <= h and size[1] <= w
+        interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+        return cv2.resize(image, (size[1], size[0]), interpolation=interp)
+
+    def views_of(self, image: np.ndarray) -> np.ndarray:
+        """One panorama ``(H, W, 3)`` -> its views side by side ``(h, k * w, 3)``."""
+        if self.views == 1:
+            return self._resize(image, self.view_size)
+        w = image.shape[1]
+        edges = np.linspace(0, w, self.views + 1).round().astype(int)
+        sectors = [image[:, a:b] for a, b in zip(edges[:-1], edges[1:])]
+        size = self.view_size or (image.shape[0], int(edges[1] - edges[0]))
+        return np.concatenate([self._resize(s, size) for s in sectors], axis=1)
+
+    def preprocess(self, images: np.ndarray) -> torch.Tensor:
+        """uint8 ``(B, H, W, 3)`` RGB -> normalised ``(B, 3, h, k * w)`` float on the device."""
+        batch = np.stack([self.views_of(i) for i in images])
+        # Move uint8 (4x fewer bytes than float) and convert on the device.
+        x = torch.from_numpy(np.ascontiguousarray(batch)).to(self.torch_device)
+        x = x.permute(0, 3, 1, 2).float()  # (B, 3, h, k * w)
+        return (x - self._mean) / self._std
+
+    def _describe(self, images: np.ndarray) -> np.ndarray:
+        was_training = self.model.training
+        self.model.eval()  # BatchNorm running stats, no dropout: rows independent of the batch
+        try:
+            with torch.inference_mode():
+                return self.model(self.preprocess(images)).float().cpu().numpy()
+        finally:
+            self.model.train(was_training)
+
+    def weights_hash(self) -> str:
+        """sha256 of the network's current state dict (so fine-tuning changes it)."""
+        # In-place updates bump each tensor's _version: rehash only after a change.
+        versions = tuple(t._version for t in self.model.state_dict(keep_vars=True).values())
+        if self._hash_cache is None or self._hash_cache[0] != versions:
+            self._hash_cache = (versions, state_dict_sha256(self.model))
+        return self._hash_cache[1]
+
+    def _fingerprint_conf(self) -> dict[str, Any]:
+        # The weights enter through their hash; the path would make the key machine-specific.
+        return {k: v for k, v in super()._fingerprint_conf().items() if k != "weights"}
+
