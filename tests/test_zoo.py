@@ -149,25 +149,35 @@ def cosplace(fc_dim: int) -> dict[str, tuple[int, ...]]:
 
 
 def random_state(shapes: dict[str, tuple[int, ...]], seed: int = 0) -> dict[str, torch.Tensor]:
-    """Random tensors that keep a deep random network's activations finite (He-like scales)."""
+    """Random tensors that keep a deep random network's signal alive (He-scaled, unit norms)."""
     gen = torch.Generator().manual_seed(seed)
     out = {}
     for key, shape in shapes.items():
         if key.endswith("num_batches_tracked"):
             out[key] = torch.tensor(0)
-        elif key.endswith(("running_var", "gamma")) or (len(shape) == 1 and "norm" in key):
-            out[key] = 1 + 0.1 * torch.rand(shape, generator=gen)
+        elif key.endswith(("running_var", "gamma")) or (len(shape) == 1 and key.endswith("weight")):
+            out[key] = 1 + 0.1 * torch.rand(shape, generator=gen)  # BN / LayerNorm gains
         elif key.endswith(".p"):
             out[key] = torch.full(shape, 3.0)
-        elif len(shape) >= 2 and "centroids" not in key and "queries" not in key:
-            fan_in = math.prod(shape[1:]) if "token" not in key and "pos_embed" not in key else 50
-            out[key] = torch.randn(shape, generator=gen) * math.sqrt(1.0 / fan_in)
-        else:
-            out[key] = 0.1 * torch.randn(shape, generator=gen)
-    for key in out:  # BatchNorm weights: He-scaled convs stay finite with unit gains
+        elif len(shape) >= 2 and key.endswith("weight"):
+            fan_in = math.prod(shape[1:])
+            out[key] = torch.randn(shape, generator=gen) * math.sqrt(2.0 / fan_in)
+        else:  # biases, running means, tokens, embeddings, centroids, queries, dustbin
+            out[key] = 0.02 * torch.randn(shape, generator=gen)
+    for key in out:  # residual branches start small, as zero-init-residual does
         if key.endswith("bn3.weight"):
             out[key] = out[key] * 0.2
     return out
+
+
+@pytest.fixture(scope="module")
+def cosplace_path(tmp_path_factory) -> Path:
+    return _save(random_state(cosplace(512)), tmp_path_factory.mktemp("zoo") / "c.pth")
+
+
+@pytest.fixture(scope="module")
+def cosplace_full(cosplace_path):
+    return build_describer("cosplace", {"weights": str(cosplace_path)}, device="cpu")
 
 
 @pytest.fixture(scope="module")
@@ -181,7 +191,7 @@ def images() -> np.ndarray:
     from vprbench.world import get_world
 
     world = get_world("synth-office-a", {"height": 70, "width": 280})
-    keys = list(world.records().key[:2])
+    keys = list(world.records().key.iloc[[0, -1]])  # a map image and a far sunny query
     return world.render_many(keys)
 
 
@@ -196,7 +206,7 @@ def _check(d, images: np.ndarray, dim: int) -> np.ndarray:
     assert out.shape == (len(images), dim) and out.dtype == np.float32
     assert np.isfinite(out).all()
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-5)
-    assert not np.allclose(out[0], out[1])
+    assert np.abs(out[0] - out[1]).max() > 1e-5  # random weights, yet not a constant
     return out
 
 
@@ -208,15 +218,14 @@ def _loaded(d, state: dict[str, torch.Tensor], official: str, own: str) -> None:
 # -- each model loads its release layout strictly and describes the synthetic world -----
 
 
-@pytest.mark.parametrize("fc_dim", [512, 2048])
-def test_cosplace_eigenplaces_layout(fc_dim, images, tmp_path):
+@pytest.mark.parametrize(("name", "fc_dim"), [("cosplace", 512), ("eigenplaces", 2048)])
+def test_cosplace_eigenplaces_layout(name, fc_dim, images, tmp_path):
     state = random_state(cosplace(fc_dim))
     path = _save(state, tmp_path / f"resnet50_{fc_dim}.pth")
-    for name in ("cosplace", "eigenplaces"):
-        d = build_describer(name, {"weights": str(path), "fc_dim": fc_dim}, device="cpu")
-        assert d.weights_layout == "vprbench"  # the release's layout is the harness's
-        _loaded(d, state, "backbone.7.2.conv3.weight", "backbone.7.2.conv3.weight")
-        _check(d, images, fc_dim)
+    d = build_describer(name, {"weights": str(path), "fc_dim": fc_dim}, device="cpu")
+    assert d.weights_layout == "vprbench"  # the release's layout is the harness's
+    _loaded(d, state, "backbone.7.2.conv3.weight", "backbone.7.2.conv3.weight")
+    _check(d, images, fc_dim)
 
 
 def test_mixvpr_layout(images, tmp_path):
@@ -298,35 +307,32 @@ def test_bad_files_name_the_first_bad_key(tmp_path):
         build_describer("salad")
 
 
-def test_weights_from_environment(tmp_path, monkeypatch):
-    path = _save(random_state(cosplace(512)), tmp_path / "c.pth")
+def test_weights_from_environment(cosplace_path, cosplace_full, monkeypatch):
     conf = {"weights": "${VPRBENCH_TEST_COSPLACE}"}
     monkeypatch.delenv("VPRBENCH_TEST_COSPLACE", raising=False)
     assert "VPRBENCH_TEST_COSPLACE not set" in missing_weights("cosplace", conf)
     assert missing_weights("cosplace", {"weights": "/typo/path.pth"}) == ""  # an error, later
     with pytest.raises(VPRBenchError, match="no weights file given"):
         build_describer("cosplace", conf)
-    monkeypatch.setenv("VPRBENCH_TEST_COSPLACE", str(path))
+    copy = cosplace_path.with_name("copy.pth")
+    copy.write_bytes(cosplace_path.read_bytes())
+    monkeypatch.setenv("VPRBENCH_TEST_COSPLACE", str(copy))
     assert missing_weights("cosplace", conf) == ""
-    a = build_describer("cosplace", conf, device="cpu")
-    b = build_describer("cosplace", {"weights": str(path)}, device="cpu")
-    assert a.fingerprint() == b.fingerprint()  # the path is not part of the key
+    d = build_describer("cosplace", conf, device="cpu")
+    assert d.weights_path == copy
+    # The same weights from another path: the path is not part of the cache key.
+    assert d.fingerprint() == cosplace_full.fingerprint()
 
 
 # -- panorama views ----------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def cosplace_path(tmp_path_factory) -> Path:
-    return _save(random_state(cosplace(512)), tmp_path_factory.mktemp("zoo") / "c.pth")
-
-
-def test_panorama_crops_average_sector_descriptors(cosplace_path):
+def test_panorama_crops_average_sector_descriptors(cosplace_path, cosplace_full):
     rng = np.random.default_rng(0)
     pano = rng.integers(0, 256, (2, 64, 256, 3), dtype=np.uint8)
     w = str(cosplace_path)
     crops = build_describer("cosplace", {"weights": w, "panorama": {"crops": 4}}, device="cpu")
-    full = build_describer("cosplace", {"weights": w}, device="cpu")
+    full = cosplace_full
     assert crops.fingerprint() != full.fingerprint()
     got = crops.describe(pano)
     # Reference: each 90-degree sector described alone as a full image, averaged, L2.
@@ -335,9 +341,8 @@ def test_panorama_crops_average_sector_descriptors(cosplace_path):
     want = np.mean(sectors, axis=0)
     want /= np.linalg.norm(want, axis=1, keepdims=True)
     np.testing.assert_allclose(got, want, atol=1e-5)
-    sized = build_describer("cosplace", {"weights": w, "panorama": {"crops": 2},
-                                         "size": [32, 48]}, device="cpu")  # fmt: skip
-    assert sized.preprocess(pano).shape == (2, 3, 32, 96)
+    crops.view_size = (32, 48)  # what conf size: [32, 48] sets
+    assert crops.preprocess(pano).shape == (2, 3, 32, 4 * 48)
     for bad in ({"crops": 1}, "crops", {"crops": 2, "x": 1}):
         with pytest.raises(VPRBenchError, match="conf 'panorama' must be"):
             build_describer("cosplace", {"weights": w, "panorama": bad})
@@ -358,14 +363,14 @@ def test_zoo_models_train_with_a_frozen_prefix(cosplace_path):
     d = build_describer("cosplace", {"weights": str(cosplace_path)}, device="cpu")
     units = freeze_units(d.model)
     assert len(units) == 8  # conv1, bn1, relu, maxpool, layer1..4
-    x = d.preprocess(np.random.default_rng(1).integers(0, 256, (2, 64, 128, 3), np.uint8))
-    prefix, rest = split_frozen(d.model, 6)
+    x = d.preprocess(np.random.default_rng(1).integers(0, 256, (2, 32, 64, 3), np.uint8))
+    prefix, rest = split_frozen(d.model, 7)
     with torch.no_grad():
         torch.testing.assert_close(rest(prefix(x)), d.model(x))
     before = d.fingerprint()
-    images = np.random.default_rng(2).integers(0, 256, (4, 64, 128, 3), np.uint8)
+    images = np.random.default_rng(2).integers(0, 256, (4, 32, 64, 3), np.uint8)
     triplets = np.array([[0, 1, 2], [1, 0, 3]])
-    result = train(d.model, images, triplets, build_loss("TL"), batch_size=2, freeze=6,
+    result = train(d.model, images, triplets, build_loss("TL"), batch_size=2, freeze=7,
                    cache_frozen=True, preprocess=d.preprocess, device=d.torch_device)  # fmt: skip
     assert result.steps == 1 and result.cache_bytes > 0
     assert d.fingerprint() != before

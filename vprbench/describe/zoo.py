@@ -240,6 +240,7 @@ class TorchHub(ZooDescriber):
     inputs = InputSpec(full=(224, 896), crop=(224, 224), multiple=14)
     what = "a state dict of the hub model"
     weights_required = False
+    min_size = 8
 
     def _weights_path(self) -> Path | None:  # type: ignore[override]
         if self.conf["weights"] is None:
