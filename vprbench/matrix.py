@@ -5,7 +5,9 @@
 Axes named together in ``sweep.zip`` advance together (equal lengths) instead of
 multiplying. A cell pairing a fine-tuning loss with a describer that cannot be trained
 (``raw``, ``hog``, ...) is not run; :func:`expand` lists it among the skipped cells with
-the reason, and ``vprbench plan`` shows them.
+the reason, and ``vprbench plan`` shows them; so is a cell whose describer takes its
+weights from an unset environment variable (``weights: ${VAR}``, see
+:mod:`vprbench.describe.weights`).
 
 A cell id names only the axes the protocol varies, so a protocol without sweeps keeps
 the short ids of the foundation (``hog``, ``efficientnet-lite0``), and a swept cell
@@ -281,9 +283,15 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
 
 
 def _unrunnable(cell: Cell) -> str:
+    from vprbench.describe.weights import missing_weights
+
     stages = ("coarse", "fine") if cell.hierarchical else ("fine",)
     for stage in stages:
         describer = getattr(cell.describers, stage)
+        # A zoo model whose weights come from an unset environment variable is skipped.
+        why = missing_weights(describer.name, describer.conf)
+        if why:
+            return why
         loss = getattr(cell.losses, f"{stage}_label")
         if loss != "none" and not is_trainable(describer.name):
             return f"describer '{describer.name}' cannot be fine-tuned (loss {loss})"
