@@ -178,7 +178,9 @@ def _sweep_outputs(
         if path is not None:
             files.append(path)
     losses_vary = len(protocol.losses) > 1
-    if losses_vary and not protocol.sweep.perturbations and len(matrix.settings) == 1:
+    # Loss tables compare losses on one model; a zoo protocol zips losses with describers.
+    one_model = summary["describer_coarse"].nunique() == 1 == summary["describer_fine"].nunique()
+    if losses_vary and one_model and not protocol.sweep.perturbations and len(matrix.settings) == 1:
         from vprbench.report.experiments import write_loss_tables
 
         setting = next(iter(matrix.settings.values()))
