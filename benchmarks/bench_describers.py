@@ -93,8 +93,9 @@ def main() -> None:
     parser.add_argument("--size", type=int, nargs=2, default=(128, 512), metavar=("H", "W"))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--device", default="auto")
-    parser.add_argument("--describers", nargs="*",
-                        default=[n for n in DESCRIBERS.names() if n != "torchhub"])  # fmt: skip
+    parser.add_argument(
+        "--describers", nargs="*", default=[n for n in DESCRIBERS.names() if n != "torchhub"]
+    )
     parser.add_argument("--one", help=argparse.SUPPRESS)  # internal: one describer, JSON out
     args = parser.parse_args()
     if args.one:
@@ -102,12 +103,26 @@ def main() -> None:
         return
 
     print(f"{args.n} images of {args.size[0]}x{args.size[1]}, best of {args.repeats} runs\n")
-    print(f"{'describer':<22}{'images/s':>10}{'ms/image':>10}{'dim':>7}{'batch':>7}"
-          f"{'input':>10}{'peak MB':>9}")  # fmt: skip
+    print(
+        f"{'describer':<22}{'images/s':>10}{'ms/image':>10}{'dim':>7}{'batch':>7}"
+        f"{'input':>10}{'peak MB':>9}"
+    )
     for name in args.describers:
         # A fresh process per describer, so the peak memory is that describer's own.
-        cmd = [sys.executable, __file__, "--one", name, "--n", str(args.n), "--size",
-               *map(str, args.size), "--repeats", str(args.repeats), "--device", args.device]  # fmt: skip
+        cmd = [
+            sys.executable,
+            __file__,
+            "--one",
+            name,
+            "--n",
+            str(args.n),
+            "--size",
+            *map(str, args.size),
+            "--repeats",
+            str(args.repeats),
+            "--device",
+            args.device,
+        ]
         out = subprocess.run(cmd, capture_output=True, text=True)
         if out.returncode:
             print(f"{name:<22}failed: {(out.stderr.strip().splitlines() or ['?'])[-1]}")

@@ -24,9 +24,21 @@ from vprbench.train import freeze_units, split_frozen
 
 # -- official layouts, written from the releases' model code ---------------------------
 
-VGG16_CONVS = [(0, 3, 64), (2, 64, 64), (5, 64, 128), (7, 128, 128), (10, 128, 256),
-               (12, 256, 256), (14, 256, 256), (17, 256, 512), (19, 512, 512),
-               (21, 512, 512), (24, 512, 512), (26, 512, 512), (28, 512, 512)]  # fmt: skip
+VGG16_CONVS = [
+    (0, 3, 64),
+    (2, 64, 64),
+    (5, 64, 128),
+    (7, 128, 128),
+    (10, 128, 256),
+    (12, 256, 256),
+    (14, 256, 256),
+    (17, 256, 512),
+    (19, 512, 512),
+    (21, 512, 512),
+    (24, 512, 512),
+    (26, 512, 512),
+    (28, 512, 512),
+]
 
 
 def _bn(prefix: str, c: int) -> dict[str, tuple[int, ...]]:
@@ -67,21 +79,31 @@ def dinov2_vitb14(prefix: str) -> dict[str, tuple[int, ...]]:
     for i in range(12):
         b = f"{prefix}blocks.{i}."
         keys |= {
-            f"{b}norm1.weight": (768,), f"{b}norm1.bias": (768,),
-            f"{b}attn.qkv.weight": (2304, 768), f"{b}attn.qkv.bias": (2304,),
-            f"{b}attn.proj.weight": (768, 768), f"{b}attn.proj.bias": (768,),
+            f"{b}norm1.weight": (768,),
+            f"{b}norm1.bias": (768,),
+            f"{b}attn.qkv.weight": (2304, 768),
+            f"{b}attn.qkv.bias": (2304,),
+            f"{b}attn.proj.weight": (768, 768),
+            f"{b}attn.proj.bias": (768,),
             f"{b}ls1.gamma": (768,),
-            f"{b}norm2.weight": (768,), f"{b}norm2.bias": (768,),
-            f"{b}mlp.fc1.weight": (3072, 768), f"{b}mlp.fc1.bias": (3072,),
-            f"{b}mlp.fc2.weight": (768, 3072), f"{b}mlp.fc2.bias": (768,),
+            f"{b}norm2.weight": (768,),
+            f"{b}norm2.bias": (768,),
+            f"{b}mlp.fc1.weight": (3072, 768),
+            f"{b}mlp.fc1.bias": (3072,),
+            f"{b}mlp.fc2.weight": (768, 3072),
+            f"{b}mlp.fc2.bias": (768,),
             f"{b}ls2.gamma": (768,),
-        }  # fmt: skip
+        }
     return keys | {f"{prefix}norm.weight": (768,), f"{prefix}norm.bias": (768,)}
 
 
 def _mha(prefix: str, d: int) -> dict[str, tuple[int, ...]]:
-    return {f"{prefix}in_proj_weight": (3 * d, d), f"{prefix}in_proj_bias": (3 * d,),
-            f"{prefix}out_proj.weight": (d, d), f"{prefix}out_proj.bias": (d,)}  # fmt: skip
+    return {
+        f"{prefix}in_proj_weight": (3 * d, d),
+        f"{prefix}in_proj_bias": (3 * d,),
+        f"{prefix}out_proj.weight": (d, d),
+        f"{prefix}out_proj.bias": (d,),
+    }
 
 
 def _ln(prefix: str, d: int) -> dict[str, tuple[int, ...]]:
@@ -94,8 +116,12 @@ def boq_head(d: int = 384) -> dict[str, tuple[int, ...]]:
     for j in range(2):
         b = f"aggregator.boqs.{j}."
         keys |= _mha(f"{b}encoder.self_attn.", d)
-        keys |= {f"{b}encoder.linear1.weight": (4 * d, d), f"{b}encoder.linear1.bias": (4 * d,),
-                 f"{b}encoder.linear2.weight": (d, 4 * d), f"{b}encoder.linear2.bias": (d,)}  # fmt: skip
+        keys |= {
+            f"{b}encoder.linear1.weight": (4 * d, d),
+            f"{b}encoder.linear1.bias": (4 * d,),
+            f"{b}encoder.linear2.weight": (d, 4 * d),
+            f"{b}encoder.linear2.bias": (d,),
+        }
         keys |= _ln(f"{b}encoder.norm1.", d) | _ln(f"{b}encoder.norm2.", d)
         keys[f"{b}queries"] = (1, 64, d)
         keys |= _mha(f"{b}self_attn.", d) | _ln(f"{b}norm_q.", d)
@@ -106,24 +132,39 @@ def boq_head(d: int = 384) -> dict[str, tuple[int, ...]]:
 def salad_head() -> dict[str, tuple[int, ...]]:
     a = "aggregator."
     return {
-        f"{a}token_features.0.weight": (512, 768), f"{a}token_features.0.bias": (512,),
-        f"{a}token_features.2.weight": (256, 512), f"{a}token_features.2.bias": (256,),
-        f"{a}cluster_features.0.weight": (512, 768, 1, 1), f"{a}cluster_features.0.bias": (512,),
-        f"{a}cluster_features.3.weight": (128, 512, 1, 1), f"{a}cluster_features.3.bias": (128,),
-        f"{a}score.0.weight": (512, 768, 1, 1), f"{a}score.0.bias": (512,),
-        f"{a}score.3.weight": (64, 512, 1, 1), f"{a}score.3.bias": (64,),
+        f"{a}token_features.0.weight": (512, 768),
+        f"{a}token_features.0.bias": (512,),
+        f"{a}token_features.2.weight": (256, 512),
+        f"{a}token_features.2.bias": (256,),
+        f"{a}cluster_features.0.weight": (512, 768, 1, 1),
+        f"{a}cluster_features.0.bias": (512,),
+        f"{a}cluster_features.3.weight": (128, 512, 1, 1),
+        f"{a}cluster_features.3.bias": (128,),
+        f"{a}score.0.weight": (512, 768, 1, 1),
+        f"{a}score.0.bias": (512,),
+        f"{a}score.3.weight": (64, 512, 1, 1),
+        f"{a}score.3.bias": (64,),
         f"{a}dust_bin": (),
-    }  # fmt: skip
+    }
 
 
 def mixvpr_head() -> dict[str, tuple[int, ...]]:
     keys: dict[str, tuple[int, ...]] = {}
     for i in range(4):
         m = f"aggregator.mix.{i}.mix."
-        keys |= {f"{m}0.weight": (400,), f"{m}0.bias": (400,), f"{m}1.weight": (400, 400),
-                 f"{m}1.bias": (400,), f"{m}3.weight": (400, 400), f"{m}3.bias": (400,)}  # fmt: skip
-    return keys | {"aggregator.channel_proj.weight": (1024, 1024),
-                   "aggregator.channel_proj.bias": (1024,), "aggregator.row_proj.weight": (4, 400)}  # fmt: skip
+        keys |= {
+            f"{m}0.weight": (400,),
+            f"{m}0.bias": (400,),
+            f"{m}1.weight": (400, 400),
+            f"{m}1.bias": (400,),
+            f"{m}3.weight": (400, 400),
+            f"{m}3.bias": (400,),
+        }
+    return keys | {
+        "aggregator.channel_proj.weight": (1024, 1024),
+        "aggregator.channel_proj.bias": (1024,),
+        "aggregator.row_proj.weight": (4, 400),
+    }
 
 
 def netvlad(whiten: int | None) -> dict[str, tuple[int, ...]]:
@@ -136,16 +177,20 @@ def netvlad(whiten: int | None) -> dict[str, tuple[int, ...]]:
     return keys
 
 
-COSPLACE_NAMES = {"conv1": "backbone.0.", "bn1": "backbone.1.",
-                  **{f"layer{i}": f"backbone.{3 + i}." for i in range(1, 5)}}  # fmt: skip
+COSPLACE_NAMES = {
+    "conv1": "backbone.0.",
+    "bn1": "backbone.1.",
+    **{f"layer{i}": f"backbone.{3 + i}." for i in range(1, 5)},
+}
 MIXVPR_NAMES = {k: f"backbone.model.{k}." for k in ["conv1", "bn1", "layer1", "layer2", "layer3"]}
 
 
 def cosplace(fc_dim: int) -> dict[str, tuple[int, ...]]:
     return torchvision_resnet50(COSPLACE_NAMES) | {
-        "aggregation.1.p": (1,), "aggregation.3.weight": (fc_dim, 2048),
+        "aggregation.1.p": (1,),
+        "aggregation.3.weight": (fc_dim, 2048),
         "aggregation.3.bias": (fc_dim,),
-    }  # fmt: skip
+    }
 
 
 def random_state(shapes: dict[str, tuple[int, ...]], seed: int = 0) -> dict[str, torch.Tensor]:
@@ -336,8 +381,9 @@ def test_panorama_crops_average_sector_descriptors(cosplace_path, cosplace_full)
     assert crops.fingerprint() != full.fingerprint()
     got = crops.describe(pano)
     # Reference: each 90-degree sector described alone as a full image, averaged, L2.
-    sectors = [full.describe(np.ascontiguousarray(pano[:, :, 64 * j : 64 * (j + 1)]))
-               for j in range(4)]  # fmt: skip
+    sectors = [
+        full.describe(np.ascontiguousarray(pano[:, :, 64 * j : 64 * (j + 1)])) for j in range(4)
+    ]
     want = np.mean(sectors, axis=0)
     want /= np.linalg.norm(want, axis=1, keepdims=True)
     np.testing.assert_allclose(got, want, atol=1e-5)
@@ -370,8 +416,17 @@ def test_zoo_models_train_with_a_frozen_prefix(cosplace_path):
     before = d.fingerprint()
     images = np.random.default_rng(2).integers(0, 256, (4, 32, 64, 3), np.uint8)
     triplets = np.array([[0, 1, 2], [1, 0, 3]])
-    result = train(d.model, images, triplets, build_loss("TL"), batch_size=2, freeze=7,
-                   cache_frozen=True, preprocess=d.preprocess, device=d.torch_device)  # fmt: skip
+    result = train(
+        d.model,
+        images,
+        triplets,
+        build_loss("TL"),
+        batch_size=2,
+        freeze=7,
+        cache_frozen=True,
+        preprocess=d.preprocess,
+        device=d.torch_device,
+    )
     assert result.steps == 1 and result.cache_bytes > 0
     assert d.fingerprint() != before
 
@@ -414,7 +469,7 @@ def test_salad_needs_more_tokens_than_clusters():
 
 # -- torch.hub from a local directory ----------------------------------------------------
 
-HUBCONF = '''
+HUBCONF = """
 import torch
 dependencies = ["torch"]
 
@@ -427,22 +482,34 @@ class Tiny(torch.nn.Module):
 
 def tiny(width=4):
     return Tiny(width)
-'''
+"""
 
 
 def test_torchhub_local(tmp_path):
     (tmp_path / "hubconf.py").write_text(HUBCONF)
-    d = build_describer("torchhub", {"repo_dir": str(tmp_path), "model": "tiny",
-                                     "kwargs": {"width": 6}, "size": [28, 56]}, device="cpu")  # fmt: skip
+    d = build_describer(
+        "torchhub",
+        {"repo_dir": str(tmp_path), "model": "tiny", "kwargs": {"width": 6}, "size": [28, 56]},
+        device="cpu",
+    )
     out = d.describe(np.random.default_rng(0).integers(0, 256, (2, 40, 80, 3), np.uint8))
     assert out.shape == (2, 6)
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1, atol=1e-6)
     sd = {"conv.weight": torch.zeros(6, 3, 3, 3), "conv.bias": torch.ones(6)}
     w = _save(sd, tmp_path / "w.pth")
-    d2 = build_describer("torchhub", {"repo_dir": str(tmp_path), "model": "tiny", "weights": str(w),
-                                      "kwargs": {"width": 6}, "size": [28, 56]}, device="cpu")  # fmt: skip
+    d2 = build_describer(
+        "torchhub",
+        {
+            "repo_dir": str(tmp_path),
+            "model": "tiny",
+            "weights": str(w),
+            "kwargs": {"width": 6},
+            "size": [28, 56],
+        },
+        device="cpu",
+    )
     assert d2.fingerprint() != d.fingerprint()
-    with pytest.raises(VPRBenchError, match="torch.hub.load"):
+    with pytest.raises(VPRBenchError, match=r"torch\.hub\.load"):
         build_describer("torchhub", {"repo_dir": str(tmp_path), "model": "nosuch"})
     with pytest.raises(VPRBenchError, match="repo_dir"):
         build_describer("torchhub", {"repo_dir": str(tmp_path / "none"), "model": "tiny"})

@@ -15,8 +15,14 @@ from vprbench.protocol import load_protocol
 from vprbench.run import run_protocol
 
 ZOO = Path(__file__).resolve().parents[1] / "protocols" / "zoo.yaml"
-ZOO_VARS = ["VPRBENCH_COSPLACE_WEIGHTS", "VPRBENCH_EIGENPLACES_WEIGHTS", "VPRBENCH_MIXVPR_WEIGHTS",
-            "VPRBENCH_SALAD_WEIGHTS", "VPRBENCH_BOQ_WEIGHTS", "VPRBENCH_NETVLAD_WEIGHTS"]  # fmt: skip
+ZOO_VARS = [
+    "VPRBENCH_COSPLACE_WEIGHTS",
+    "VPRBENCH_EIGENPLACES_WEIGHTS",
+    "VPRBENCH_MIXVPR_WEIGHTS",
+    "VPRBENCH_SALAD_WEIGHTS",
+    "VPRBENCH_BOQ_WEIGHTS",
+    "VPRBENCH_NETVLAD_WEIGHTS",
+]
 
 
 @pytest.fixture
@@ -29,7 +35,9 @@ def no_weights(monkeypatch):
 def test_zoo_without_weights_skips_every_zoo_model(no_weights):
     matrix = expand(load_protocol(ZOO))
     assert [c.cell_id for c in matrix.cells] == [
-        "efficientnet-lite0 | loss=none", "curriculum CV_TL->LT | loss=CV_TL->LT"]  # fmt: skip
+        "efficientnet-lite0 | loss=none",
+        "curriculum CV_TL->LT | loss=CV_TL->LT",
+    ]
     skipped = dict(matrix.skipped)
     assert len(skipped) == 6
     assert "VPRBENCH_SALAD_WEIGHTS not set" in skipped["salad | loss=none:salad"]
@@ -44,12 +52,17 @@ def test_zoo_runs_what_has_weights(no_weights, tmp_path):
     # hog for the cheap baseline, cosplace (weights given), salad (not given).
     raw["describers"] = ["hog", raw["describers"][2], raw["describers"][5]]
     raw["losses"] = ["none", raw["losses"][2], raw["losses"][5]]
-    raw["dataset"]["params"] = {"height": 32, "width": 128, "map_spacing": 1.5,
-                                "query_spacing": 2.5}  # fmt: skip
+    raw["dataset"]["params"] = {
+        "height": 32,
+        "width": 128,
+        "map_spacing": 1.5,
+        "query_spacing": 2.5,
+    }
     tiny = tmp_path / "zoo.yaml"
     tiny.write_text(yaml.safe_dump(raw))
-    result = run_protocol(load_protocol(tiny), results_root=tmp_path / "r",
-                          cache_dir=tmp_path / "c", progress=False)  # fmt: skip
+    result = run_protocol(
+        load_protocol(tiny), results_root=tmp_path / "r", cache_dir=tmp_path / "c", progress=False
+    )
     summary = pd.read_csv(result.out_dir / "summary.csv")
     assert set(summary["cell"]) == {"hog | loss=none", "cosplace | loss=none:cosplace"}
     rows = summary[summary["cell"] == "cosplace | loss=none:cosplace"]

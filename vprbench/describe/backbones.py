@@ -125,7 +125,7 @@ class ViTTokens(nn.Module):
         ``(n + 0.1) / M`` (its interpolate_offset), so the same grid gives its values.
         """
         n = self.pos_embed.shape[1] - 1
-        m = int(math.isqrt(n))
+        m = math.isqrt(n)
         if h == m and w == m:
             return self.pos_embed
         pos = self.pos_embed.float()
@@ -218,7 +218,7 @@ VIT_B14 = {"dim": 768, "depth": 12, "heads": 12, "patch": 14}
 
 
 def vit_b14(final_norm: bool = True) -> nn.Sequential:
-    """DINOv2 ViT-B/14 as units ``[tokens, block 0..11, (norm)]``: ``(B, 3, H, W) -> (B, 1+N, 768)``.
+    """DINOv2 ViT-B/14 as units ``[tokens, block 0..11, (norm)]``: (B, 3, H, W) -> (B, 1+N, C).
 
     ``final_norm=False`` ends at the last block, as BoQ uses it (it skips DINOv2's norm).
     Linear weights start truncated-normal (std 0.02) as in DINOv2; loading replaces them.

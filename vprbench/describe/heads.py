@@ -8,9 +8,9 @@ its official release (so ``aggregation.<name>`` maps one to one onto the checkpo
 |:--------------|:-----------------------------|:--------------------|:-------------------------|
 | :func:`gem_fc`| (B, C, h, w)                 | fc_dim              | CosPlace, EigenPlaces    |
 | MixVPRHead    | (B, 1024, h, w), h * w = 400 | 1024 * 4 = 4096     | Ali-bey et al., WACV 2023|
-| SALADHead     | ViT tokens (B, 1 + N, 768)   | 64 * 128 + 256      | Izquierdo & Civera, CVPR 2024 |
+| SALADHead     | ViT tokens (B, 1 + N, 768)   | 64 * 128 + 256      | Izquierdo, CVPR 2024     |
 | BoQHead       | ViT tokens (B, 1 + h*w, 768) | 384 * 32 = 12288    | Ali-bey et al., CVPR 2024|
-| NetVLADHead   | (B, 512, h, w)               | 64 * 512 (or PCA)   | Arandjelovic et al., CVPR 2016 |
+| NetVLADHead   | (B, 512, h, w)               | 64 * 512 (or PCA)   | Arandjelovic, CVPR 2016  |
 
 Every head returns unit-norm rows ``(B, D)``.
 """
@@ -32,8 +32,9 @@ def gem_fc(channels: int, fc_dim: int, p: float = 3.0) -> nn.Sequential:
     CosPlace's and EigenPlaces' ``aggregation`` (``aggregation.1.p``,
     ``aggregation.3.weight``), the same head as :class:`~vprbench.describe.vgg16.EigenPlacesNet`.
     """
-    return nn.Sequential(L2Norm(dim=1), GeM(p), nn.Flatten(), nn.Linear(channels, fc_dim),
-                         L2Norm(dim=1))  # fmt: skip
+    return nn.Sequential(
+        L2Norm(dim=1), GeM(p), nn.Flatten(), nn.Linear(channels, fc_dim), L2Norm(dim=1)
+    )
 
 
 class FeatureMixer(nn.Module):
@@ -42,8 +43,9 @@ class FeatureMixer(nn.Module):
     def __init__(self, hw: int, mlp_ratio: float = 1.0) -> None:
         super().__init__()
         hidden = int(hw * mlp_ratio)
-        self.mix = nn.Sequential(nn.LayerNorm(hw), nn.Linear(hw, hidden), nn.ReLU(),
-                                 nn.Linear(hidden, hw))  # fmt: skip
+        self.mix = nn.Sequential(
+            nn.LayerNorm(hw), nn.Linear(hw, hidden), nn.ReLU(), nn.Linear(hidden, hw)
+        )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return x + self.mix(x)
@@ -57,8 +59,15 @@ class MixVPRHead(nn.Module):
     cut after layer3), hw = 20 * 20 (320 x 320 input), C' = 1024, rows = 4, depth 4.
     """
 
-    def __init__(self, channels: int = 1024, hw: int = 400, out_channels: int = 1024,
-                 depth: int = 4, rows: int = 4, mlp_ratio: float = 1.0) -> None:  # fmt: skip
+    def __init__(
+        self,
+        channels: int = 1024,
+        hw: int = 400,
+        out_channels: int = 1024,
+        depth: int = 4,
+        rows: int = 4,
+        mlp_ratio: float = 1.0,
+    ) -> None:
         super().__init__()
         self.hw = hw
         self.mix = nn.Sequential(*[FeatureMixer(hw, mlp_ratio) for _ in range(depth)])
@@ -108,17 +117,26 @@ class SALADHead(nn.Module):
     Tokens are the ViT's after its final norm (``(B, 1 + N, C)``, N > m).
     """
 
-    def __init__(self, channels: int = 768, clusters: int = 64, cluster_dim: int = 128,
-                 token_dim: int = 256, dropout: float = 0.3) -> None:  # fmt: skip
+    def __init__(
+        self,
+        channels: int = 768,
+        clusters: int = 64,
+        cluster_dim: int = 128,
+        token_dim: int = 256,
+        dropout: float = 0.3,
+    ) -> None:
         super().__init__()
         self.clusters, self.cluster_dim = clusters, cluster_dim
         drop = nn.Dropout(dropout) if dropout > 0 else nn.Identity()
-        self.token_features = nn.Sequential(nn.Linear(channels, 512), nn.ReLU(),
-                                            nn.Linear(512, token_dim))  # fmt: skip
-        self.cluster_features = nn.Sequential(nn.Conv2d(channels, 512, 1), drop, nn.ReLU(),
-                                              nn.Conv2d(512, cluster_dim, 1))  # fmt: skip
-        self.score = nn.Sequential(nn.Conv2d(channels, 512, 1), drop, nn.ReLU(),
-                                   nn.Conv2d(512, clusters, 1))  # fmt: skip
+        self.token_features = nn.Sequential(
+            nn.Linear(channels, 512), nn.ReLU(), nn.Linear(512, token_dim)
+        )
+        self.cluster_features = nn.Sequential(
+            nn.Conv2d(channels, 512, 1), drop, nn.ReLU(), nn.Conv2d(512, cluster_dim, 1)
+        )
+        self.score = nn.Sequential(
+            nn.Conv2d(channels, 512, 1), drop, nn.ReLU(), nn.Conv2d(512, clusters, 1)
+        )
         self.dust_bin = nn.Parameter(torch.tensor(1.0))
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
@@ -143,8 +161,9 @@ class BoQBlock(nn.Module):
 
     def __init__(self, dim: int, queries: int, heads: int) -> None:
         super().__init__()
-        self.encoder = nn.TransformerEncoderLayer(dim, heads, dim_feedforward=4 * dim,
-                                                  dropout=0.0, batch_first=True)  # fmt: skip
+        self.encoder = nn.TransformerEncoderLayer(
+            dim, heads, dim_feedforward=4 * dim, dropout=0.0, batch_first=True
+        )
         self.queries = nn.Parameter(torch.randn(1, queries, dim))
         self.self_attn = nn.MultiheadAttention(dim, heads, batch_first=True)
         self.norm_q = nn.LayerNorm(dim)
@@ -168,9 +187,15 @@ class BoQHead(nn.Module):
     row_dim = 32 (12288 dims), on the ViT's last block without its final norm.
     """
 
-    def __init__(self, channels: int = 768, grid: tuple[int, int] = (16, 16),
-                 proj_channels: int = 384, queries: int = 64, layers: int = 2,
-                 row_dim: int = 32) -> None:  # fmt: skip
+    def __init__(
+        self,
+        channels: int = 768,
+        grid: tuple[int, int] = (16, 16),
+        proj_channels: int = 384,
+        queries: int = 64,
+        layers: int = 2,
+        row_dim: int = 32,
+    ) -> None:
         super().__init__()
         self.grid = grid
         self.proj_c = nn.Conv2d(channels, proj_channels, kernel_size=3, padding=1)
@@ -203,8 +228,9 @@ class NetVLADHead(nn.Module):
     flattened V to that many dims and L2 (Patch-NetVLAD's ``WPCA``).
     """
 
-    def __init__(self, channels: int = 512, clusters: int = 64,
-                 whiten_dim: int | None = None) -> None:  # fmt: skip
+    def __init__(
+        self, channels: int = 512, clusters: int = 64, whiten_dim: int | None = None
+    ) -> None:
         super().__init__()
         self.conv = nn.Conv2d(channels, clusters, 1, bias=False)
         self.centroids = nn.Parameter(torch.rand(clusters, channels))

@@ -25,6 +25,7 @@ frozen-prefix caching does not (the trainer detects it and says so).
 from __future__ import annotations
 
 import hashlib
+import itertools
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -167,8 +168,9 @@ class ZooNet(nn.Module):
     the k unit descriptors are averaged and L2-normalised, ``(B, D)``.
     """
 
-    def __init__(self, backbone: nn.Sequential, aggregation: nn.Module, dim: int,
-                 views: int = 1) -> None:  # fmt: skip
+    def __init__(
+        self, backbone: nn.Sequential, aggregation: nn.Module, dim: int, views: int = 1
+    ) -> None:
         super().__init__()
         self.backbone = backbone
         self.aggregation = aggregation
@@ -234,8 +236,9 @@ class ZooDescriber(Describer):
             net = self.build_net()
         self.weights_layout = ""
         if self.weights_required:
-            self.weights_layout = load_layouts(net, self.weights_path, self.layouts,
-                                               self.what or self.name)  # fmt: skip
+            self.weights_layout = load_layouts(
+                net, self.weights_path, self.layouts, self.what or self.name
+            )
         self.model = net.to(self.torch_device).eval()
         mean, std = IMAGENET
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
@@ -249,7 +252,9 @@ class ZooDescriber(Describer):
             return 1
         crops = value.get("crops") if isinstance(value, Mapping) and len(value) == 1 else None
         if isinstance(crops, bool) or not isinstance(crops, int) or crops < 2:
-            raise self._conf_error("panorama", "must be 'full' or {crops: k} with an integer k >= 2")
+            raise self._conf_error(
+                "panorama", "must be 'full' or {crops: k} with an integer k >= 2"
+            )
         return crops
 
     def _view_size(self) -> tuple[int, int] | None:
@@ -308,7 +313,7 @@ class ZooDescriber(Describer):
             return self._resize(image, self.view_size)
         w = image.shape[1]
         edges = np.linspace(0, w, self.views + 1).round().astype(int)
-        sectors = [image[:, a:b] for a, b in zip(edges[:-1], edges[1:])]
+        sectors = [image[:, a:b] for a, b in itertools.pairwise(edges)]
         size = self.view_size or (image.shape[0], int(edges[1] - edges[0]))
         return np.concatenate([self._resize(s, size) for s in sectors], axis=1)
 
@@ -340,4 +345,3 @@ class ZooDescriber(Describer):
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.
         return {k: v for k, v in super()._fingerprint_conf().items() if k != "weights"}
-

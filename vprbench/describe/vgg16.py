@@ -29,7 +29,6 @@ imports torch; the describer registry names it lazily.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -41,6 +40,7 @@ from torch import nn
 from vprbench.describe.base import Describer
 from vprbench.describe.efficientnet import _mismatch, state_dict_sha256
 from vprbench.describe.layers import GeM, L2Norm
+from vprbench.describe.torchnet import read_state_dict
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 
@@ -137,35 +137,6 @@ class EigenPlacesNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = self.backbone(x)  # (B, 3, H, W) -> (B, 512, H/16, W/16)
         return self.aggregation(x)  # (B, D)
-
-
-def _load_error(exc: Exception) -> str:
-    """The informative first sentence of a ``torch.load`` error (they span many lines)."""
-    text = str(exc)
-    # weights_only failures bury the reason after this marker, behind generic advice.
-    found = re.search(r"WeightsUnpickler error:\s*(.+)", text)
-    text = found.group(1) if found else text
-    line = next((t.strip() for t in text.splitlines() if t.strip()), type(exc).__name__)
-    return re.sub(r"\x1b\[[0-9;]*m", "", line).split(". ")[0]
-
-
-def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """Read a tensor state dict (never pickled code), unwrapped and without ``module.``."""
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for bad or pickled files
-        raise VPRBenchError(
-            f"cannot read weights file '{path}' as a torch state dict: {_load_error(exc)}"
-        ) from None
-    # Training checkpoints (EigenPlaces' own: model_state_dict) hold the weights one level down.
-    for wrapper in ("model_state_dict", "state_dict"):
-        if isinstance(obj, dict) and isinstance(obj.get(wrapper), dict):
-            obj = obj[wrapper]
-    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
-        raise VPRBenchError(
-            f"weights file '{path}' does not hold a state dict (a mapping of names to tensors)"
-        )
-    return {str(k).removeprefix("module."): v for k, v in obj.items()}
 
 
 def _shapes(module: nn.Module, prefix: str = "") -> dict[str, tuple[int, ...]]:

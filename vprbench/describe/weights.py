@@ -20,11 +20,11 @@ _VAR = re.compile(r"\$\{([A-Za-z_][A-Za-z0-9_]*)\}")
 def expand_weights(value: str | Path | None) -> Path | None:
     """``value`` with each ``${VAR}`` replaced by its environment value; None when nothing is left.
 
-        >>> os.environ["VPRBENCH_DOCTEST_W"] = "/w/cosplace.pth"
-        >>> expand_weights("${VPRBENCH_DOCTEST_W}")
-        PosixPath('/w/cosplace.pth')
-        >>> expand_weights("${VPRBENCH_UNSET_DOCTEST_W}") is None
-        True
+    >>> os.environ["VPRBENCH_DOCTEST_W"] = "/w/cosplace.pth"
+    >>> expand_weights("${VPRBENCH_DOCTEST_W}")
+    PosixPath('/w/cosplace.pth')
+    >>> expand_weights("${VPRBENCH_UNSET_DOCTEST_W}") is None
+    True
     """
     if value is None:
         return None

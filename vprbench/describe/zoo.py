@@ -5,15 +5,15 @@ Each describer below composes a backbone (:mod:`~vprbench.describe.backbones`) a
 names the key layout of its official release; everything else (strict loading,
 panoramas, preprocessing, device, weights hash) is :class:`ZooDescriber`'s.
 
-| name         | backbone            | head      | D                     | release checkpoint (layout)          | freeze* |
-|:-------------|:--------------------|:----------|:----------------------|:-------------------------------------|--------:|
-| cosplace     | ResNet-50           | GeM + FC  | fc_dim (512)          | gmberton/CosPlace ``backbone.N``     | 6       |
-| eigenplaces  | ResNet-50           | GeM + FC  | fc_dim (2048)         | gmberton/EigenPlaces ``backbone.N``  | 6       |
-| mixvpr       | ResNet-50 to layer3 | MixVPR    | 4096                  | amaralibey/MixVPR ``backbone.model`` | 6       |
-| salad        | DINOv2 ViT-B/14     | SALAD     | 8448                  | serizba/salad ``backbone.model``     | 9       |
-| boq          | DINOv2 ViT-B/14     | BoQ       | 12288                 | amaralibey/Bag-of-Queries ``backbone.dino`` | 11 |
-| netvlad      | VGG16 to conv5_3    | NetVLAD   | 32768 (whiten_dim)    | Nanne/pytorch-NetVlad, Patch-NetVLAD ``encoder``/``pool``/``WPCA`` | 24 |
-| torchhub     | any (``torch.hub.load(repo_dir, model, source="local")``) | | its output | the hub entry's own | - |
+| name        | backbone            | head     | D             | release layout     | freeze* |
+|:------------|:--------------------|:---------|:--------------|:-------------------|--------:|
+| cosplace    | ResNet-50           | GeM + FC | fc_dim (512)  | ``backbone.N``     |       6 |
+| eigenplaces | ResNet-50           | GeM + FC | fc_dim (2048) | ``backbone.N``     |       6 |
+| mixvpr      | ResNet-50 to layer3 | MixVPR   | 4096          | ``backbone.model`` |       6 |
+| salad       | DINOv2 ViT-B/14     | SALAD    | 8448          | ``backbone.model`` |       9 |
+| boq         | DINOv2 ViT-B/14     | BoQ      | 12288         | ``backbone.dino``  |      11 |
+| netvlad     | VGG16 to conv5_3    | NetVLAD  | 32768 or PCA  | ``encoder, pool``  |      24 |
+| torchhub    | any local hub entry | -        | its output    | the entry's own    |       - |
 
 (*) ``freeze=k`` of ``vprbench.train`` that freezes what the release's own training
 froze: ResNet units are ``[conv1, bn1, relu, maxpool, layer1..layer4]`` (6: through
@@ -107,7 +107,7 @@ class MixVPR(ZooDescriber):
     what = "MixVPR ResNet-50 4096-d checkpoint"
     inputs = InputSpec(full=(160, 640), crop=(320, 320), multiple=16)
     layouts = (
-        Layout("MixVPR", _resnet_renames("backbone.model.") + ((r"^aggregation\.", "aggregator."),)),
+        Layout("MixVPR", (*_resnet_renames("backbone.model."), (r"^aggregation\.", "aggregator."))),
         OWN,
     )
 
@@ -115,8 +115,11 @@ class MixVPR(ZooDescriber):
         h, w = self.view_size or self.inputs.full  # type: ignore[misc]
         hw = (h // 16) * (w // 16)
         if hw != 400:
-            raise self._conf_error("size", "must give (height/16) * (width/16) = 400 feature "
-                                   "cells, as the released 4096-d MixVPR (e.g. [320, 320], [160, 640])")  # fmt: skip
+            raise self._conf_error(
+                "size",
+                "must give (height/16) * (width/16) = 400 feature "
+                "cells, as the released 4096-d MixVPR (e.g. [320, 320], [160, 640])",
+            )
         backbone = resnet50(stages=3)
         return ZooNet(backbone, MixVPRHead(backbone.out_channels, hw), 4096, self.views)
 
@@ -136,14 +139,17 @@ class SALAD(_DINOv2):
     name = "salad"
     what = "DINOv2 SALAD checkpoint (dino_salad.ckpt)"
     layouts = (
-        Layout("SALAD", _vit_renames("backbone.model.", norm=True)
-               + ((r"^aggregation\.", "aggregator."),)),  # fmt: skip
+        Layout(
+            "SALAD",
+            (*_vit_renames("backbone.model.", norm=True), (r"^aggregation\.", "aggregator.")),
+        ),
         OWN,
     )
 
     def build_net(self) -> ZooNet:
-        return ZooNet(vit_b14(final_norm=True), SALADHead(VIT_B14["dim"]), 64 * 128 + 256,
-                      self.views)  # fmt: skip
+        return ZooNet(
+            vit_b14(final_norm=True), SALADHead(VIT_B14["dim"]), 64 * 128 + 256, self.views
+        )
 
 
 class BoQ(_DINOv2):
@@ -157,8 +163,11 @@ class BoQ(_DINOv2):
     name = "boq"
     what = "DINOv2 BoQ checkpoint (dinov2_12288.pth)"
     layouts = (
-        Layout("BoQ", _vit_renames("backbone.dino.", norm=False)
-               + ((r"^aggregation\.", "aggregator."),), ignore=("backbone.dino.norm.",)),  # fmt: skip
+        Layout(
+            "BoQ",
+            (*_vit_renames("backbone.dino.", norm=False), (r"^aggregation\.", "aggregator.")),
+            ignore=("backbone.dino.norm.",),
+        ),
         OWN,
     )
 
@@ -185,8 +194,14 @@ class NetVLAD(ZooDescriber):
         "clusters": 64,
     }
     layouts = (
-        Layout("NetVLAD", ((r"^backbone\.", "encoder."), (r"^aggregation\.whiten\.", "WPCA.0."),
-                           (r"^aggregation\.", "pool."))),  # fmt: skip
+        Layout(
+            "NetVLAD",
+            (
+                (r"^backbone\.", "encoder."),
+                (r"^aggregation\.whiten\.", "WPCA.0."),
+                (r"^aggregation\.", "pool."),
+            ),
+        ),
         OWN,
     )
     min_size = 16
@@ -249,7 +264,10 @@ class TorchHub(ZooDescriber):
 
     def build_net(self) -> ZooNet:  # type: ignore[override]
         repo, entry, kwargs = self.conf["repo_dir"], self.conf["model"], self.conf["kwargs"]
-        if not isinstance(repo, (str, Path)) or not (Path(repo).expanduser() / "hubconf.py").is_file():
+        if (
+            not isinstance(repo, (str, Path))
+            or not (Path(repo).expanduser() / "hubconf.py").is_file()
+        ):
             raise self._conf_error("repo_dir", "must be a local directory holding a hubconf.py")
         if not isinstance(entry, str) or not re.fullmatch(r"[A-Za-z_]\w*", entry):
             raise self._conf_error("model", "must name an entry point of the hubconf.py")
@@ -274,4 +292,4 @@ class TorchHub(ZooDescriber):
         return model  # type: ignore[return-value]
 
 
-__all__ = ["BoQ", "CosPlace", "EigenPlaces", "MixVPR", "NetVLAD", "SALAD", "TorchHub"]
+__all__ = ["SALAD", "BoQ", "CosPlace", "EigenPlaces", "MixVPR", "NetVLAD", "TorchHub"]
