@@ -389,6 +389,9 @@ def test_panorama_crops_average_sector_descriptors(cosplace_path, cosplace_full)
     np.testing.assert_allclose(got, want, atol=1e-5)
     crops.view_size = (32, 48)  # what conf size: [32, 48] sets
     assert crops.preprocess(pano).shape == (2, 3, 32, 4 * 48)
+    with pytest.raises(VPRBenchError, match="cache_frozen=False"):
+        split_frozen(crops.model, 2)  # averaged views: no prefix cache is the same function
+    assert len(freeze_units(crops.model)) == 8  # freezing still works
     for bad in ({"crops": 1}, "crops", {"crops": 2, "x": 1}):
         with pytest.raises(VPRBenchError, match="conf 'panorama' must be"):
             build_describer("cosplace", {"weights": w, "panorama": bad})

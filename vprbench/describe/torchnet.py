@@ -19,7 +19,7 @@ the paper's losses. :class:`ZooDescriber` adds, for every model:
 - ImageNet input normalisation, the device, eval-mode inference and the weights hash.
 
 With ``crops`` the forward is no longer ``aggregation(backbone(x))``: fine-tuning works,
-frozen-prefix caching does not (the trainer detects it and says so).
+frozen-prefix caching does not (``split_frozen`` refuses it with a one-line error).
 """
 
 from __future__ import annotations
@@ -161,6 +161,16 @@ def load_layouts(model: nn.Module, path: Path, layouts: tuple[Layout, ...], what
     return layout.name
 
 
+class _ViewsBackbone(nn.Sequential):
+    """An ``nn.Sequential`` that ``split_frozen`` refuses: with views, the network is not
+    ``aggregation(backbone(x))`` of the input it is given, so no prefix cache is valid."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        for unit in self:
+            x = unit(x)
+        return x
+
+
 class ZooNet(nn.Module):
     """``aggregation(backbone(x))``, or with ``views = k > 1`` the mean over k side-by-side views.
 
@@ -172,6 +182,8 @@ class ZooNet(nn.Module):
         self, backbone: nn.Sequential, aggregation: nn.Module, dim: int, views: int = 1
     ) -> None:
         super().__init__()
+        if views > 1:  # same children and keys; only split_frozen sees the difference
+            backbone.__class__ = _ViewsBackbone
         self.backbone = backbone
         self.aggregation = aggregation
         self.dim = dim

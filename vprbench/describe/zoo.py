@@ -77,23 +77,24 @@ class CosPlace(_GeMResNet):
     """CosPlace ResNet-50 (Berton, Masone & Caputo, "Rethinking Visual Geo-localization for
     Large-Scale Applications", CVPR 2022): GeM over layer4, projected to ``fc_dim``.
 
-    Released as ``resnet50_<fc_dim>.pth`` for fc_dim in 32..2048 (gmberton/CosPlace).
+    Released as ``ResNet50_<fc_dim>_cosplace.pth``, fc_dim 32..2048 (gmberton/CosPlace v1.0).
 
-        >>> d = CosPlace({"weights": "resnet50_512.pth"})  # doctest: +SKIP
+        >>> d = CosPlace({"weights": "ResNet50_512_cosplace.pth"})  # doctest: +SKIP
     """
 
     name = "cosplace"
-    what = "CosPlace ResNet-50 (resnet50_<fc_dim>.pth)"
+    what = "CosPlace ResNet-50 (ResNet50_<fc_dim>_cosplace.pth)"
 
 
 class EigenPlaces(_GeMResNet):
     """EigenPlaces ResNet-50 (Berton et al., "EigenPlaces", ICCV 2023): CosPlace's network,
-    trained for viewpoint robustness; released as ``ResNet50_<fc_dim>.pth`` (128..2048).
+    trained for viewpoint robustness; released as ``ResNet50_<fc_dim>_eigenplaces.pth``
+    (128..2048, gmberton/EigenPlaces v1.0).
     """
 
     name = "eigenplaces"
     default_conf: ClassVar[dict[str, Any]] = {"fc_dim": 2048}
-    what = "EigenPlaces ResNet-50 (ResNet50_<fc_dim>.pth)"
+    what = "EigenPlaces ResNet-50 (ResNet50_<fc_dim>_eigenplaces.pth)"
 
 
 class MixVPR(ZooDescriber):
