@@ -3,7 +3,7 @@
     python benchmarks/bench_describers.py [--n 64] [--size 128 512] [--repeats 3]
 
 Describes ``n`` synthetic panoramas (smooth random colour fields with noise, so the
-handcrafted describers see gradients) after one warm-up batch and prints the best of
+handcrafted describers see gradients) after a one-image warm-up and prints the best of
 ``repeats`` runs: images per second, ms per image, the descriptor length, the size the
 network sees (zoo models resize a panorama to their input, see README "Model zoo") and
 the peak resident memory of a fresh process that built the describer and ran it.
@@ -70,7 +70,7 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, object]:
     with tempfile.TemporaryDirectory(prefix="bench-describers-") as tmp:
         conf = _random_weights(name, Path(tmp))
         describer = build_describer(name, conf, device=args.device)
-        describer.describe(images[: describer.batch_size])  # warm-up: lazy init, allocator
+        describer.describe(images[:1])  # warm-up: lazy init, allocator
         best = float("inf")
         for _ in range(args.repeats):
             start = time.perf_counter()

@@ -255,6 +255,14 @@ def _check(d, images: np.ndarray, dim: int) -> np.ndarray:
     return out
 
 
+def _splits(d, images: np.ndarray, freeze: int) -> None:
+    """The release's freeze prefix is cacheable: rest(prefix(x)) == model(x)."""
+    prefix, rest = split_frozen(d.model, freeze)
+    x = d.preprocess(images[:1])
+    with torch.no_grad():
+        torch.testing.assert_close(rest(prefix(x)), d.model(x), rtol=1e-4, atol=1e-5)
+
+
 def _loaded(d, state: dict[str, torch.Tensor], official: str, own: str) -> None:
     """The file's tensor ``official`` is the network's ``own`` (so names map one to one)."""
     torch.testing.assert_close(d.model.state_dict()[own], state[official].float())
@@ -282,6 +290,7 @@ def test_mixvpr_layout(images, tmp_path):
     _loaded(d, state, "backbone.model.layer3.5.bn3.running_var", "backbone.6.5.bn3.running_var")
     _loaded(d, state, "aggregator.row_proj.weight", "aggregation.row_proj.weight")
     _check(d, images, 4096)
+    _splits(d, images, 6)
     with pytest.raises(VPRBenchError, match=r"conf 'size' must give .* = 400"):
         build_describer("mixvpr", {"weights": str(path), "size": [160, 320]}, device="cpu")
 
@@ -295,6 +304,7 @@ def test_salad_layout(vit_state, images, tmp_path):
     _loaded(d, state, "backbone.model.blocks.11.mlp.fc2.weight", "backbone.12.mlp.fc2.weight")
     _loaded(d, state, "backbone.model.norm.weight", "backbone.13.norm.weight")
     _check(d, images, 8448)
+    _splits(d, images, 9)
     del state
 
 
@@ -307,6 +317,7 @@ def test_boq_layout(vit_state, images, tmp_path):
     _loaded(d, state, "backbone.dino.blocks.0.attn.qkv.bias", "backbone.1.attn.qkv.bias")
     _loaded(d, state, "aggregator.boqs.1.queries", "aggregation.boqs.1.queries")
     _check(d, images, 12288)
+    _splits(d, images, 11)
 
 
 @pytest.mark.parametrize("whiten", [None, 32])
@@ -320,6 +331,7 @@ def test_netvlad_layout(whiten, images, tmp_path):
     assert d.weights_layout == "NetVLAD"
     _loaded(d, state, "pool.centroids", "aggregation.centroids")
     _check(d, images, whiten or 32768)
+    _splits(d, images, 24)
 
 
 # -- bad files are one line naming the first bad key -----------------------------------
