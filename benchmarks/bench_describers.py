@@ -6,7 +6,8 @@ Describes ``n`` synthetic panoramas (smooth random colour fields with noise, so 
 handcrafted describers see gradients) after a one-image warm-up and prints the best of
 ``repeats`` runs: images per second, ms per image, the descriptor length, the size the
 network sees (zoo models resize a panorama to their input, see README "Model zoo") and
-the peak resident memory of a fresh process that built the describer and ran it.
+the peak resident memory of a fresh process that built the describer and ran it. The
+ViT models (salad, boq) run at the panorama's size rounded to 14 pixels (126x504).
 Zoo models whose weights are not given (``eigenplaces-vgg16``, ``cosplace``, ...) run
 with random weights in the harness's own layout, written to a temporary file: speed and
 memory do not depend on the values.
@@ -69,6 +70,12 @@ def bench_one(name: str, args: argparse.Namespace) -> dict[str, object]:
     images = synthetic_panoramas(args.n, *args.size)
     with tempfile.TemporaryDirectory(prefix="bench-describers-") as tmp:
         conf = _random_weights(name, Path(tmp))
+        inputs = getattr(DESCRIBERS.get(name), "inputs", None)
+        if conf and inputs is not None and inputs.multiple == 14:
+            # ViT models at the panorama's own size (rounded to the patch), not the 224x896
+            # they resize to by default: a ViT-B at 1024 tokens takes minutes on 2 cores.
+            h, w = args.size
+            conf["size"] = [h // 14 * 14, w // 14 * 14]
         describer = build_describer(name, conf, device=args.device)
         describer.describe(images[:1])  # warm-up: lazy init, allocator
         best = float("inf")
