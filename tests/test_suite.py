@@ -152,7 +152,7 @@ def test_no_ce_on_another_world():
     assert (per_type["model"] != REFERENCE_MODEL).all()
 
 
-def test_shipped_reference_is_the_suite_world():
+def test_shipped_reference_is_the_suite_world(tmp_path):
     from vprbench.suite.reference import REFERENCE
 
     assert REFERENCE is not None and REFERENCE["suite"] == SUITE
@@ -164,6 +164,10 @@ def test_shipped_reference_is_the_suite_world():
     assert conditions == set(protocol.queries.conditions)
     assert len(REFERENCE["rows"]) == 18 * 6 * 3
     assert all(0 <= r["recall_at_1"] <= 100 for r in REFERENCE["rows"])
+    # the pinned world still renders as it did: a renderer change needs a new reference
+    # (python -m vprbench.suite.reference), else every CE of the suite is NaN
+    places = SYNTHETIC.load(REFERENCE["environment"], protocol.dataset.params, tmp_path)
+    assert places.fingerprint == REFERENCE["fingerprint"]
 
 
 @pytest.fixture(scope="module")
