@@ -9,7 +9,6 @@ describer registry names it lazily so ``import vprbench.describe`` does not.
 from __future__ import annotations
 
 import functools
-import hashlib
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -174,17 +173,6 @@ def load_weights(model: VPRNet, path: Path, layer: str | int, dim: int | None) -
     _mismatch(path, state, {k: s for k, s in arch.items() if k not in fc or k in state}, ARCH)
     kept = model.backbone.state_dict().keys()
     model.backbone.load_state_dict({k: state[k] for k in kept}, strict=True)
-
-
-def state_dict_sha256(module: nn.Module) -> str:
-    """sha256 of a module's state dict (names, dtypes, shapes, values), device-independent."""
-    digest = hashlib.sha256()
-    for key, tensor in sorted(module.state_dict().items()):
-        t = tensor.detach().cpu().contiguous()
-        digest.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
-        # numpy has no bfloat16; a float32 copy holds the same values.
-        digest.update((t.float() if t.dtype == torch.bfloat16 else t).numpy().tobytes())
-    return digest.hexdigest()
 
 
 class EfficientNetLite0(TrainableDescriber):

@@ -24,7 +24,6 @@ frozen-prefix caching does not (``split_frozen`` refuses it with a one-line erro
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 import re
 from collections.abc import Callable, Mapping
@@ -38,7 +37,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vprbench.describe.base import Describer
+from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.weights import expand_weights
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
@@ -75,16 +74,6 @@ def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
             f"weights file '{path}' does not hold a state dict (a mapping of names to tensors)"
         )
     return {str(k).removeprefix("module."): v for k, v in obj.items()}
-
-
-def state_dict_sha256(module: nn.Module) -> str:
-    """sha256 of a module's state dict (names, dtypes, shapes, values), device-independent."""
-    digest = hashlib.sha256()
-    for key, tensor in sorted(module.state_dict().items()):
-        t = tensor.detach().cpu().contiguous()
-        digest.update(f"{key}|{t.dtype}|{tuple(t.shape)}|".encode())
-        digest.update((t.float() if t.dtype == torch.bfloat16 else t).numpy().tobytes())
-    return digest.hexdigest()
 
 
 @dataclass(frozen=True)
@@ -209,7 +198,7 @@ class InputSpec:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-class ZooDescriber(Describer):
+class ZooDescriber(TrainableDescriber):
     """Base of the zoo's describers: a subclass builds its :class:`ZooNet` and names its layouts.
 
     Subclasses set ``layouts`` (release layouts first), ``inputs`` and ``what`` and
@@ -255,7 +244,6 @@ class ZooDescriber(Describer):
         mean, std = IMAGENET
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
         self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
-        self._hash_cache: tuple[tuple[int, ...], str] | None = None
 
     # -- conf ------------------------------------------------------------------------
     def _views(self) -> int:
@@ -336,23 +324,6 @@ class ZooDescriber(Describer):
         x = torch.from_numpy(np.ascontiguousarray(batch)).to(self.torch_device)
         x = x.permute(0, 3, 1, 2).float()  # (B, 3, h, k * w)
         return (x - self._mean) / self._std
-
-    def _describe(self, images: np.ndarray) -> np.ndarray:
-        was_training = self.model.training
-        self.model.eval()  # BatchNorm running stats, no dropout: rows independent of the batch
-        try:
-            with torch.inference_mode():
-                return self.model(self.preprocess(images)).float().cpu().numpy()
-        finally:
-            self.model.train(was_training)
-
-    def weights_hash(self) -> str:
-        """sha256 of the network's current state dict (so fine-tuning changes it)."""
-        # In-place updates bump each tensor's _version: rehash only after a change.
-        versions = tuple(t._version for t in self.model.state_dict(keep_vars=True).values())
-        if self._hash_cache is None or self._hash_cache[0] != versions:
-            self._hash_cache = (versions, state_dict_sha256(self.model))
-        return self._hash_cache[1]
 
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.
