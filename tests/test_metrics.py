@@ -82,3 +82,24 @@ def test_global_mode_leaves_room_accuracy_empty():
     rec = score_queries(_queries(), _map(), pred, d=0.5)
     s = summarize(rec, ["condition"])
     assert s["room_accuracy"].isna().all()
+
+
+def test_success_radius_is_strict():
+    """The paper counts a query "at a distance lower than" d: an error of exactly d misses."""
+    map_table = pd.DataFrame({"id": ["m0", "m1"], "x": [0.0, 0.25], "y": [0.0, 0.0]})
+    # q0 lies 0.5 m from m0 (exactly d, in binary too) and 0.25 m from m1; q1 0.25 m from m0
+    queries = pd.DataFrame(
+        {"id": ["q0", "q1"], "sequence": "s", "condition": "a", "room": "r",
+         "x": [0.5, 0.25], "y": [0.0, 0.0]}
+    )  # fmt: skip
+    topk = np.array([[0, 1], [0, 1]])
+    table = pd.DataFrame(
+        {"room_pred": "r", "room_pred2": "", "confidence1": 1.0, "confidence2": 0.0,
+         "n_rooms_fine": 1, "map_index": [0, 0], "x_est": [0.0, 0.0], "y_est": 0.0,
+         "search_ms": 1.0}
+    )  # fmt: skip
+    rec = score_queries(queries, map_table, Prediction(table, topk), d=0.5)
+    assert rec["error_m"].tolist() == [0.5, 0.25]
+    assert rec["correct"].tolist() == [False, True]
+    # q0's first candidate (m0) is exactly d away, so its first hit is m1 at rank 2
+    assert rec["first_correct_rank"].tolist() == [2, 1]

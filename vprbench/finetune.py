@@ -12,7 +12,7 @@ rerun does not validate again).
 
 Validation scores each checkpoint as the paper picks its best iteration: the coarse
 model by room accuracy of the validation images against the room representatives of
-the training images, the fine model by Recall@1 (within ``d``) against all training
+the training images, the fine model by Recall@1 (error < ``d``, as :mod:`vprbench.metrics`) against all training
 images.
 """
 
@@ -156,7 +156,7 @@ def _score(
     nearest = descriptor_distances(q, db).argmin(axis=1)
     xy = train_rows[["x", "y"]].to_numpy(np.float64)
     err = np.linalg.norm(xy[nearest] - val_rows[["x", "y"]].to_numpy(np.float64), axis=1)
-    return float((err <= d).mean() * 100)
+    return float((err < d).mean() * 100)  # strictly, as metrics.py
 
 
 def _slug(text: str) -> str:

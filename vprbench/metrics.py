@@ -2,8 +2,10 @@
 
 Defined once here and used by every report, so a number means the same everywhere:
 - room accuracy (%): share of queries whose top-1 coarse room is the true room;
-- Recall@1 (%): share of queries whose estimate lies within ``d`` metres of the truth;
-- Recall@k (%): share of queries with a map image within ``d`` among the first k ranked
+- Recall@1 (%): share of queries whose estimate lies within ``d`` metres of the truth,
+  strictly (error < d), as the paper counts a query "at a distance lower than" d (0.5 m
+  on COLD); an estimate exactly d away is a miss;
+- Recall@k (%): share of queries with a map image closer than ``d`` among the first k ranked
   candidates of the fine stage (in hierarchical mode, candidates of the retrieved rooms);
 - mean / median localization error (m) of the top-1 estimate.
 """
@@ -60,7 +62,7 @@ def score_queries(
     """Join predictions with ground truth: one record per query.
 
     Adds room_true, room_correct (NA without rooms), room_in_fine, error_m, correct
-    (error <= d), first_correct_rank (1-based within the top k, 0 if none) and map_id.
+    (error < d, strictly), first_correct_rank (1-based within the top k, 0 if none) and map_id.
     """
     pred = prediction.table.reset_index(drop=True)
     map_xy = map_table[["x", "y"]].to_numpy(dtype=np.float64)
@@ -68,7 +70,7 @@ def score_queries(
     topk = prediction.topk
     valid = topk >= 0
     cand_xy = map_xy[np.where(valid, topk, 0)]  # (Q, k, 2)
-    cand_ok = valid & (np.linalg.norm(cand_xy - query_xy[:, None, :], axis=2) <= d)
+    cand_ok = valid & (np.linalg.norm(cand_xy - query_xy[:, None, :], axis=2) < d)
     first = np.where(cand_ok.any(axis=1), cand_ok.argmax(axis=1) + 1, 0)
 
     has_rooms = (pred["room_pred"] != "").all()
@@ -94,7 +96,7 @@ def score_queries(
     records["error_m"] = np.hypot(
         records["x_est"] - query_xy[:, 0], records["y_est"] - query_xy[:, 1]
     )
-    records["correct"] = records["error_m"] <= d
+    records["correct"] = records["error_m"] < d
     records["first_correct_rank"] = first
     return records
 
