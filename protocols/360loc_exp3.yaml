@@ -19,7 +19,7 @@ losses:
   - {coarse: none, fine: CV_TL->LT, label: curriculum}
 training:
   validation: {split: holdout, holdout_every: 10}
-  fine: {triplets: 50000, batch_size: 16, lr: 0.001, freeze: 0, checkpoints: 10, r_pos: 2.0, r_neg: 2.0}
+  fine: {triplets: 50000, params: paper, lr: 0.001, freeze: 0, checkpoints: 10, r_pos: 2.0, r_neg: 2.0}
 sweep:
   environments: [atrium, concourse, hall, piatrium]
 localization: {mode: global}

@@ -17,7 +17,7 @@ losses:
   - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
 training:
   validation: {split: auto}          # COLD's Validation set picks the checkpoint
-  coarse: &stage {triplets: 50000, batch_size: 16, lr: 0.001, freeze: 0, checkpoints: 10}
+  coarse: &stage {triplets: 50000, params: paper, lr: 0.001, freeze: 0, checkpoints: 10}
   fine: *stage
 sweep:
   environments: [FR-A, FR-B, SA-A, SA-B]

@@ -38,7 +38,7 @@ training:
   validation: {split: auto, holdout_every: 10}   # every 10th map image picks the checkpoint
   coarse: &stage
     triplets: 5000
-    batch_size: 8
+    params: paper     # each loss's margins and N from Table 4 (coarse) / Table 5 (fine)
     optimizer: sgd
     lr: 0.001
     momentum: 0.9

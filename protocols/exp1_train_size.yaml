@@ -16,7 +16,7 @@ losses:
   - none
   - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
 training:
-  coarse: &stage {triplets: 5000, batch_size: 8, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
+  coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
   fine: *stage
 sweep:
   train_size: [25, 50, 100, 200, all]

@@ -16,7 +16,7 @@ losses:
   - none
   - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
 training:
-  coarse: &stage {triplets: 5000, batch_size: 8, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
+  coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
   fine: *stage
 sweep:
   environments: [synth-office-a, synth-office-b, synth-lab-a, synth-courtyard]

@@ -12,8 +12,8 @@ rerun does not validate again).
 
 Validation scores each checkpoint as the paper picks its best iteration: the coarse
 model by room accuracy of the validation images against the room representatives of
-the training images, the fine model by Recall@1 (error < ``d``, as :mod:`vprbench.metrics`) against all training
-images.
+the training images, the fine model by Recall@1 (error < ``d``, strictly, as
+:mod:`vprbench.metrics`) against all training images.
 """
 
 from __future__ import annotations
@@ -35,7 +35,7 @@ from vprbench.matrix import config_hash
 from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
 from vprbench.results import write_json, write_table
 
-__all__ = ["TrainedModel", "finetune", "split_validation"]
+__all__ = ["TrainedModel", "finetune", "resolve_stage", "split_validation"]
 
 
 @dataclass
@@ -43,6 +43,20 @@ class TrainedModel:
     describer: Describer
     checkpoint_dir: Path
     info: dict[str, Any] = field(default_factory=dict)
+
+
+def resolve_stage(stage: str, loss_spec: Any, conf: StageTraining) -> tuple[Any, StageTraining]:
+    """The loss spec and training config ``stage`` really trains with.
+
+    ``conf.params`` names the parameter set (:mod:`vprbench.losses.paramsets`): under
+    ``paper`` a built-in loss gets Table 4's (coarse) or Table 5's (fine) parameters and
+    batch size N, under values the protocol writes explicitly. The result has a concrete
+    ``batch_size``; it is what the checkpoint key hashes and the manifest records.
+    """
+    from vprbench.losses.paramsets import stage_params
+
+    spec, batch_size = stage_params(stage, loss_spec, conf.params, conf.batch_size)
+    return spec, conf.model_copy(update={"batch_size": batch_size})
 
 
 def split_validation(
@@ -222,9 +236,11 @@ def finetune(
         raise VPRBenchError(
             f"describer '{describer_conf.name}' cannot be fine-tuned (it has no torch model)"
         )
+    label = loss_label(loss_spec)  # the protocol's name for it, e.g. "TL"
+    loss_spec, conf = resolve_stage(stage, loss_spec, conf)
+    assert conf.batch_size is not None
     train_rows, val_rows = split_validation(map_rows, places, validation)
     triplets, radii = _triplets(stage, train_rows, conf, seed)
-    label = loss_label(loss_spec)
     directory = checkpoint_dir(
         describer, stage, loss_spec, conf, validation, places, train_rows, val_rows,
         seed=seed, d=d, root=checkpoint_root,
@@ -288,6 +304,10 @@ def finetune(
     info = {
         "stage": stage,
         "loss": label,
+        "loss_spec": loss_spec,  # with the parameter set's values filled in
+        "params": conf.params,
+        "batch_size": conf.batch_size,
+        "training": conf.model_dump(mode="json"),
         "checkpoint_dir": str(directory),
         "checkpoint": chosen["checkpoint"],
         "validation_scores": chosen["scores"],

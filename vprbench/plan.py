@@ -21,7 +21,7 @@ import pandas as pd
 
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, select
-from vprbench.finetune import checkpoint_dir, split_validation
+from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import Cell, cell_slug, expand
 from vprbench.protocol import Protocol
 from vprbench.run import Models, _cell_tag, is_finished, subsample_map
@@ -141,7 +141,8 @@ def _rates(
             from vprbench.train import train
 
             for stage in ("coarse", "fine"):
-                conf_t = getattr(protocol.training, stage)
+                _, conf_t = resolve_stage(stage, "TL", getattr(protocol.training, stage))
+                assert conf_t.batch_size is not None
                 n = 2 * conf_t.batch_size
                 images = np.repeat(image[None], n, axis=0)
                 triplets = np.arange(3 * n).reshape(n, 3) % n
@@ -220,12 +221,14 @@ def plan_protocol(
                     pkey = _perturbation_key(cell, which)
                     model.images.update((i, pkey) for i in rows["id"])
                 if trained and not model.status:
-                    training = getattr(protocol.training, stage)
+                    spec, training = resolve_stage(
+                        stage, cell.stage_loss(stage), getattr(protocol.training, stage)
+                    )
                     train_rows, val_rows = split_validation(
                         map_rows, places, protocol.training.validation
                     )
                     directory = checkpoint_dir(
-                        helper.untrained(conf), stage, cell.stage_loss(stage), training,
+                        helper.untrained(conf), stage, spec, training,
                         protocol.training.validation, places, train_rows, val_rows,
                         seed=cell.seed, d=setting.d, root=out_dir / "checkpoints",
                     )  # fmt: skip

@@ -162,7 +162,14 @@ class StageTraining(_Strict):
     """How one stage's network is fine-tuned (paper: 50,000 triplets, SGD, lr 0.001)."""
 
     triplets: int = Field(default=50_000, ge=1)
-    batch_size: int = Field(default=8, ge=1)
+    params: Literal["paper", "defaults"] = Field(
+        default="paper",
+        description="paper: each loss's parameters and N from Table 4 (coarse) / 5 (fine); "
+        "defaults: the registered loss defaults and N = 8 (vprbench.losses.paramsets)",
+    )
+    batch_size: int | None = Field(
+        default=None, ge=1, description="N; omitted: the parameter set's N for the loss"
+    )
     optimizer: Literal["sgd", "adam"] = "sgd"
     lr: float = Field(default=0.001, gt=0)
     momentum: float = Field(default=0.9, ge=0)

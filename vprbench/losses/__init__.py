@@ -14,7 +14,9 @@ with the paper's best coarse-stage parameters (Table 4) as defaults:
   (0.75, 1) and ``CV_LT->BH`` (0.5, 0.75), each with ``schedule`` ("linear",
   "cosine" or "step") and ``at`` (the switch point of "step").
 
-``PAPER_CONFS`` holds the best parameters of Tables 4 (coarse) and 5 (fine).
+``PAPER_CONFS`` and ``PAPER_BATCH_SIZES`` hold the best parameters and batch sizes N of
+Tables 4 (coarse) and 5 (fine); :mod:`vprbench.losses.paramsets` explains how a protocol
+trains each stage with them (``training.<stage>.params: paper``, the default).
 
 Loss specs (what ``build_loss`` and a protocol accept):
 
@@ -58,6 +60,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 from vprbench.errors import VPRBenchError
+from vprbench.losses.paramsets import PAPER_BATCH_SIZES, PAPER_CONFS
 from vprbench.losses.schedule import SCHEDULES, curriculum_weight
 from vprbench.registry import Registry
 
@@ -87,6 +90,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "LOSSES",
+    "PAPER_BATCH_SIZES",
     "PAPER_CONFS",
     "SCHEDULES",
     "Angular",
@@ -127,35 +131,6 @@ LOSSES.register("AL", "vprbench.losses.similarity:Angular")
 LOSSES.register("CV_TL->LT", "vprbench.losses.curriculum:CurriculumTLtoLT")
 LOSSES.register("CV_TL->BH", "vprbench.losses.curriculum:CurriculumTLtoBH")
 LOSSES.register("CV_LT->BH", "vprbench.losses.curriculum:CurriculumLTtoBH")
-
-#: The paper's best parameters per loss: Table 4 (coarse, room retrieval) and Table 5
-#: (fine, Recall@1 at 0.5 m). The registered defaults are the coarse ones.
-PAPER_CONFS: dict[str, dict[str, dict[str, float]]] = {
-    "coarse": {
-        "TL": {"margin": 1.0},
-        "LE": {"margin": 0.25},
-        "LT": {"margin": 0.5},
-        "SH": {"margin": 0.75},
-        "BH": {"margin": 1.0},
-        "CL": {"margin": 0.75, "gamma": 1.0},
-        "AL": {"alpha": 25.0},
-        "CV_TL->LT": {"easy_margin": 0.75, "hard_margin": 1.0},
-        "CV_TL->BH": {"easy_margin": 0.75, "hard_margin": 1.0},
-        "CV_LT->BH": {"easy_margin": 0.5, "hard_margin": 0.75},
-    },
-    "fine": {
-        "TL": {"margin": 0.75},
-        "LE": {"margin": 0.0},
-        "LT": {"margin": 0.5},
-        "SH": {"margin": 0.75},
-        "BH": {"margin": 0.75},
-        "CL": {"margin": 1.0, "gamma": 1.0},
-        "AL": {"alpha": 30.0},
-        "CV_TL->LT": {"easy_margin": 0.5, "hard_margin": 0.5},
-        "CV_TL->BH": {"easy_margin": 0.5, "hard_margin": 0.5},
-        "CV_LT->BH": {"easy_margin": 0.5, "hard_margin": 0.5},
-    },
-}
 
 _CURRICULUM_KEYS = ("easy", "hard", "schedule", "at")
 
