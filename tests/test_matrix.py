@@ -43,9 +43,13 @@ def test_product_of_axes_in_order():
         },
     )
     matrix = expand(p)
-    assert len(matrix) == 1 * 2 * 3 * 2 * 1 * 2
-    first = matrix.cells[0]
-    assert first.cell_id == "efficientnet-lite0 | loss=none | gaussian_noise=0 | n=50 | seed=0"
+    # every untrained cell has its single-step twin (the paper's baseline) in front of it
+    assert len(matrix) == (1 + 2) * 3 * 2 * 1 * 2
+    first, second = matrix.cells[:2]
+    assert first.cell_id == (
+        "efficientnet-lite0 | loss=single-step | gaussian_noise=0 | n=50 | seed=0"
+    )
+    assert second.cell_id == "efficientnet-lite0 | loss=none | gaussian_noise=0 | n=50 | seed=0"
     # paper semantics: noise on both sets; a yaw shift only on the queries
     applies = {c.perturbation.name: c.perturbation.apply_to for c in matrix.cells}
     assert applies == {"gaussian_noise": "both", "rotation": "queries"}
@@ -66,13 +70,35 @@ def test_zip_advances_axes_together_and_checks_lengths():
 def test_untrainable_describers_with_a_loss_are_skipped_with_the_reason():
     matrix = expand(proto(describers=["hog", "efficientnet-lite0"], losses=["none", "TL"]))
     assert [c.cell_id for c in matrix.cells] == [
+        "hog | loss=single-step",
         "hog | loss=none",
+        "efficientnet-lite0 | loss=single-step",
         "efficientnet-lite0 | loss=none",
         "efficientnet-lite0 | loss=TL",
     ]
     assert matrix.skipped == [("hog | loss=TL", "describer 'hog' cannot be fine-tuned (loss TL)")]
     with pytest.raises(ProtocolError, match="no runnable cell"):
         proto(describers=["hog"], losses=["TL"])
+
+
+def test_the_paper_baseline_is_a_single_step_twin_of_the_untrained_cell():
+    """Sec. 4.2: Table 5's baseline is single-step localization without fine-tuning."""
+    matrix = expand(
+        proto(losses=["none", "TL"], sweep={"environments": ["synth-office-a", "synth-courtyard"]})
+    )
+    by_id = {c.cell_id: c for c in matrix.cells}
+    twin = by_id["efficientnet-lite0 | loss=single-step | env=synth-office-a"]
+    untrained = by_id["efficientnet-lite0 | loss=none | env=synth-office-a"]
+    assert (twin.setting.mode, untrained.setting.mode) == ("global", "hierarchical")
+    assert twin.keys()["loss_fine"] == twin.keys()["loss_coarse"] == "none"
+    assert (twin.keys()["mode"], untrained.keys()["mode"]) == ("global", "hierarchical")
+    assert twin.model == "efficientnet-lite0 single-step"
+    assert twin.config() != untrained.config()  # stored apart
+    # the courtyard is single-step already: its untrained cell is the baseline, no twin
+    assert "efficientnet-lite0 | loss=single-step | env=synth-courtyard" not in by_id
+    assert by_id["efficientnet-lite0 | loss=none | env=synth-courtyard"].setting.mode == "global"
+    # nothing to compare with (no fine-tuned loss): no twin, the gate's matrix is unchanged
+    assert [c.cell_id for c in expand(proto(describers=["raw"])).cells] == ["raw"]
 
 
 def test_environments_resolve_their_own_conditions_mode_and_radius():
@@ -109,7 +135,11 @@ def test_loss_pairs_labels_and_models():
     assert ids == ["none", "TL/LT", "circle", "TL->BH[schedule=cosine]"]
     assert loss_label({"name": "CL", "gamma": 64, "margin": 0.25}) == "CL[gamma=64,margin=0.25]"
     models = [c.model for c in expand(p).cells]
-    assert models[0] == "efficientnet-lite0" and models[1] == "efficientnet-lite0 TL/LT"
+    assert models[:3] == [
+        "efficientnet-lite0 single-step",
+        "efficientnet-lite0",
+        "efficientnet-lite0 TL/LT",
+    ]
     with pytest.raises(ProtocolError, match=r"losses\.0\.coarse: .*unknown parameter 'margn'"):
         proto(losses=[{"name": "TL", "margn": 1}])
 

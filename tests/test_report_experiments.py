@@ -11,6 +11,7 @@ from vprbench.errors import VPRBenchError
 from vprbench.report import experiments
 from vprbench.report.experiments import (
     BASELINE_LABEL,
+    HIERARCHICAL_LABEL,
     environment_table,
     latex_escape,
     loss_order,
@@ -75,7 +76,7 @@ def _exp1() -> pd.DataFrame:
 class TestLossTables:
     def test_values_order_and_average(self):
         tables = loss_tables(_exp1(), ["cloudy", "night"])
-        order = [BASELINE_LABEL, "TL", "LT", "CV_TL->BH", "X"]
+        order = [HIERARCHICAL_LABEL, "TL", "LT", "CV_TL->BH", "X"]
         expected_coarse = pd.DataFrame(
             {
                 "Cloudy": [90.0, 99.5, 98.0, 99.0, 50.0],
@@ -95,7 +96,7 @@ class TestLossTables:
         pd.testing.assert_frame_equal(tables["coarse"], expected_coarse)
         pd.testing.assert_frame_equal(tables["fine"], expected_fine)
         assert tables["fine"].attrs["coarse_loss"] == {
-            BASELINE_LABEL: "none",
+            HIERARCHICAL_LABEL: "none",
             "TL": "TL",
             "LT": "LT",
             "CV_TL->BH": "CV_TL->BH",
@@ -198,7 +199,7 @@ class TestFormatting:
             "\n"
             "| Loss | Cloudy | Night | Average |\n"
             "|:--|--:|--:|--:|\n"
-            "| baseline (no fine-tuning) | 90.00 | **80.00** | 85.00 |\n"
+            "| baseline (single-step, no fine-tuning) | 90.00 | **80.00** | 85.00 |\n"
             "| TL | **95.50** | 71.00 | 83.25 |\n"
             "| CV_TL->BH | **95.50** | -- | **90.00** |\n"
         )
@@ -206,7 +207,7 @@ class TestFormatting:
     def test_markdown_digits(self):
         text = table_markdown(self._table(), "", digits=3)
         assert text.splitlines()[2:] == [
-            "| baseline (no fine-tuning) | 90.000 | **80.000** | 85.000 |",
+            "| baseline (single-step, no fine-tuning) | 90.000 | **80.000** | 85.000 |",
             "| TL | 95.500 | 71.000 | 83.250 |",
             "| CV_TL->BH | **95.501** | -- | **90.004** |",
         ]
@@ -219,7 +220,7 @@ class TestFormatting:
             "\\toprule\n"
             "Loss & Cloudy & Night & Average \\\\\n"
             "\\midrule\n"
-            "baseline (no fine-tuning) & 90.00 & \\textbf{80.00} & 85.00 \\\\\n"
+            "baseline (single-step, no fine-tuning) & 90.00 & \\textbf{80.00} & 85.00 \\\\\n"
             "TL & \\textbf{95.50} & 71.00 & 83.25 \\\\\n"
             "CV\\_TL$\\rightarrow$BH & \\textbf{95.50} & -- & \\textbf{90.00} \\\\\n"
             "\\bottomrule\n"
@@ -262,7 +263,7 @@ class TestWriteLossTables:
         ]
         coarse_md = (tmp_path / "table4_coarse.md").read_text().splitlines()
         assert coarse_md[0].startswith("Room retrieval accuracy (%) for each loss function")
-        assert coarse_md[4] == "| baseline (no fine-tuning) | 90.00 | 80.00 | 85.00 |"
+        assert coarse_md[4] == "| untrained (hierarchical) | 90.00 | 80.00 | 85.00 |"
         assert coarse_md[5] == "| TL | **99.50** | 96.00 | 97.75 |"
         assert coarse_md[7] == "| CV_TL->BH | 99.00 | **97.00** | **98.00** |"
         fine_tex = (tmp_path / "table5_fine.tex").read_text()
@@ -420,3 +421,42 @@ def test_loss_tables_from_a_written_summary_csv(tmp_path):
     write_table(tmp_path / "summary.csv", _exp1())
     tables = loss_tables(read_table(tmp_path / "summary.csv"), ["cloudy", "night"])
     pd.testing.assert_frame_equal(tables["fine"], loss_tables(_exp1(), ["cloudy", "night"])["fine"])
+
+
+class TestPaperBaseline:
+    """Table 5's and Figure 9's baseline is single-step without fine-tuning (Sec. 4.2)."""
+
+    @staticmethod
+    def _summary():
+        rows = [
+            # the single-step twin: no room stage, mode global
+            *_cell("none", "none", (NAN, NAN), (94.0, 52.0), mode="global", cell="ss"),
+            *_cell("none", "none", (85.0, 51.0), (90.0, 40.0), mode="hierarchical"),
+            *_cell("TL", "TL", (90.0, 55.0), (89.0, 38.0), mode="hierarchical"),
+        ]
+        return pd.DataFrame(rows)
+
+    def test_loss_tables_put_the_single_step_baseline_first(self):
+        tables = loss_tables(self._summary(), ["cloudy", "night"])
+        fine, coarse = tables["fine"], tables["coarse"]
+        assert list(fine.index) == [BASELINE_LABEL, HIERARCHICAL_LABEL, "TL"]
+        assert fine.loc[BASELINE_LABEL].tolist() == [94.0, 52.0, 73.0]
+        assert fine.loc[HIERARCHICAL_LABEL].tolist() == [90.0, 40.0, 65.0]
+        # Table 4: the single-step baseline has no room stage
+        assert list(coarse.index) == [HIERARCHICAL_LABEL, "TL"]
+        assert fine.attrs["coarse_loss"][HIERARCHICAL_LABEL] == "none"
+        # without a mode column, an empty room accuracy marks the single-step row
+        legacy = self._summary().drop(columns="mode")
+        assert list(loss_tables(legacy, ["cloudy", "night"])["fine"].index) == list(fine.index)
+
+    def test_environment_table_gain_is_against_the_single_step_baseline(self):
+        summary = self._summary()
+        summary = summary[summary["loss_fine"] != "TL"]
+        tuned = _cell("CV_TL->BH", "CV_TL->LT", (95.0, 60.0), (96.0, 50.0), mode="hierarchical")
+        summary = pd.concat([summary, pd.DataFrame(tuned)], ignore_index=True)
+        summary["model"] = summary["cell"]
+        table = environment_table(summary)
+        assert list(table.columns) == ["baseline", "untrained (hierarchical)", "fine-tuned", "gain"]
+        assert table["baseline"].tolist() == [94.0, 52.0]
+        assert table["untrained (hierarchical)"].tolist() == [90.0, 40.0]
+        assert table["gain"].tolist() == [2.0, -2.0]

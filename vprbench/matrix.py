@@ -7,6 +7,14 @@ multiplying. A cell pairing a fine-tuning loss with a describer that cannot be t
 (``raw``, ``hog``, ...) is not run; :func:`expand` lists it among the skipped cells with
 the reason, and ``vprbench plan`` shows them.
 
+The paper's baseline is single-step localization without fine-tuning (Sec. 4.2, Table
+5). Whenever the losses axis compares fine-tuned losses with the untrained ``none`` in an
+environment localized hierarchically, :func:`expand` adds, in front of each untrained
+cell, its single-step twin: the same untrained describer with global localization, loss
+label ``single-step`` (model ``<describer> single-step``). It reuses the untrained
+descriptors, so it costs only the search. Reports call it "baseline (single-step)";
+the hierarchical untrained cell stays as a second, labelled row.
+
 A cell id names only the axes the protocol varies, so a protocol without sweeps keeps
 the short ids of the foundation (``hog``, ``efficientnet-lite0``), and a swept cell
 reads ``efficientnet-lite0 | loss=TL | gaussian_noise=10 | n=100 | env=... | seed=1``.
@@ -18,7 +26,7 @@ import hashlib
 import itertools
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from vprbench.data import ADAPTERS, EnvironmentInfo
@@ -26,6 +34,7 @@ from vprbench.errors import ProtocolError
 from vprbench.protocol import CellConf, LossPair, Protocol
 
 __all__ = [
+    "SINGLE_STEP",
     "Cell",
     "Matrix",
     "PerturbationLevel",
@@ -37,6 +46,8 @@ __all__ = [
 
 #: The clean "perturbation" of a protocol that sweeps none.
 CLEAN = "none"
+#: The loss label of the paper's baseline: untrained, single-step (global) localization.
+SINGLE_STEP = "single-step"
 
 
 @dataclass(frozen=True)
@@ -125,6 +136,7 @@ class Cell:
             "train_size": str(self.train_size),
             "environment": self.setting.environment,
             "seed": self.seed,
+            "mode": self.setting.mode,
         }
 
     def config(self) -> dict[str, Any]:
@@ -258,22 +270,29 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
     settings = {env: resolve_setting(protocol, env, source) for env in axes["environments"]}
     matrix = Matrix([], settings=settings)
     seen: set[str] = set()
+    compares = any(p.loss_id != "none" for p in axes["losses"])
     for parts in _combinations(axes, protocol.sweep.zip):
-        cell = Cell(
-            describers=parts["describers"],
-            losses=parts["losses"],
-            perturbation=parts["perturbations"],
-            train_size=parts["train_size"],
-            setting=settings[parts["environments"]],
-            seed=parts["seeds"],
-            cell_id=_cell_id(parts, varies),
-        )
-        why = _unrunnable(cell)
-        if why:
-            matrix.skipped.append((cell.cell_id, why))
-        elif cell.cell_id not in seen:
-            seen.add(cell.cell_id)
-            matrix.cells.append(cell)
+        setting = settings[parts["environments"]]
+        variants = [(parts, setting)]
+        if compares and parts["losses"].loss_id == "none" and setting.mode == "hierarchical":
+            twin = {**parts, "losses": LossPair(label=SINGLE_STEP)}
+            variants.insert(0, (twin, replace(setting, mode="global")))
+        for part, where in variants:
+            cell = Cell(
+                describers=part["describers"],
+                losses=part["losses"],
+                perturbation=part["perturbations"],
+                train_size=part["train_size"],
+                setting=where,
+                seed=part["seeds"],
+                cell_id=_cell_id(part, varies),
+            )
+            why = _unrunnable(cell)
+            if why:
+                matrix.skipped.append((cell.cell_id, why))
+            elif cell.cell_id not in seen:
+                seen.add(cell.cell_id)
+                matrix.cells.append(cell)
     if not matrix.cells:
         why = matrix.skipped[0][1]
         raise ProtocolError(f"{source}: the run matrix has no runnable cell ({why})")

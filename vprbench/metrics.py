@@ -19,6 +19,10 @@ import pandas as pd
 
 from vprbench.localize import Prediction
 
+#: Bumped whenever scoring or the record columns change, so stored cells are rescored:
+#: 2 = success strictly within d (error < d), and the ``mode`` column.
+SCORING_VERSION = 2
+
 #: What identifies a cell of the run matrix; per-query records and summary rows carry them.
 CELL_KEYS = [
     "cell",
@@ -33,6 +37,7 @@ CELL_KEYS = [
     "train_size",
     "environment",
     "seed",
+    "mode",  # hierarchical | global: the paper's baseline is the untrained global one
 ]
 
 #: Text columns of per-query records; empty strings must survive a CSV round trip.

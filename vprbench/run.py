@@ -31,7 +31,7 @@ from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
-from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
+from vprbench.metrics import CELL_KEYS, SCORING_VERSION, restore_strings, score_queries
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
@@ -226,6 +226,7 @@ def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[s
             "validation": protocol.training.validation.model_dump(mode="json"),
             "train_sampling": protocol.sweep.train_sampling,
             "describers": {s: base_fps[getattr(cell.describers, s).label] for s in stages},
+            "scoring": [SCORING_VERSION, CELL_KEYS],
         }
     )
 

@@ -36,7 +36,12 @@ from vprbench.results import save_figure, write_text
 
 #: The label of an untrained model in ``loss_coarse`` / ``loss_fine``.
 BASELINE = "none"
-BASELINE_LABEL = "baseline (no fine-tuning)"
+#: The row key of the paper's baseline: untrained, single-step (global) localization
+#: (Sec. 4.2, Table 5). Rows with loss "none" and mode "global" get it.
+SINGLE_STEP = "single-step"
+BASELINE_LABEL = "baseline (single-step, no fine-tuning)"
+#: The untrained model localized hierarchically: a second, labelled row.
+HIERARCHICAL_LABEL = "untrained (hierarchical)"
 #: Row order of the paper's Tables 4 and 5; other losses follow in order of appearance.
 PAPER_LOSS_ORDER = (
     "TL",
@@ -72,6 +77,7 @@ AVERAGE = "Average"
 GAIN = "gain"
 FINE_TUNED = "fine-tuned"
 BASELINE_COLUMN = "baseline"
+HIERARCHICAL_COLUMN = "untrained (hierarchical)"
 CAPTION_COARSE = (
     "Room retrieval accuracy (%) for each loss function in the coarse localization task "
     "across different lighting conditions."
@@ -81,8 +87,8 @@ CAPTION_FINE = (
     "lighting conditions."
 )
 CAPTION_ENVIRONMENTS = (
-    "Recall@1 (%) per environment and lighting condition of the baseline (no fine-tuning) "
-    "and the fine-tuned model."
+    "Recall@1 (%) per environment and lighting condition of the baseline (single-step, no "
+    "fine-tuning) and the fine-tuned model."
 )
 
 
@@ -99,9 +105,12 @@ def loss_tables(
     """Tables 4 ("coarse": room accuracy) and 5 ("fine": Recall@1) of the paper, per loss.
 
     Rows are losses in the paper's order (TL, LE, LT, SH, BH, CL, AL, then the curricula,
-    then any other loss in order of appearance). The untrained baseline ("none", shown
-    as "baseline (no fine-tuning)") comes first in both tables when present: the paper's
-    Table 4 has no baseline row, but the comparison is what users want. Columns are the
+    then any other loss in order of appearance). The untrained rows come first: the
+    paper's baseline (loss "none" localized single-step, "baseline (single-step, no
+    fine-tuning)"; Table 5 only, it has no room stage), then the untrained model
+    localized hierarchically ("untrained (hierarchical)"; the paper's Table 4 has no
+    baseline row, but the comparison is what users want). A row's mode is its ``mode``
+    column, or, in summaries without one, "global" where room accuracy is empty. Columns are the
     capitalized conditions plus "Average", their unweighted mean (NaN when a condition
     is missing, so rows are never averaged over different conditions).
 
@@ -122,7 +131,7 @@ def loss_tables(
     losses needs ``coarse_for_fine`` to name one. ``attrs["coarse_loss"]`` maps each fine
     loss to the coarse loss used.
     """
-    rows = _loss_rows(summary, conditions, where)
+    rows = _single_step_rows(_loss_rows(summary, conditions, where))
     coarse_rows = rows[rows["room_accuracy"].notna()]
     coarse = _loss_table(coarse_rows, "loss_coarse", "room_accuracy", conditions)
 
@@ -150,11 +159,33 @@ def loss_tables(
 
 
 def loss_order(labels: Iterable[str]) -> list[str]:
-    """Distinct losses in the paper's table order: baseline, paper losses, others as seen."""
+    """Distinct losses in the paper's table order: baselines, paper losses, others as seen."""
     seen = list(dict.fromkeys(labels))
+    first = [loss for loss in (SINGLE_STEP, BASELINE) if loss in seen]
     known = [loss for loss in PAPER_LOSS_ORDER if loss in seen]
-    others = [loss for loss in seen if loss not in PAPER_LOSS_ORDER and loss != BASELINE]
-    return ([BASELINE] if BASELINE in seen else []) + known + others
+    others = [loss for loss in seen if loss not in (*PAPER_LOSS_ORDER, *first)]
+    return first + known + others
+
+
+def row_modes(rows: pd.DataFrame) -> pd.Series:
+    """Each row's localization mode: its ``mode``, else "global" where room accuracy is empty."""
+    derived = pd.Series(
+        np.where(rows["room_accuracy"].isna(), "global", "hierarchical"), index=rows.index
+    )
+    if "mode" not in rows:
+        return derived
+    mode = rows["mode"].astype(str)
+    return mode.where(mode.isin(["global", "hierarchical"]), derived)
+
+
+def _single_step_rows(rows: pd.DataFrame) -> pd.DataFrame:
+    """Untrained single-step rows renamed to the paper's baseline, SINGLE_STEP."""
+    untrained = (rows["loss_fine"].astype(str) == BASELINE) & (row_modes(rows) == "global")
+    if not untrained.any():
+        return rows
+    rows = rows.copy()
+    rows.loc[untrained, ["loss_coarse", "loss_fine"]] = SINGLE_STEP
+    return rows
 
 
 def write_loss_tables(
@@ -232,16 +263,20 @@ def _loss_table(
     return table
 
 
+_ROW_LABELS = {SINGLE_STEP: BASELINE_LABEL, BASELINE: HIERARCHICAL_LABEL}
+
+
 def _row_label(loss: str) -> str:
-    return BASELINE_LABEL if loss == BASELINE else str(loss)
+    return _ROW_LABELS.get(loss, str(loss))
 
 
 def _coarse_note(coarse_loss: dict[str, str]) -> str:
-    """Which coarse model each Table 5 row ran on, in words."""
-    same = all(
-        coarse == (BASELINE if label == BASELINE_LABEL else label)
-        for label, coarse in coarse_loss.items()
-    )
+    """Which coarse model each Table 5 row ran on, in words (single-step rows have none)."""
+    keys = {label: loss for loss, label in _ROW_LABELS.items()}
+    coarse_loss = {
+        label: coarse for label, coarse in coarse_loss.items() if keys.get(label) != SINGLE_STEP
+    }
+    same = all(coarse == keys.get(label, label) for label, coarse in coarse_loss.items())
     if same:
         return "Each row runs on top of the coarse model trained with the same loss."
     used = set(coarse_loss.values())
@@ -259,12 +294,15 @@ def _coarse_note(coarse_loss: dict[str, str]) -> str:
 def environment_table(summary: pd.DataFrame, where: dict[str, Any] | None = None) -> pd.DataFrame:
     """Experiment 3 (Figure 9) as a table: Recall@1 per (environment, condition) and model.
 
-    Columns: "baseline" (rows with loss_fine "none") and "fine-tuned" (the other rows)
-    plus "gain" = fine-tuned - baseline. With several fine-tuned models, there is one
-    column per model label (the ``model`` column, else ``loss_fine``) and no gain.
-    Only clean rows count; rows keep their order of appearance, so environments with
-    different condition sets (cloudy/sunny, day/night) sit side by side. An entry a
-    model lacks is NaN. ``attrs["fine_tuned_model"]`` names the single fine-tuned model.
+    Columns: "baseline" (the paper's: loss_fine "none" localized single-step), then
+    "untrained (hierarchical)" (loss "none" localized hierarchically) where the summary
+    has both, then "fine-tuned" (the other rows) and "gain" = fine-tuned - baseline.
+    Without single-step untrained rows (an older summary) the hierarchical ones are the
+    baseline. With several fine-tuned models, there is one column per model label (the
+    ``model`` column, else ``loss_fine``) and no gain. Only clean rows count; rows keep
+    their order of appearance, so environments with different condition sets
+    (cloudy/sunny, day/night) sit side by side. An entry a model lacks is NaN.
+    ``attrs["fine_tuned_model"]`` names the single fine-tuned model.
     """
     _require(summary, ["loss_fine", "perturbation", "environment", "condition", "recall_at_1"])
     rows = _where(summary, where)
@@ -272,13 +310,20 @@ def environment_table(summary: pd.DataFrame, where: dict[str, Any] | None = None
     if rows.empty:
         raise VPRBenchError("no clean rows (perturbation 'none') for the environment table")
     labels = rows["model"].astype(str) if "model" in rows else rows["loss_fine"].astype(str)
-    baseline = rows["loss_fine"].astype(str) == BASELINE
-    rows = rows.assign(_column=labels.where(~baseline, BASELINE_COLUMN))
-    tuned = list(dict.fromkeys(rows.loc[~baseline, "_column"]))
+    untrained = rows["loss_fine"].astype(str) == BASELINE
+    modes = row_modes(rows) if "room_accuracy" in rows else pd.Series("", index=rows.index)
+    single = untrained & (modes == "global")
+    if single.any():
+        column = pd.Series(HIERARCHICAL_COLUMN, index=rows.index).where(~single, BASELINE_COLUMN)
+    else:
+        column = pd.Series(BASELINE_COLUMN, index=rows.index)
+    rows = rows.assign(_column=labels.where(~untrained, column))
+    tuned = list(dict.fromkeys(rows.loc[~untrained, "_column"]))
     if len(tuned) == 1:
-        rows.loc[~baseline, "_column"] = FINE_TUNED
+        rows.loc[~untrained, "_column"] = FINE_TUNED
     values = _collapse(rows, ["environment", "condition", "_column"], "recall_at_1")
-    columns = ([BASELINE_COLUMN] if baseline.any() else []) + (
+    present = set(rows.loc[untrained, "_column"])
+    columns = [c for c in (BASELINE_COLUMN, HIERARCHICAL_COLUMN) if c in present] + (
         [FINE_TUNED] if len(tuned) == 1 else tuned
     )
     pairs = list(dict.fromkeys(zip(rows["environment"], rows["condition"], strict=True)))
@@ -287,7 +332,7 @@ def environment_table(summary: pd.DataFrame, where: dict[str, Any] | None = None
     )
     table.index.names = ["Environment", "Condition"]
     table.columns.name = None
-    if len(tuned) == 1 and baseline.any():
+    if len(tuned) == 1 and BASELINE_COLUMN in present:
         table[GAIN] = table[FINE_TUNED] - table[BASELINE_COLUMN]
     table.attrs["seeds"] = _seeds(rows)
     if len(tuned) == 1:
@@ -303,6 +348,9 @@ def plot_environment_bars(
     where: dict[str, Any] | None = None,
 ) -> Path:
     """Figure 9 of the paper: Recall@1 bars per environment and condition, baseline vs tuned.
+
+    The baseline is the paper's (single-step, untrained); the hierarchical untrained
+    column of the table is not drawn.
 
     One group of side-by-side bars (one per model) per (environment, condition), each
     labelled with its value; the condition names the ticks, the environment is written
@@ -328,7 +376,8 @@ def write_environment_report(
 
 
 def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
-    models = [c for c in table.columns if c != GAIN]
+    # the paper's bars: its baseline against the fine-tuned model(s)
+    models = [c for c in table.columns if c not in (GAIN, HIERARCHICAL_COLUMN)]
     fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(models) * len(table) + 2), 4.2))
     environments = list(dict.fromkeys(table.index.get_level_values(0)))
     env_of = np.array([environments.index(e) for e in table.index.get_level_values(0)])
