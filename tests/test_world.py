@@ -64,7 +64,7 @@ def test_records_columns_roles_and_conditions(office):
         "key",
     ]
     assert table["id"].is_unique
-    assert set(table["role"]) == {"map", "query"}
+    assert set(table["role"]) == {"map", "query", "validation"}
     maps = table[table["role"] == "map"]
     assert set(maps["sequence"]) == {"map"} and set(maps["condition"]) == {"cloudy"}
     queries = table[table["role"] == "query"]

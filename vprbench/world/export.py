@@ -12,7 +12,9 @@ from vprbench.world.world import World
 
 
 def cold_set_name(role: str, condition: str) -> str:
-    """COLD's set folder: ``Train`` for the map, ``Test<Condition>`` for queries."""
+    """COLD's set folder: ``Train`` (map), ``Validation``, ``Test<Condition>`` (queries)."""
+    if role == "validation":
+        return "Validation"
     return "Train" if role == "map" else f"Test{condition.capitalize()}"
 
 
@@ -23,7 +25,8 @@ def cold_file_name(index: int, x: float, y: float, yaw: float) -> str:
 def write_cold_layout(world: World, out_dir: Path, progress: bool = False) -> Path:
     """Write every panorama as ``<out>/<Set>/<room>/<name>_x<X>_y<Y>_a<A>.png``; return out.
 
-    Set is ``Train`` (map) or ``Test<Condition>``; room-less worlds use the folder ``none``.
+    Set is ``Train`` (map), ``Validation`` or ``Test<Condition>``; room-less worlds use
+    the folder ``none``.
     """
     from tqdm.auto import tqdm
 
@@ -66,7 +69,7 @@ def write_preview(world: World, out_dir: Path, per_room: int = 2) -> list[Path]:
     for label, group in groups:
         for j in range(min(per_room, len(group))):
             picks.append((label, group.iloc[(j + 1) * len(group) // (per_room + 1)]))
-    sequences = world.sequences()[1:]
+    sequences = [s for s in world.sequences() if s[2] == "query"]
     fig, axes = plt.subplots(
         len(picks),
         len(sequences),

@@ -107,9 +107,14 @@ class World:
     # --- sequences and records ---------------------------------------------------
 
     def sequences(self) -> list[tuple[str, str, str]]:
-        """(sequence, condition, role) of every sequence: the map, then one query each."""
+        """(sequence, condition, role) of every sequence: the map, one query each, validation.
+
+        The validation sequence is COLD's Validation set: a separate trajectory under the
+        map's condition, sampled like a query sequence, that picks fine-tuning checkpoints.
+        """
         conds = self.spec.conditions
-        return [("map", conds[0], "map")] + [(f"query-{c}", c, "query") for c in conds]
+        queries = [(f"query-{c}", c, "query") for c in conds]
+        return [("map", conds[0], "map"), *queries, ("validation", conds[0], "validation")]
 
     def _condition_of(self, sequence: str) -> str:
         for name, cond, _ in self.sequences():
