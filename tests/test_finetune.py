@@ -35,11 +35,17 @@ def trained(tmp_path_factory):
 
 def test_loss_columns_name_the_losses_and_baseline(trained):
     _, result = trained
-    s = result.summary.set_index("loss_fine")
+    summary = result.summary
+    single = summary[summary["mode"] == "global"]
+    s = summary[summary["mode"] == "hierarchical"].set_index("loss_fine")
     assert s.loc["none", "loss_coarse"] == "none"
     assert s.loc["CV_TL->LT", "loss_coarse"] == "TL"
     assert s.loc["CV_TL->LT", "model"] == "efficientnet-lite0 TL/CV_TL->LT"
-    assert set(result.summary["cell"]) == {
+    # the paper's baseline: the untrained model, single-step
+    assert single["model"].tolist() == ["efficientnet-lite0 single-step"]
+    assert single["loss_fine"].tolist() == ["none"] and single["room_accuracy"].isna().all()
+    assert set(summary["cell"]) == {
+        "efficientnet-lite0 | loss=single-step",
         "efficientnet-lite0 | loss=none",
         "efficientnet-lite0 | loss=TL/CV_TL->LT",
     }
@@ -63,6 +69,21 @@ def test_checkpoints_are_keyed_selected_and_pruned(trained):
         assert list(history["step"]) == [1, 2, 3, 4] and history["loss"].notna().all()
         assert entry["n_validation_images"] > 0 and entry["triplets"] == 16
     fine = next(e for e in info.values() if e["stage"] == "fine")
+    coarse = next(e for e in info.values() if e["stage"] == "coarse")
+    # what each model trained with: Table 5's CV_TL->LT and Table 4's TL margins (the
+    # paper parameter set), the protocol's explicit N = 4
+    assert fine["loss_spec"] == {"name": "CV_TL->LT", "easy_margin": 0.5, "hard_margin": 0.5}
+    assert coarse["loss_spec"] == {"name": "TL", "margin": 1.0}
+    assert fine["batch_size"] == coarse["batch_size"] == 4 and fine["params"] == "paper"
+    assert fine["training"]["batch_size"] == 4
+    assert "latest" in fine["selection_rule"] and set(fine["validation_margins"]) == set(
+        fine["validation_scores"]
+    )
+    # the world's own validation sequence picked the checkpoint, not held-out map images
+    assert (
+        fine["n_train_images"]
+        == result.manifest["dataset"]["environments"]["synth-office-a"]["n_map"]
+    )
     w = pd.read_csv(next((root / "ft" / "checkpoints").glob("fine-*")) / "history.csv")["w"]
     assert w.iloc[0] == 1.0 and w.iloc[-1] == 0.0  # the curriculum went from easy to hard
     assert fine["loss"] == "CV_TL->LT"
@@ -70,7 +91,7 @@ def test_checkpoints_are_keyed_selected_and_pruned(trained):
 
 def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
     root, first = trained
-    s = first.summary.set_index("loss_fine")
+    s = first.summary[first.summary["mode"] == "hierarchical"].set_index("loss_fine")
     for cell in (root / "ft" / "cells").glob("*.csv"):
         cell.unlink()
     again = run_protocol(parse_protocol(TRAINED), results_root=root, progress=False)
@@ -90,12 +111,29 @@ def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
 def test_holdout_validation_is_every_kth_map_image_and_disjoint(tmp_path):
     places = ADAPTERS.get("synthetic").load("synth-office-a", WORLD, tmp_path)
     map_rows = places.table[places.table["role"] == "map"].reset_index(drop=True)
-    train, val = split_validation(map_rows, places, ValidationConf(holdout_every=5))
+    holdout = ValidationConf(split="holdout", holdout_every=5)
+    train, val = split_validation(map_rows, places, holdout)
     assert len(train) + len(val) == len(map_rows)
     assert not set(train["id"]) & set(val["id"])
     assert list(val["id"]) == list(map_rows["id"].iloc[2::5])
     train, val = split_validation(map_rows, places, ValidationConf(split="none"))
     assert len(train) == len(map_rows) and val.empty
+    # auto: the world's validation sequence, like COLD's Validation set
+    train, val = split_validation(map_rows, places, ValidationConf())
+    assert len(train) == len(map_rows) and set(val["sequence"]) == {"validation"}
+    assert set(val["condition"]) == {"cloudy"} and not set(val["id"]) & set(map_rows["id"])
+
+
+def test_the_default_world_has_a_validation_sequence_worth_under_a_point_an_image():
+    from vprbench.world import get_world
+
+    table = get_world("synth-office-a", {"height": 32, "width": 128}).records()
+    val = table[table["role"] == "validation"]
+    assert len(val) > 100 and set(val["sequence"]) == {"validation"}
+    maps = table[table["role"] == "map"]
+    assert not set(zip(val["x"], val["y"], strict=True)) & set(
+        zip(maps["x"], maps["y"], strict=True)
+    )  # a separate trajectory, not map poses
 
 
 def test_single_step_cells_train_only_the_fine_model(tmp_path):
@@ -131,3 +169,16 @@ def test_plan_sees_trained_models_and_their_cached_descriptors(trained):
     trained_models = [m for m in plan.models.values() if m.trained]
     assert len(trained_models) == 2 and all(m.status == "trained" for m in trained_models)
     assert plan.to_describe == 0 and plan.finished == 2
+
+
+def test_select_best_breaks_ties_on_margin_then_latest():
+    from pathlib import Path
+
+    from vprbench.finetune import select_best
+
+    saved = [Path(f"step_{s:06d}.pt") for s in (10, 20, 30, 40)]
+    # the score ties between 10, 20 and 30; the margin picks 20 (not the first)
+    assert select_best(saved, [90.0, 90.0, 90.0, 80.0], [0.1, 0.3, 0.2, 0.9]) == 1
+    # a tie on both goes to the latest of the tied ones
+    assert select_best(saved, [90.0, 90.0, 90.0, 80.0], [0.2, 0.2, 0.2, 0.9]) == 2
+    assert select_best(saved, [50.0, 60.0, 70.0, 80.0], [0.9, 0.9, 0.9, 0.0]) == 3

@@ -588,7 +588,7 @@ def test_select_checkpoint(tmp_path: Path) -> None:
     scores = {"step_000010.pt": 0.5, "step_000020.pt": 0.8, "step_000030.pt": 0.8,
               "step_000040.pt": 0.1}  # fmt: skip
     best, got = select_checkpoint(paths, lambda p: scores[p.name])
-    assert best.name == "step_000020.pt"  # the tie with step 30 goes to the earlier one
+    assert best.name == "step_000030.pt"  # the tie with step 20 goes to the later one
     assert [p.name for p in got] == sorted(scores)
     assert got[best] == 0.8
     best, _ = select_checkpoint(paths[:1], lambda p: 0.0)

@@ -13,7 +13,10 @@ rerun does not validate again).
 Validation scores each checkpoint as the paper picks its best iteration: the coarse
 model by room accuracy of the validation images against the room representatives of
 the training images, the fine model by Recall@1 (error < ``d``, strictly, as
-:mod:`vprbench.metrics`) against all training images.
+:mod:`vprbench.metrics`) against all training images. Ties go to the larger mean
+validation margin, then to the latest checkpoint (:data:`SELECTION_RULE`). The images are
+the dataset's validation set (COLD's Validation; the synthetic world's ``validation``
+sequence, a separate trajectory under the map's condition) when it has one.
 """
 
 from __future__ import annotations
@@ -57,6 +60,20 @@ def resolve_stage(stage: str, loss_spec: Any, conf: StageTraining) -> tuple[Any,
 
     spec, batch_size = stage_params(stage, loss_spec, conf.params, conf.batch_size)
     return spec, conf.model_copy(update={"batch_size": batch_size})
+
+
+#: How a checkpoint is chosen (recorded in selection.json and the manifest).
+SELECTION_RULE = "highest validation score; ties: larger mean validation margin, then latest"
+
+
+def select_best(saved: list[Path], scores: list[float], margins: list[float]) -> int:
+    """Index of the chosen checkpoint among ``saved`` (in step order), by SELECTION_RULE.
+
+    A tie on the score goes to the larger mean margin (the more confident model), and a
+    tie on both to the latest checkpoint: never by default to the first, which on a
+    saturated validation set would keep models that barely trained.
+    """
+    return max(range(len(saved)), key=lambda i: (scores[i], margins[i], i))
 
 
 def split_validation(
@@ -159,18 +176,33 @@ def _score(
     val_rows: pd.DataFrame,
     places: PlaceSet,
     d: float,
-) -> float:
+) -> tuple[float, float]:
+    """(validation score %, mean validation margin) of the loaded checkpoint.
+
+    The margin of a validation query is the descriptor distance to its nearest wrong
+    candidate minus the distance to its nearest right one (coarse: the representatives
+    of other rooms vs its room's; fine: training images at >= d vs < d), averaged over
+    the queries that have both; it breaks ties between checkpoints of equal score.
+    """
     desc = embed()
     db, q = desc[: len(train_rows)], desc[len(train_rows) :]
     if stage == "coarse":
         reps = representatives(train_rows, places.room_centers, None)
         dist = descriptor_distances(q, db[reps.index.to_numpy()])
-        predicted = reps["room"].to_numpy()[dist.argmin(axis=1)]
-        return float((predicted == val_rows["room"].to_numpy()).mean() * 100)
-    nearest = descriptor_distances(q, db).argmin(axis=1)
-    xy = train_rows[["x", "y"]].to_numpy(np.float64)
-    err = np.linalg.norm(xy[nearest] - val_rows[["x", "y"]].to_numpy(np.float64), axis=1)
-    return float((err < d).mean() * 100)  # strictly, as metrics.py
+        right = reps["room"].to_numpy()[None, :] == val_rows["room"].to_numpy()[:, None]
+    else:
+        dist = descriptor_distances(q, db)
+        xy = train_rows[["x", "y"]].to_numpy(np.float64)
+        val_xy = val_rows[["x", "y"]].to_numpy(np.float64)
+        right = np.linalg.norm(val_xy[:, None, :] - xy[None, :, :], axis=2) < d  # (Q, M)
+    dist = np.asarray(dist, dtype=np.float64)
+    score = float(right[np.arange(len(dist)), dist.argmin(axis=1)].mean() * 100)
+    both = right.any(axis=1) & (~right).any(axis=1)
+    if not both.any():
+        return score, 0.0
+    near_right = np.where(right, dist, np.inf).min(axis=1)
+    near_wrong = np.where(right, np.inf, dist).min(axis=1)
+    return score, float((near_wrong - near_right)[both].mean())
 
 
 def _slug(text: str) -> str:
@@ -279,18 +311,28 @@ def finetune(
     chosen = _read_selection(selection, saved)
     if chosen is None:
         scores: dict[str, float] = {}
+        margins: dict[str, float] = {}
         if len(val_rows) and len(saved) > 1:
             embed = _Embedder(describer, np.concatenate([train_images, images(val_rows)]), conf)
             for path in saved:
                 load_checkpoint(path, model)
-                scores[path.name] = _score(stage, embed, train_rows, val_rows, places, d)
-            best = max(scores, key=lambda name: (scores[name], -saved.index(directory / name)))
+                scores[path.name], margins[path.name] = _score(
+                    stage, embed, train_rows, val_rows, places, d
+                )
+            best = saved[select_best(saved, [scores[p.name] for p in saved],
+                                     [margins[p.name] for p in saved])].name  # fmt: skip
         else:
             best = saved[-1].name
         # Keep the chosen checkpoint and the last (a rerun resumes from it and finds
         # training complete); the others are only needed for this selection.
         keep = [p for p in saved if p.name in (best, saved[-1].name)]
-        chosen = {"checkpoint": best, "scores": scores, "checkpoints": [p.name for p in keep]}
+        chosen = {
+            "checkpoint": best,
+            "rule": SELECTION_RULE,
+            "scores": scores,
+            "margins": margins,
+            "checkpoints": [p.name for p in keep],
+        }
         write_json(selection, chosen)
         for path in saved:
             if path not in keep:
@@ -311,6 +353,8 @@ def finetune(
         "checkpoint_dir": str(directory),
         "checkpoint": chosen["checkpoint"],
         "validation_scores": chosen["scores"],
+        "validation_margins": chosen.get("margins", {}),
+        "selection_rule": chosen.get("rule", ""),
         "n_train_images": len(train_rows),
         "n_validation_images": len(val_rows),
         "triplets": len(triplets),

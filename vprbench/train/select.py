@@ -4,8 +4,9 @@ The paper reports each network at its best training iteration on validation data
 :func:`select_checkpoint` does the same over the checkpoints :func:`~vprbench.train.train`
 saved. ``evaluate(path) -> score`` is the caller's (e.g. load the checkpoint with
 :func:`~vprbench.train.load_checkpoint`, describe the validation queries, return room
-accuracy or Recall@1); higher is better, and a tie goes to the earliest checkpoint
-(fewest steps, the cheaper model to reproduce).
+accuracy or Recall@1); higher is better, and a tie goes to the latest checkpoint, as in
+:func:`vprbench.finetune.select_best` (which breaks ties on the validation margin first):
+on a saturated validation set "earliest" would keep models that barely trained.
 
     >>> best, scores = select_checkpoint(result.checkpoints, evaluate)  # doctest: +SKIP
 """
@@ -32,7 +33,7 @@ def select_checkpoint(
 ) -> tuple[Path, dict[Path, float]]:
     """``(best checkpoint, {checkpoint: score})``, checkpoints taken in step order.
 
-    "Earliest" is by the step in a ``step_XXXXXX.pt`` name; when a name has none, the
+    "Latest" is by the step in a ``step_XXXXXX.pt`` name; when a name has none, the
     order given. A score that is not a finite number is a VPRBenchError naming the file.
     """
     paths = [Path(p) for p in checkpoints]
@@ -54,7 +55,7 @@ def select_checkpoint(
                 f"select_checkpoint: evaluate('{path}') returned {score!r}, not a finite number"
             )
         scores[path] = float(score)
-        if best is None or score > scores[best]:  # strict: ties keep the earlier one
+        if best is None or score >= scores[best]:  # ties go to the later one
             best = path
     assert best is not None
     return best, scores
