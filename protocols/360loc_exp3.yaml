@@ -21,5 +21,6 @@ training:
   validation: {split: holdout, holdout_every: 10}
   fine: {triplets: 50000, params: paper, lr: 0.001, freeze: 0, checkpoints: 10, r_pos: 2.0, r_neg: 2.0}
 sweep:
+  seeds: [0, 1, 2]                   # claims under statistics: 3 seeds per trained model
   environments: [atrium, concourse, hall, piatrium]
 localization: {mode: global}

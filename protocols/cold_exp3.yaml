@@ -20,5 +20,6 @@ training:
   coarse: &stage {triplets: 50000, params: paper, lr: 0.001, freeze: 0, checkpoints: 10}
   fine: *stage
 sweep:
+  seeds: [0, 1, 2]                   # claims under statistics: 3 seeds per trained model
   environments: [FR-A, FR-B, SA-A, SA-B]
 localization: {mode: hierarchical, d: 0.5}

@@ -22,18 +22,24 @@ map: {conditions: [cloudy]}
 queries: {conditions: [cloudy, night, sunny]}
 describers:
   - efficientnet-lite0
+# The rows the paper's claims rest on run with 3 seeds (training triplets and order):
+# the baseline (untrained; single-step and hierarchical, identical across seeds on clean
+# images), the best single loss (LT: the paper's best single loss on the coarse stage,
+# within 0.01 of SH on the fine one) and the three curricula. That is 2 x (6 + 4 x 3) = 36
+# networks instead of 20: about 1.8x the single-seed run's training time (estimated from
+# the network count; not measured in this session).
 losses:
-  - none            # the untrained (ImageNet) baseline
+  - {name: none, seeds: [0, 1, 2]}   # the untrained (ImageNet) baseline
   - TL
   - LE
-  - LT
+  - {name: LT, seeds: [0, 1, 2]}
   - SH
   - BH
   - CL
   - AL
-  - CV_TL->LT
-  - CV_TL->BH
-  - CV_LT->BH
+  - {name: CV_TL->LT, seeds: [0, 1, 2]}
+  - {name: CV_TL->BH, seeds: [0, 1, 2]}
+  - {name: CV_LT->BH, seeds: [0, 1, 2]}
 training:
   validation: {split: auto, holdout_every: 10}   # every 10th map image picks the checkpoint
   coarse: &stage

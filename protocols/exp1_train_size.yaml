@@ -19,6 +19,10 @@ training:
   coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
   fine: *stage
 sweep:
+  # 3 seeds for the baseline and the curriculum pair (the claim's rows): 24 networks
+  # instead of 8, about 3x the single-seed run's training time (estimated from the
+  # network count, not measured in this session); untrained cells only repeat the search.
+  seeds: [0, 1, 2]
   train_size: [25, 50, 100, 200, all]
   train_sampling: even
 localization: {mode: hierarchical, d: 0.5}

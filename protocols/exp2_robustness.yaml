@@ -23,10 +23,15 @@ training:
   coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
   fine: *stage
 sweep:
+  # 3 seeds (training and perturbation draws). To keep the cost near 2x the single-seed
+  # run, the sweep has 10 non-identity levels (was 15): 1 + 3 x 10 = 31 distinct image
+  # sets to describe per model instead of 16 (1.9x; estimated from the counts, not
+  # measured in this session), and 6 networks instead of 2.
+  seeds: [0, 1, 2]
   perturbations:
-    - {name: gaussian_noise, levels: [0, 5, 10, 15, 20, 30, 50], apply_to: both}
-    - {name: occlusion, levels: [0, 16, 32, 64, 128], apply_to: both}
-    - {name: motion_blur, levels: [1, 3, 5, 7, 9, 11], apply_to: both}
+    - {name: gaussian_noise, levels: [0, 10, 20, 30, 50], apply_to: both}
+    - {name: occlusion, levels: [0, 32, 64, 128], apply_to: both}
+    - {name: motion_blur, levels: [1, 3, 7, 11], apply_to: both}
   reference: efficientnet-lite0      # CE = AUC(model) / AUC(untrained baseline)
   workers: 2
 localization: {mode: hierarchical, d: 0.5}

@@ -190,3 +190,28 @@ def test_training_enters_the_hash_only_when_something_is_trained():
     trained = proto(losses=["TL"])
     assert proto(losses=["TL"], training={"coarse": {"triplets": 7}}).hash() != trained.hash()
     assert proto(sweep={"workers": 2}).hash() == plain.hash()
+
+
+def test_a_losses_entry_can_carry_its_own_seeds():
+    p = proto(
+        losses=[
+            {"name": "none", "seeds": [0, 1, 2]},
+            "TL",
+            {"name": "LT", "seeds": [0, 1, 2]},
+            {"coarse": "CV_TL->BH", "fine": "CV_TL->LT", "label": "cv", "seeds": [1, 2]},
+        ]
+    )
+    assert p.losses[2].coarse == "LT" and p.losses[2].loss_id == "LT"
+    cells = expand(p).cells
+    seeds = {}
+    for cell in cells:
+        seeds.setdefault(cell.losses.loss_id, []).append(cell.seed)
+    # TL has no seeds of its own: the seeds axis, i.e. the protocol's seed
+    assert seeds == {"single-step": [0, 1, 2], "none": [0, 1, 2], "TL": [0], "LT": [0, 1, 2],
+                     "cv": [1, 2]}  # fmt: skip
+    assert cells[0].cell_id == "efficientnet-lite0 | loss=single-step | seed=0"
+    with pytest.raises(ProtocolError, match="per-entry seeds"):
+        proto(
+            losses=[{"name": "TL", "seeds": [0, 1]}, "BH"],
+            sweep={"seeds": [3, 4], "zip": [["losses", "seeds"]]},
+        )

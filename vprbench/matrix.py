@@ -2,6 +2,7 @@
 
     describers x losses x (perturbation, level) x train_size x environments x seeds
 
+A losses entry with its own ``seeds`` runs with those instead of the seeds axis.
 Axes named together in ``sweep.zip`` advance together (equal lengths) instead of
 multiplying. A cell pairing a fine-tuning loss with a describer that cannot be trained
 (``raw``, ``hog``, ...) is not run; :func:`expand` lists it among the skipped cells with
@@ -217,8 +218,18 @@ def _axes(protocol: Protocol) -> dict[str, list[Any]]:
         "perturbations": _perturbation_levels(protocol),
         "train_size": list(sweep.train_size),
         "environments": list(sweep.environments or [protocol.dataset.environment]),
-        "seeds": list(sweep.seeds if sweep.seeds is not None else [protocol.seed]),
+        # the union with every losses entry's own seeds; expand keeps each entry's
+        "seeds": list(dict.fromkeys([*_base_seeds(protocol), *_entry_seeds(protocol)])),
     }
+
+
+def _base_seeds(protocol: Protocol) -> list[int]:
+    sweep = protocol.sweep
+    return list(sweep.seeds if sweep.seeds is not None else [protocol.seed])
+
+
+def _entry_seeds(protocol: Protocol) -> list[int]:
+    return [s for pair in protocol.losses for s in (pair.seeds or [])]
 
 
 def _combinations(axes: dict[str, list[Any]], zipped: list[list[str]]) -> list[dict[str, Any]]:
@@ -265,17 +276,25 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
         "perturbations": bool(protocol.sweep.perturbations),
         "train_size": axes["train_size"] != ["all"],
         "environments": len(axes["environments"]) > 1,
-        "seeds": protocol.sweep.seeds is not None,
+        "seeds": protocol.sweep.seeds is not None or bool(_entry_seeds(protocol)),
     }
+    if _entry_seeds(protocol) and any({"losses", "seeds"} & set(z) for z in protocol.sweep.zip):
+        raise ProtocolError(
+            f"{source}: losses: per-entry seeds cannot be combined with sweep.zip over "
+            "losses or seeds; use one or the other"
+        )
+    base_seeds = set(_base_seeds(protocol))
     settings = {env: resolve_setting(protocol, env, source) for env in axes["environments"]}
     matrix = Matrix([], settings=settings)
     seen: set[str] = set()
     compares = any(p.loss_id != "none" for p in axes["losses"])
     for parts in _combinations(axes, protocol.sweep.zip):
+        if parts["seeds"] not in set(parts["losses"].seeds or base_seeds):
+            continue  # a losses entry runs only with its own seeds
         setting = settings[parts["environments"]]
         variants = [(parts, setting)]
         if compares and parts["losses"].loss_id == "none" and setting.mode == "hierarchical":
-            twin = {**parts, "losses": LossPair(label=SINGLE_STEP)}
+            twin = {**parts, "losses": LossPair(label=SINGLE_STEP, seeds=parts["losses"].seeds)}
             variants.insert(0, (twin, replace(setting, mode="global")))
         for part, where in variants:
             cell = Cell(

@@ -122,11 +122,16 @@ def loss_label(spec: LossSpec) -> str:
 
 
 class LossPair(_Strict):
-    """One entry of the losses axis: the loss of each stage (``none``: not fine-tuned)."""
+    """One entry of the losses axis: the loss of each stage (``none``: not fine-tuned).
+
+    ``seeds``: the seeds this entry runs with instead of the seeds axis, so the rows a
+    claim rests on can be repeated without repeating every loss.
+    """
 
     coarse: LossSpec = "none"
     fine: LossSpec = "none"
     label: str | None = None
+    seeds: list[int] | None = Field(default=None, min_length=1)
 
     @property
     def coarse_label(self) -> str:
@@ -327,10 +332,18 @@ def _as_cell(value: str | dict[str, Any]) -> dict[str, Any]:
 
 
 def _as_pair(value: Any) -> dict[str, Any]:
-    """One loss spec for both stages; a ``label`` names the pair, not the loss."""
-    if isinstance(value, dict) and "label" in value:
-        spec = {k: v for k, v in value.items() if k != "label"}
-        return {"coarse": spec, "fine": spec, "label": value["label"]}
+    """One loss spec for both stages; ``label`` and ``seeds`` belong to the pair, not the loss.
+
+    A spec left with only its ``name`` is the name itself (``{name: LT, seeds: [0, 1]}``
+    is loss ``LT``, labelled as such).
+    """
+    if isinstance(value, dict) and {"label", "seeds"} & set(value):
+        spec: Any = {k: v for k, v in value.items() if k not in ("label", "seeds")}
+        if set(spec) == {"name"}:
+            spec = spec["name"]
+        pair = {"coarse": spec, "fine": spec}
+        pair.update({k: value[k] for k in ("label", "seeds") if k in value})
+        return pair
     return {"coarse": value, "fine": value}
 
 
