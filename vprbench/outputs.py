@@ -150,8 +150,9 @@ def _foundation_plots(
 
 
 def _sweep_outputs(
-    protocol: Protocol, matrix: Matrix, out_dir: Path, summary: pd.DataFrame, state: dict[str, Any]
-) -> list[Path]:
+    protocol: Protocol, matrix: Matrix, out_dir: Path, summary: pd.DataFrame,
+    state: dict[str, Any], records: pd.DataFrame | None = None,
+) -> list[Path]:  # fmt: skip
     files: list[Path] = []
     plots = protocol.outputs.plots
     if protocol.sweep.perturbations:
@@ -184,11 +185,13 @@ def _sweep_outputs(
         setting = next(iter(matrix.settings.values()))
         clean = summary[summary["train_size"] == "all"]
         if not clean.empty:
-            files += write_loss_tables(clean, list(setting.query_conditions), out_dir / "tables")
+            files += write_loss_tables(
+                clean, list(setting.query_conditions), out_dir / "tables", records=records
+            )
     if len(matrix.settings) > 1 and protocol.outputs.plots:
         from vprbench.report.experiments import write_environment_report
 
-        files += write_environment_report(summary, out_dir)
+        files += write_environment_report(summary, out_dir, records=records)
     return files
 
 
@@ -203,5 +206,5 @@ def write_outputs(
     ]
     if protocol.outputs.plots and not protocol.sweep.perturbations:
         files += _foundation_plots(protocol, matrix, out_dir, summary, records, state)
-    files += _sweep_outputs(protocol, matrix, out_dir, summary, state)
+    files += _sweep_outputs(protocol, matrix, out_dir, summary, state, records)
     return summary, files

@@ -169,9 +169,8 @@ def loss_order(labels: Iterable[str]) -> list[str]:
 
 def row_modes(rows: pd.DataFrame) -> pd.Series:
     """Each row's localization mode: its ``mode``, else "global" where room accuracy is empty."""
-    derived = pd.Series(
-        np.where(rows["room_accuracy"].isna(), "global", "hierarchical"), index=rows.index
-    )
+    room = rows["room_accuracy"] if "room_accuracy" in rows else rows["room_correct"]
+    derived = pd.Series(np.where(room.isna(), "global", "hierarchical"), index=rows.index)
     if "mode" not in rows:
         return derived
     mode = rows["mode"].astype(str)
@@ -193,6 +192,7 @@ def write_loss_tables(
     conditions: Sequence[str],
     out_dir: Path,
     *,
+    records: pd.DataFrame | None = None,
     coarse_for_fine: str | None = None,
     **filters: Any,
 ) -> list[Path]:
@@ -200,7 +200,10 @@ def write_loss_tables(
 
     ``filters`` are column = value pairs (``seed=0, environment="FR-A"``), the ``where``
     of ``loss_tables``. Table 4 is skipped when no row has a room accuracy (single-step
-    runs have no coarse stage); the paths actually written are returned.
+    runs have no coarse stage); the paths actually written are returned. With the
+    per-query ``records`` of the run, every entry also shows its standard deviation over
+    seeds and marks for significant differences from the baseline and from the best
+    single loss (:mod:`vprbench.report.significance`).
     """
     tables = loss_tables(
         summary, conditions, where=filters or None, coarse_for_fine=coarse_for_fine
@@ -208,12 +211,77 @@ def write_loss_tables(
     out_dir = Path(out_dir)
     written: list[Path] = []
     coarse, fine = tables["coarse"], tables["fine"]
+    notes = {"coarse": None, "fine": None}
+    if records is not None:
+        notes = _loss_notes(tables, records, conditions, filters)
     if not coarse.empty:
-        caption = CAPTION_COARSE + _seeds_note(coarse)
-        written += _write_pair(coarse, caption, "tab:exp1CL", out_dir / "table4_coarse")
+        caption = CAPTION_COARSE + _seeds_note(coarse) + _notes_caption(notes["coarse"])
+        written += _write_pair(
+            coarse, caption, "tab:exp1CL", out_dir / "table4_coarse", notes=notes["coarse"]
+        )
     caption = f"{CAPTION_FINE} {_coarse_note(fine.attrs['coarse_loss'])}{_seeds_note(fine)}"
-    written += _write_pair(fine, caption, "tab:exp1FL", out_dir / "table5_fine")
+    caption += _notes_caption(notes["fine"])
+    written += _write_pair(
+        fine, caption, "tab:exp1FL", out_dir / "table5_fine", notes=notes["fine"]
+    )
     return written
+
+
+def _is_curriculum(label: str) -> bool:
+    return label.startswith("CV_") or "->" in label
+
+
+def _loss_notes(
+    tables: dict[str, pd.DataFrame],
+    records: pd.DataFrame,
+    conditions: Sequence[str],
+    filters: dict[str, Any],
+) -> dict[str, Any]:
+    """Spread and significance marks of Tables 4 and 5 from the per-query records."""
+    from vprbench.report.significance import table_notes
+
+    rows = _where(records, filters or None) if filters else records
+    rows = rows[
+        (rows["perturbation"].astype(str) == "none") & (rows["train_size"].astype(str) == "all")
+    ]
+    rows = _single_step_rows(rows)
+    out: dict[str, Any] = {}
+    coarse = tables["coarse"]
+    if coarse.empty:
+        out["coarse"] = None
+    else:
+        room = rows[rows["room_correct"].notna()]
+        room = room.assign(_row=[_row_label(loss) for loss in room["loss_coarse"]])
+        labels = list(coarse.index)
+        out["coarse"] = table_notes(
+            coarse, room, "room_correct", conditions,
+            baseline=HIERARCHICAL_LABEL if HIERARCHICAL_LABEL in labels else None,
+            not_single=[lab for lab in labels if _is_curriculum(lab)] + [HIERARCHICAL_LABEL],
+        )  # fmt: skip
+    fine = tables["fine"]
+    held = {(label, coarse_loss) for label, coarse_loss in fine.attrs["coarse_loss"].items()}
+    labels = [_row_label(loss) for loss in rows["loss_fine"]]
+    keep = [
+        (label, coarse_loss) in held
+        for label, coarse_loss in zip(labels, rows["loss_coarse"], strict=True)
+    ]
+    rows = rows.assign(_row=labels)[keep]
+    index = list(fine.index)
+    baseline = next((b for b in (BASELINE_LABEL, HIERARCHICAL_LABEL) if b in index), None)
+    out["fine"] = table_notes(
+        fine, rows, "correct", conditions, baseline=baseline,
+        not_single=[lab for lab in index if _is_curriculum(lab)]
+        + [BASELINE_LABEL, HIERARCHICAL_LABEL],
+    )  # fmt: skip
+    return out
+
+
+def _notes_caption(notes: Any) -> str:
+    if notes is None:
+        return ""
+    from vprbench.report.significance import notes_caption
+
+    return notes_caption(notes)
 
 
 def _loss_rows(
@@ -360,19 +428,76 @@ def plot_environment_bars(
 
 
 def write_environment_report(
-    summary: pd.DataFrame, out_dir: Path, *, where: dict[str, Any] | None = None
+    summary: pd.DataFrame,
+    out_dir: Path,
+    *,
+    where: dict[str, Any] | None = None,
+    records: pd.DataFrame | None = None,
 ) -> list[Path]:
-    """Write exp3_environments.md/.tex and plots/exp3_recall.png into ``out_dir``."""
+    """Write exp3_environments.md/.tex and plots/exp3_recall.png into ``out_dir``.
+
+    With the per-query ``records``, each gain carries a mark when the fine-tuned model
+    differs significantly from the baseline in that row (paired exact McNemar, seeds
+    pooled, Holm over the table's rows) and the fine-tuned entries their spread over seeds.
+    """
     table = environment_table(summary, where)
     out_dir = Path(out_dir)
     caption = CAPTION_ENVIRONMENTS + _seeds_note(table)
     if "fine_tuned_model" in table.attrs:
         caption += f" Fine-tuned model: {table.attrs['fine_tuned_model']}."
+    notes = None
+    if records is not None and GAIN in table.columns:
+        notes, text = _environment_notes(table, records, where)
+        caption += text
     # the comparison is baseline vs fine-tuned in each row, so the row's best is bold
     stem = out_dir / "exp3_environments"
-    written = _write_pair(table, caption, "tab:exp3environments", stem, best="row")
+    written = _write_pair(table, caption, "tab:exp3environments", stem, best="row", notes=notes)
     plot = _plot_environments(table, out_dir / "plots" / "exp3_recall.png", "")
     return [*written, plot]
+
+
+def _environment_notes(
+    table: pd.DataFrame, records: pd.DataFrame, where: dict[str, Any] | None
+) -> tuple[pd.DataFrame, str]:
+    """(notes per entry, caption text) of the Exp 3 table: spread and gain marks."""
+    from vprbench.report.significance import MARK_BASELINE, _outcomes, _paired, _spread
+    from vprbench.stats import holm, mcnemar_exact
+
+    rows = _where(records, where) if where else records
+    rows = rows[rows["perturbation"].astype(str) == "none"]
+    untrained = rows["loss_fine"].astype(str) == BASELINE
+    single = untrained & (row_modes(rows) == "global")
+    base_rows = rows[single] if single.any() else rows[untrained]
+    tuned_rows = rows[~untrained]
+    notes = pd.DataFrame("", index=table.index, columns=table.columns, dtype=object)
+    tests = []
+    for env, condition in table.index:
+        tuned = tuned_rows[
+            (tuned_rows["environment"] == env) & (tuned_rows["condition"] == condition)
+        ]
+        base = base_rows[(base_rows["environment"] == env) & (base_rows["condition"] == condition)]
+        if tuned.empty or base.empty:
+            continue
+        outcomes = _outcomes(tuned, "correct")
+        spread = _spread(outcomes, [condition]).get(condition)
+        if spread is not None and np.isfinite(spread):
+            notes.loc[(env, condition), FINE_TUNED] = f" ± {spread:.2f}"
+        b, c = _paired(outcomes, _outcomes(base, "correct"), None)
+        if len(b):
+            tests.append(((env, condition), mcnemar_exact(b, c).p_value))
+    if not tests:
+        return notes, ""
+    adjusted = holm([p for _, p in tests])
+    for (key, _), p in zip(tests, adjusted, strict=True):
+        if p < 0.05:
+            notes.loc[key, GAIN] = f" {MARK_BASELINE}"
+    text = (
+        f" {MARK_BASELINE}: the fine-tuned model differs from the baseline (paired exact "
+        f"McNemar, two-sided, seeds pooled, Holm over {len(tests)} tests, adjusted p < 0.05)."
+    )
+    if (notes[FINE_TUNED] != "").any():
+        text += " ± is the standard deviation over seeds."
+    return notes, text
 
 
 def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
@@ -408,12 +533,19 @@ def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
 # --- formatting ------------------------------------------------------------------------
 
 
-def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2, best: str = "column") -> str:
+def table_markdown(
+    table: pd.DataFrame,
+    caption: str,
+    digits: int = 2,
+    best: str = "column",
+    notes: pd.DataFrame | None = None,
+) -> str:
     """The caption, a blank line and a Markdown table; best value per column in **bold**.
 
     "Best" is the highest value after rounding to ``digits``, so entries that print the
     same are bold alike (ties all bold; a baseline row competes too). NaN prints "--".
     ``best="row"`` bolds the best model of each row instead (the gain column never).
+    ``notes`` (same index and columns, text) is printed after each value (spread, marks).
     """
     header = [*_index_names(table), *map(str, table.columns)]
     lines = [caption, ""] if caption else []
@@ -421,13 +553,18 @@ def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2, best: str
         "| " + " | ".join(_md_escape(h) for h in header) + " |",
         "|" + "|".join([":--"] * table.index.nlevels + ["--:"] * table.shape[1]) + "|",
     ]
-    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**", best):
+    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**", best, notes):
         lines.append("| " + " | ".join(_md_escape(t) for t in [*keys, *cells]) + " |")
     return "\n".join(lines) + "\n"
 
 
 def table_latex(
-    table: pd.DataFrame, caption: str, label: str, digits: int = 2, best: str = "column"
+    table: pd.DataFrame,
+    caption: str,
+    label: str,
+    digits: int = 2,
+    best: str = "column",
+    notes: pd.DataFrame | None = None,
 ) -> str:
     """A booktabs ``table`` with \\caption and \\label; best value per column in \\textbf.
 
@@ -443,7 +580,9 @@ def table_latex(
         " & ".join(latex_escape(h) for h in header) + r" \\",
         r"\midrule",
     ]
-    for keys, cells in _formatted(table, digits, lambda text: rf"\textbf{{{text}}}", best):
+    if notes is not None:
+        notes = notes.map(_latex_note)
+    for keys, cells in _formatted(table, digits, lambda text: rf"\textbf{{{text}}}", best, notes):
         lines.append(" & ".join([*map(latex_escape, keys), *cells]) + r" \\")
     lines += [
         r"\bottomrule",
@@ -486,8 +625,16 @@ def _index_names(table: pd.DataFrame) -> list[str]:
     return [str(n) if n is not None else "" for n in table.index.names]
 
 
+def _latex_note(text: str) -> str:
+    return str(text).replace("±", r"$\pm$").replace("†", r"$^\dagger$").replace("*", r"$^*$")
+
+
 def _formatted(
-    table: pd.DataFrame, digits: int, bold: Callable[[str], str], best: str = "column"
+    table: pd.DataFrame,
+    digits: int,
+    bold: Callable[[str], str],
+    best: str = "column",
+    notes: pd.DataFrame | None = None,
 ) -> list[tuple[list[str], list[str]]]:
     """(index texts, cell texts) per row, the best value (per column or row) through ``bold``."""
     if best not in ("column", "row"):
@@ -509,18 +656,27 @@ def _formatted(
                 top = column != GAIN and value == row_best
             else:
                 top = value == column_best[column]
-            cells.append(bold(text) if top else text)
+            note = "" if notes is None else str(notes.at[key, column])
+            cells.append((bold(text) if top else text) + note)
         out.append((keys, cells))
     return out
 
 
 def _write_pair(
-    table: pd.DataFrame, caption: str, label: str, stem: Path, best: str = "column"
+    table: pd.DataFrame,
+    caption: str,
+    label: str,
+    stem: Path,
+    best: str = "column",
+    notes: Any = None,
 ) -> list[Path]:
-    """``stem``.md and ``stem``.tex of ``table``."""
+    """``stem``.md and ``stem``.tex of ``table`` (``notes``: TableNotes or a DataFrame)."""
+    text = getattr(notes, "text", notes)
     return [
-        write_text(stem.with_suffix(".md"), table_markdown(table, caption, best=best)),
-        write_text(stem.with_suffix(".tex"), table_latex(table, caption, label, best=best)),
+        write_text(stem.with_suffix(".md"), table_markdown(table, caption, best=best, notes=text)),
+        write_text(
+            stem.with_suffix(".tex"), table_latex(table, caption, label, best=best, notes=text)
+        ),
     ]
 
 

@@ -1,0 +1,173 @@
+"""Spread over seeds and significance marks for the experiment tables (Tables 4-5, Exp 3).
+
+The tables show means over seeds. This module adds, per table entry, the standard
+deviation over seeds (when an entry has at least two) and marks the differences that are
+significant on the same queries:
+
+- ``*``: the row differs from the baseline (Table 5 and Exp 3: the paper's single-step
+  untrained baseline; Table 4, which has no single-step row: the untrained hierarchical
+  one);
+- ``†``: the row differs from the best single (non-curriculum) loss of the table, the
+  one with the highest average.
+
+Each test is McNemar's exact two-sided test (:func:`vprbench.stats.mcnemar_exact`, as
+the gate uses) on paired per-query outcomes: for every seed of the row, its outcome on a
+query is paired with the reference's outcome on the same query under the same seed (or,
+when the reference has only one seed, e.g. the untrained baseline, that one), and the
+pairs of all seeds are pooled; the "Average" column pools every condition's queries.
+Holm's correction (:func:`vprbench.stats.holm`) runs over every test of one table, and
+a difference is marked when the adjusted p is below ``alpha`` (0.05). Pooling seeds
+treats the seeds' pairs as independent, which they are not quite (the same query
+appears once per seed); the marks are a screening aid, the counts in the caption say
+how many tests were run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from vprbench.stats import holm, mcnemar_exact
+
+__all__ = ["MARK_BASELINE", "MARK_BEST_SINGLE", "TableNotes", "notes_caption", "table_notes"]
+
+MARK_BASELINE = "*"
+MARK_BEST_SINGLE = "†"
+AVERAGE = "Average"
+
+
+@dataclass
+class TableNotes:
+    """Per-entry text to print after a value (" ± 0.52 *†"), and what was tested."""
+
+    text: pd.DataFrame
+    n_tests: int = 0
+    best_single: str | None = None
+    baseline: str | None = None
+    seeds: list[int] = field(default_factory=list)
+
+
+def _outcomes(rows: pd.DataFrame, outcome: str) -> dict[int, pd.Series]:
+    """seed -> per-query outcome (bool), indexed by (condition, query_id)."""
+    out = {}
+    for seed, group in rows.groupby("seed", sort=True):
+        series = group.set_index(["condition", "query_id"])[outcome]
+        out[int(seed)] = series.astype(bool)
+    return out
+
+
+def _paired(
+    row: dict[int, pd.Series], ref: dict[int, pd.Series], conditions: Sequence[str] | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """(reference, row) outcomes pooled over the row's seeds, on the queries both have."""
+    base, cur = [], []
+    for seed, series in row.items():
+        other = ref.get(seed, next(iter(ref.values())) if len(ref) == 1 else None)
+        if other is None:
+            continue
+        if conditions is not None:
+            series = series[series.index.get_level_values(0).isin(conditions)]
+        joined = pd.concat([other.rename("ref"), series.rename("cur")], axis=1, join="inner")
+        base.append(joined["ref"].to_numpy(bool))
+        cur.append(joined["cur"].to_numpy(bool))
+    if not base:
+        return np.zeros(0, bool), np.zeros(0, bool)
+    return np.concatenate(base), np.concatenate(cur)
+
+
+def _spread(outcomes: dict[int, pd.Series], conditions: Sequence[str]) -> dict[str, float]:
+    """Standard deviation over seeds (ddof 1) of each condition's rate and of their mean."""
+    if len(outcomes) < 2:
+        return {}
+    per_seed = []
+    for series in outcomes.values():
+        rates = series.groupby(level=0).mean() * 100
+        values = {c: float(rates.get(c, np.nan)) for c in conditions}
+        values[AVERAGE] = float(np.mean([values[c] for c in conditions]))
+        per_seed.append(values)
+    frame = pd.DataFrame(per_seed)
+    return {c: float(frame[c].std(ddof=1)) for c in frame.columns}
+
+
+def table_notes(
+    table: pd.DataFrame,
+    records: pd.DataFrame,
+    outcome: str,
+    conditions: Sequence[str],
+    *,
+    baseline: str | None,
+    not_single: Sequence[str] = (),
+    alpha: float = 0.05,
+    digits: int = 2,
+) -> TableNotes:
+    """Spread and marks for a table whose rows are ``table.index`` labels.
+
+    ``records`` are per-query records with a ``_row`` column holding each record's row
+    label (only rows of the table count); ``outcome`` is ``correct`` or ``room_correct``;
+    ``baseline`` the label of the reference row (None: no baseline marks); ``not_single``
+    labels that are not single losses (baselines, curricula: never the best single
+    loss). Columns of ``table`` are the capitalized ``conditions`` plus "Average".
+    """
+    columns = list(table.columns)
+    by_row = {
+        label: _outcomes(records[records["_row"] == label], outcome)
+        for label in table.index
+        if (records["_row"] == label).any()
+    }
+    singles = [
+        label
+        for label in table.index
+        if label != baseline and label not in not_single and label in by_row
+        and pd.notna(table.loc[label, AVERAGE])
+    ]  # fmt: skip
+    best_single = max(singles, key=lambda label: table.loc[label, AVERAGE], default=None)
+    tests: list[tuple[str, str, str, float]] = []  # (row, column, mark, p)
+    for label, outcomes in by_row.items():
+        for column, condition in zip(columns, [*conditions, None], strict=True):
+            chosen = None if condition is None else [condition]
+            for mark, ref in ((MARK_BASELINE, baseline), (MARK_BEST_SINGLE, best_single)):
+                # the baseline row is the reference, not a row to mark
+                if ref is None or label in (ref, baseline) or ref not in by_row:
+                    continue
+                base, cur = _paired(outcomes, by_row[ref], chosen)
+                if len(base):
+                    tests.append((label, column, mark, mcnemar_exact(base, cur).p_value))
+    adjusted = holm([t[3] for t in tests]) if tests else np.zeros(0)
+    text = pd.DataFrame("", index=table.index, columns=columns, dtype=object)
+    for label, outcomes in by_row.items():
+        for column, value in _spread(outcomes, conditions).items():
+            name = column if column == AVERAGE else str(column).capitalize()
+            if name in text.columns and np.isfinite(value):
+                text.loc[label, name] += f" ± {value:.{digits}f}"
+    marks: dict[tuple[str, str], str] = {}
+    for (label, column, mark, _), p in zip(tests, adjusted, strict=True):
+        if p < alpha:
+            marks[(label, column)] = marks.get((label, column), "") + mark
+    for (label, column), mark in marks.items():
+        text.loc[label, column] += f" {mark}"
+    seeds = sorted({s for o in by_row.values() for s in o})
+    return TableNotes(text, len(tests), best_single, baseline, seeds)
+
+
+def notes_caption(notes: TableNotes, alpha: float = 0.05) -> str:
+    """What the ± and the marks mean, for a table caption."""
+    if notes.text.empty:
+        return ""
+    parts = []
+    if (notes.text.map(lambda t: "±" in t)).any().any():
+        parts.append("± is the standard deviation over seeds")
+    refs = []
+    if notes.baseline:
+        refs.append(f"{MARK_BASELINE}: differs from {notes.baseline}")
+    if notes.best_single:
+        refs.append(f"{MARK_BEST_SINGLE}: differs from the best single loss ({notes.best_single})")
+    if refs and notes.n_tests:
+        parts.append(
+            "; ".join(refs)
+            + f" (paired exact McNemar, two-sided, seeds pooled, Holm over {notes.n_tests} "
+            f"tests, adjusted p < {alpha:g})"
+        )
+    return (" " + ". ".join(parts) + ".") if parts else ""
