@@ -386,7 +386,9 @@ def _run_environment(
     _seed_everything(protocol.seed)
     models.count([cell for cell, _, _ in pending])
     validation = places.table[places.table["role"] == "validation"]
-    store = ImageStore(places, pd.concat([map_all, query_rows, validation]))
+    trains = any(c.stage_loss(s) != "none" for c, _, _ in pending for s in Models.stages(c))
+    # validation images are rendered only when a model is fine-tuned (checkpoint selection)
+    store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
     describe = _Describe(cache, places, store, progress, timer, protocol.sweep.workers)
     bar = tqdm(
         pending,
