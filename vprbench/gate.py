@@ -99,6 +99,10 @@ def load_run(path: Path) -> Run:
     except ValueError:
         raise GateMismatch(f"{manifest_path}: not valid JSON") from None
     queries = restore_strings(read_table(queries_path))
+    if "mode" not in queries.columns and "room_correct" in queries.columns:
+        # blessed before records carried the mode: single-step cells have no room outcome
+        room = queries["room_correct"].replace("", None)
+        queries["mode"] = room.isna().map({True: "global", False: "hierarchical"})
     missing = [c for c in BASELINE_COLUMNS if c not in queries.columns]
     if missing:
         raise GateMismatch(f"{queries_path}: missing columns {missing}")
