@@ -27,7 +27,8 @@ describers:
 # images), the best single loss (LT: the paper's best single loss on the coarse stage,
 # within 0.01 of SH on the fine one) and the three curricula. That is 2 x (6 + 4 x 3) = 36
 # networks instead of 20: about 1.8x the single-seed run's training time (estimated from
-# the network count; not measured in this session).
+# the network count; not measured in this session; the paper's N = 4 for most losses,
+# against 8 before, also means twice the steps of half the size for those networks).
 losses:
   - {name: none, seeds: [0, 1, 2]}   # the untrained (ImageNet) baseline
   - TL
