@@ -37,16 +37,34 @@ def test_exp1_matrix_is_the_ten_losses_plus_the_baseline():
     assert paper.training.fine.freeze == 0 and paper.dataset.params["height"] == 128
 
 
-def test_exp2_levels_are_the_issue_s():
-    axes = {
-        a.name: a.levels
-        for a in load_protocol(PROTOCOLS / "exp2_robustness.yaml").sweep.perturbations
-    }
+def test_exp2_levels_trimmed_for_three_seeds():
+    protocol = load_protocol(PROTOCOLS / "exp2_robustness.yaml")
+    axes = {a.name: a.levels for a in protocol.sweep.perturbations}
     assert axes == {
-        "gaussian_noise": [0, 5, 10, 15, 20, 30, 50],
-        "occlusion": [0, 16, 32, 64, 128],
-        "motion_blur": [1, 3, 5, 7, 9, 11],
+        "gaussian_noise": [0, 10, 20, 30, 50],
+        "occlusion": [0, 32, 64, 128],
+        "motion_blur": [1, 3, 7, 11],
     }
+    assert protocol.sweep.seeds == [0, 1, 2]
+
+
+CLAIM_ROWS = {"none", "LT", "CV_TL->LT", "CV_TL->BH", "CV_LT->BH", "curriculum"}
+
+
+@pytest.mark.parametrize(
+    "name", ["exp1_losses", "exp1_train_size", "exp2_robustness", "exp3_environments"]
+)
+def test_claim_rows_run_with_three_seeds_and_the_paper_parameters(name):
+    protocol = load_protocol(PROTOCOLS / f"{name}.yaml")
+    seeds: dict[str, set[int]] = {}
+    for cell in expand(protocol).cells:
+        seeds.setdefault(cell.losses.loss_id, set()).add(cell.seed)
+    claimed = [loss for loss in seeds if loss in CLAIM_ROWS]
+    assert "none" in claimed and len(claimed) >= 2
+    assert all(len(seeds[loss]) >= 3 for loss in claimed), seeds
+    for stage in ("coarse", "fine"):
+        conf = getattr(protocol.training, stage)
+        assert conf.params == "paper" and conf.batch_size is None  # Table 4 / 5's N
 
 
 def test_exp3_runs_indoor_hierarchically_and_the_courtyard_single_step():
