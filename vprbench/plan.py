@@ -22,7 +22,7 @@ import pandas as pd
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, select
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
-from vprbench.matrix import Cell, cell_slug, expand
+from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
 from vprbench.protocol import Protocol
 from vprbench.run import Models, _cell_tag, is_finished, subsample_map
 
@@ -76,6 +76,12 @@ class Plan:
             f"protocol {p.name} (hash {p.hash()[:12]}): {len(self.cells)} cells "
             f"({' x '.join(f'{n} {k}' for k, n in axes.items())}"
             + (f"; zipped: {p.sweep.zip}" if p.sweep.zip else "")
+            + ("; losses entries with their own seeds" if any(x.seeds for x in p.losses) else "")
+            + (
+                "; single-step baselines added"
+                if any(c.losses.loss_id == SINGLE_STEP for c in self.cells)
+                else ""
+            )
             + f"), {len(self.skipped)} skipped, {self.finished} already finished",
         ]
         lines += [f"  skipped {cell}: {why}" for cell, why in self.skipped[:10]]
