@@ -427,7 +427,9 @@ def test_rendered_world_reads_back_through_cold(tmp_path, environment, params, m
     # pixels survive too (PNG, same size): match files to world keys by set and index
     for row in read.iloc[:: max(1, len(read) // 5)].itertuples():
         index = int(re.match(r"img(\d+)_", Path(row.id).name)[1])
-        sequence = "map" if row.role == "map" else f"query-{row.condition}"
+        sequence = {"map": "map", "validation": "validation"}.get(
+            row.role, f"query-{row.condition}"
+        )
         expected = world.render(f"{world.name}/{sequence}/{index:05d}")
         assert np.array_equal(places.load(read.loc[[row.Index]])[0], expected)
     mode = "hierarchical" if world.spec.has_rooms else "global"

@@ -81,6 +81,7 @@ def test_default_sizes_fit_the_quickstart():
     assert 250 <= counts["map"] <= 350
     for cond in ("cloudy", "night", "sunny"):
         assert 250 <= counts[f"query-{cond}"] <= 300
+    assert 250 <= counts["validation"] <= 300  # one validation image < 0.4 points
 
 
 def test_rooms_of_several_kinds_with_aliased_twins(office):
@@ -220,7 +221,8 @@ def test_cold_export_names_and_counts(courtyard, tmp_path):
     table = courtyard.records()
     assert len(files) == len(table)
     sets = {p.relative_to(root).parts[0] for p in files}
-    assert sets == {"Train", *(f"Test{c.capitalize()}" for c in courtyard.spec.conditions)}
+    tests = {f"Test{c.capitalize()}" for c in courtyard.spec.conditions}
+    assert sets == {"Train", "Validation", *tests}
     assert {p.parent.name for p in files} == {"none"}
     pattern = re.compile(r"img\d{5}_x-?\d+\.\d{3}_y-?\d+\.\d{3}_a-?\d+\.\d{2}\.png")
     assert all(pattern.fullmatch(p.name) for p in files)
