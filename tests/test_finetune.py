@@ -168,7 +168,7 @@ def test_plan_sees_trained_models_and_their_cached_descriptors(trained):
     plan = plan_protocol(parse_protocol(TRAINED), results_root=root, measure=False)
     trained_models = [m for m in plan.models.values() if m.trained]
     assert len(trained_models) == 2 and all(m.status == "trained" for m in trained_models)
-    assert plan.to_describe == 0 and plan.finished == 2
+    assert plan.to_describe == 0 and plan.finished == 3  # the single-step twin too
 
 
 def test_select_best_breaks_ties_on_margin_then_latest():

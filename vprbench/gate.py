@@ -87,6 +87,14 @@ class GateResult:
         return bool((self.table["verdict"] == "FAIL").any())
 
 
+def _with_mode(queries: pd.DataFrame) -> pd.DataFrame:
+    """Records blessed before they carried ``mode``: single-step cells have no room outcome."""
+    if "mode" in queries.columns or "room_correct" not in queries.columns:
+        return queries
+    room = queries["room_correct"].replace("", None)
+    return queries.assign(mode=room.isna().map({True: "global", False: "hierarchical"}))
+
+
 def load_run(path: Path) -> Run:
     """Read a results folder's manifest and per-query records."""
     path = Path(path)
@@ -98,11 +106,7 @@ def load_run(path: Path) -> Run:
         manifest = json.loads(manifest_path.read_text())
     except ValueError:
         raise GateMismatch(f"{manifest_path}: not valid JSON") from None
-    queries = restore_strings(read_table(queries_path))
-    if "mode" not in queries.columns and "room_correct" in queries.columns:
-        # blessed before records carried the mode: single-step cells have no room outcome
-        room = queries["room_correct"].replace("", None)
-        queries["mode"] = room.isna().map({True: "global", False: "hierarchical"})
+    queries = _with_mode(restore_strings(read_table(queries_path)))
     missing = [c for c in BASELINE_COLUMNS if c not in queries.columns]
     if missing:
         raise GateMismatch(f"{queries_path}: missing columns {missing}")
@@ -142,8 +146,9 @@ def compare(
 ) -> GateResult:
     """Compare two runs cell by cell; raise GateMismatch when they are not comparable."""
     mismatches = _check_comparable(baseline, current)
-    base_cells = dict(tuple(baseline.queries.groupby(CELL_COLUMNS, sort=True)))
-    cur_cells = dict(tuple(current.queries.groupby(CELL_COLUMNS, sort=True)))
+    base_q, cur_q = _with_mode(baseline.queries), _with_mode(current.queries)
+    base_cells = dict(tuple(base_q.groupby(CELL_COLUMNS, sort=True)))
+    cur_cells = dict(tuple(cur_q.groupby(CELL_COLUMNS, sort=True)))
     missing = [f"only in baseline: {_cell_name(k)}" for k in base_cells if k not in cur_cells]
     missing += [f"only in current: {_cell_name(k)}" for k in cur_cells if k not in base_cells]
     rows = []
