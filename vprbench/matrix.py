@@ -6,7 +6,9 @@ A losses entry with its own ``seeds`` runs with those instead of the seeds axis.
 Axes named together in ``sweep.zip`` advance together (equal lengths) instead of
 multiplying. A cell pairing a fine-tuning loss with a describer that cannot be trained
 (``raw``, ``hog``, ...) is not run; :func:`expand` lists it among the skipped cells with
-the reason, and ``vprbench plan`` shows them.
+the reason, and ``vprbench plan`` shows them; so is a cell whose describer takes its
+weights from an unset environment variable (``weights: ${VAR}``, see
+:mod:`vprbench.describe.weights`).
 
 The paper's baseline is single-step localization without fine-tuning (Sec. 4.2, Table
 5). Whenever the losses axis compares fine-tuned losses with the untrained ``none`` in an
@@ -168,11 +170,15 @@ class Matrix:
 
 
 def is_trainable(describer_name: str) -> bool:
-    """A describer can be fine-tuned when it exposes a torch ``model`` and ``preprocess``."""
-    from vprbench.describe import DESCRIBERS
+    """A describer is meant to be fine-tuned (``preprocess`` or a TrainableDescriber).
 
-    cls = DESCRIBERS.get(describer_name)
-    return callable(getattr(cls, "preprocess", None))
+    The cells of the others (``raw``, ``hog``) are skipped; a describer meant to be
+    trained that breaks the contract is an error (``vprbench.plugins``), not a skip.
+    """
+    from vprbench.describe import DESCRIBERS
+    from vprbench.describe.contract import claims_trainable
+
+    return claims_trainable(DESCRIBERS.get(describer_name))
 
 
 def resolve_setting(protocol: Protocol, environment: str, source: str = "") -> Setting:
@@ -319,9 +325,15 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
 
 
 def _unrunnable(cell: Cell) -> str:
+    from vprbench.describe.weights import missing_weights
+
     stages = ("coarse", "fine") if cell.hierarchical else ("fine",)
     for stage in stages:
         describer = getattr(cell.describers, stage)
+        # A zoo model whose weights come from an unset environment variable is skipped.
+        why = missing_weights(describer.name, describer.conf)
+        if why:
+            return why
         loss = getattr(cell.losses, f"{stage}_label")
         if loss != "none" and not is_trainable(describer.name):
             return f"describer '{describer.name}' cannot be fine-tuned (loss {loss})"
