@@ -1,18 +1,36 @@
-"""The ``vprbench`` command line: a thin layer over plain functions.
+"""The ``vprbench`` command line (also ``python -m vprbench``): a thin layer over plain
+functions.
 
 Errors the user can fix (bad protocol, unknown names, missing files) print one line
-and exit non-zero (2 for protocol and usage errors) without a traceback.
+and no traceback. Exit codes (the README has the same table):
+
+====  =====================================================================
+code  meaning
+====  =====================================================================
+0     success
+1     ``vprbench gate`` found a regression
+2     bad input or usage: protocol, option, file or folder (one line says which)
+130   interrupted (Ctrl-C); finished cells are kept and a rerun resumes
+====  =====================================================================
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from vprbench import __version__
 from vprbench.errors import UsageError, VPRBenchError
+
+EXIT_CODES = """exit codes:
+  0    success
+  1    'vprbench gate' found a regression
+  2    bad input or usage (protocol, option, file or folder; one line says which)
+  130  interrupted (Ctrl-C); finished cells are kept and a rerun resumes"""
 
 
 def _load(args: argparse.Namespace) -> Any:
@@ -51,6 +69,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 def _cmd_run(args: argparse.Namespace) -> int:
     from vprbench.report import condition_table
     from vprbench.run import run_protocol
+    from vprbench.runlog import show_progress
 
     protocol = _load(args)
     result = run_protocol(
@@ -58,9 +77,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
         overrides=args.set,
         results_root=Path(args.results) if args.results else None,
         cache_dir=Path(args.cache) if args.cache else None,
-        progress=not args.no_progress,
+        progress=show_progress(not args.no_progress),
         source=str(args.protocol),
         profile=args.profile,
+        overwrite=args.overwrite,
     )
     summary = result.summary
     if summary["cell"].nunique() <= 24:
@@ -81,7 +101,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     if result.skipped_cells:
         print(f"resumed {len(result.skipped_cells)} finished cells")
-    print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see summary.md)")
+    print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see report.html)")
     return 0
 
 
@@ -139,7 +159,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
     params = world_params(apply_overrides({}, args.set, "--set"))
     world = get_world(args.environment, params)
     out = Path(args.out)
-    root = write_cold_layout(world, out, progress=not args.no_progress)
+    from vprbench.runlog import show_progress
+
+    root = write_cold_layout(world, out, progress=show_progress(not args.no_progress))
     print(f"wrote {len(world.records())} panoramas of {world.name} in the COLD layout under {root}")
     if args.preview:
         for path in write_preview(world, out):
@@ -180,12 +202,49 @@ def _cmd_bless(args: argparse.Namespace) -> int:
     return 0
 
 
+class _Help(argparse.RawDescriptionHelpFormatter):
+    """A real default shown beside each option that has one and does not name it yet;
+    examples in the epilog kept as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        default = action.default
+        if "default" in text or default in (None, False, [], argparse.SUPPRESS):
+            return text
+        return f"{text} (default: {default})"
+
+
+def _example(*lines: str) -> str:
+    return "example:\n" + "\n".join(f"  {line}" for line in lines)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vprbench",
         description="Robustness benchmark for omnidirectional visual place recognition.",
+        epilog=_example("vprbench run protocols/quickstart.yaml") + "\n\n" + EXIT_CODES,
+        formatter_class=_Help,
     )
+    parser.add_argument("--version", action="version", version=f"vprbench {__version__}")
+    # -q / -v work before or after the sub-command (vprbench -q run ... / run ... -q)
+    verbosity = argparse.ArgumentParser(add_help=False)
+    loud = verbosity.add_mutually_exclusive_group()
+    loud.add_argument(
+        "-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=None,
+        help="print warnings and errors only (run.log keeps everything)",
+    )  # fmt: skip
+    loud.add_argument(
+        "-v", "--verbose", action="store_const", const=1, dest="verbosity", default=None,
+        help="also print debug lines (every stage of every cell)",
+    )  # fmt: skip
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def command(name: str, help: str, example: str, *, extra: str = "") -> argparse.ArgumentParser:
+        epilog = _example(example) + (f"\n\n{extra}" if extra else "")
+        return sub.add_parser(
+            name, help=help, description=help, epilog=epilog, formatter_class=_Help,
+            parents=[verbosity],
+        )  # fmt: skip
 
     def overrides(p: argparse.ArgumentParser) -> None:
         p.add_argument(
@@ -203,49 +262,111 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--results", help="results root (default: the protocol's outputs.dir)")
         p.add_argument("--cache", help="render/descriptor cache folder (default: RESULTS/cache)")
 
-    p = sub.add_parser("run", help="run a protocol and write its results folder")
+    p = command(
+        "run",
+        "run a protocol and write its results folder (tables, figures, report, run.log)",
+        "vprbench run protocols/quickstart.yaml --set localization.d=1.0 --set name=quick-d1",
+        extra="A results folder belongs to one protocol: a run whose protocol differs from the\n"
+        "folder's stops (exit 2); name it with --set name=NEW or replace with --overwrite.",
+    )
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
     folders(p)
-    p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace another protocol's results in the folder (verified caches are kept)",
+    )
+    p.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bars: one line per stage and cell (the default without a terminal)",
+    )
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("validate", help="check a protocol without running it")
+    p = command(
+        "validate",
+        "check a protocol without running it (rejects everything run would reject)",
+        "vprbench validate protocols/exp2_robustness.yaml --profile paper",
+    )
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
     p.set_defaults(func=_cmd_validate)
 
-    p = sub.add_parser("plan", help="show a protocol's run matrix, cached work and time estimate")
+    p = command(
+        "plan",
+        "show a protocol's run matrix, cached work and time estimate",
+        "vprbench plan protocols/exp1_losses.yaml --no-estimate",
+    )
     p.add_argument("protocol", help="protocol YAML file")
     overrides(p)
     folders(p)
     p.add_argument("--no-estimate", action="store_true", help="skip the timing measurement")
     p.set_defaults(func=_cmd_plan)
 
-    p = sub.add_parser("report", help="write report.html and report.md for a results folder")
+    p = command(
+        "report",
+        "(re)write the self-contained report.html and report.md of a results folder",
+        "vprbench report results/quickstart",
+    )
     p.add_argument("results_dir", help="results folder (RESULTS/<protocol name>)")
     p.set_defaults(func=_cmd_report)
 
-    p = sub.add_parser("gate", help="compare a run with a baseline; exit 1 on a regression")
+    p = command(
+        "gate",
+        "compare a run with a baseline; exit 1 on a regression",
+        "vprbench gate results/gate --baseline results/baselines/gate --max-drop 2",
+        extra="Unset rules come from the protocol's gate block (as run), else the built-in "
+        "defaults.",
+    )
     p.add_argument("results_dir", help="results folder of the current run")
     p.add_argument("--baseline", required=True, help="baseline folder (see 'vprbench bless')")
-    p.add_argument("--max-drop", type=float, help="largest allowed drop in points")
-    p.add_argument("--alpha", type=float, help="significance level (McNemar, Holm corrected)")
-    p.add_argument("--require", choices=["all", "any"], help="fail when all / any criterion holds")
-    p.add_argument("--metrics", help="comma-separated: room_accuracy,recall_at_1,recall_at_5")
+    from vprbench.gate import GateRules
+
+    builtin = GateRules()
+    p.add_argument(
+        "--max-drop", type=float,
+        help=f"largest allowed drop in points (default: protocol's, else {builtin.max_drop:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--alpha", type=float,
+        help="significance level, McNemar one-sided, Holm corrected (default: protocol's, "
+        f"else {builtin.alpha:g})",
+    )  # fmt: skip
+    p.add_argument(
+        "--require", choices=["all", "any"],
+        help=f"fail when all / any criterion holds (default: protocol's, else {builtin.require})",
+    )  # fmt: skip
+    p.add_argument(
+        "--metrics",
+        help="comma-separated: room_accuracy,recall_at_1,recall_at_5 (default: protocol's, "
+        f"else {','.join(builtin.metrics)})",
+    )
     p.add_argument("--allow-mismatch", action="store_true", help="compare shared queries anyway")
-    p.add_argument("--report", help="where gate.md and junit.xml go (default RESULTS_DIR/gate)")
+    p.add_argument("--report", help="where gate.md and junit.xml go (default: RESULTS_DIR/gate)")
     p.set_defaults(func=_cmd_gate)
 
-    p = sub.add_parser("bless", help="store a run as the new baseline")
+    p = command(
+        "bless",
+        "store a run as the new baseline",
+        "vprbench bless results/gate --to results/baselines/gate",
+    )
     p.add_argument("results_dir", help="results folder to bless")
     p.add_argument("--to", required=True, help="baseline folder to (re)write")
     p.set_defaults(func=_cmd_bless)
 
-    p = sub.add_parser("list", help="list registered datasets, environments and describers")
+    p = command(
+        "list",
+        "list registered datasets, environments, describers, perturbations and losses",
+        "vprbench list",
+    )
     p.set_defaults(func=_cmd_list)
 
-    p = sub.add_parser("render", help="write a synthetic environment to disk (COLD layout)")
+    p = command(
+        "render",
+        "write a synthetic environment to disk (COLD layout)",
+        "vprbench render synth-office-a --out /tmp/office --preview --set height=64",
+    )
     p.add_argument("environment", help="synthetic environment name (see 'vprbench list')")
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument(
@@ -259,9 +380,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _commands(parser: argparse.ArgumentParser) -> list[str]:
+    for action in parser._subparsers._group_actions if parser._subparsers else []:
+        if isinstance(action, argparse._SubParsersAction):
+            return list(action.choices)
+    return []
+
+
+def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> str | None:
+    """A "did you mean" line when the first word is not a sub-command (None when it is)."""
+    words = [a for a in argv if not a.startswith("-")]
+    if not words or argv[0].startswith("-") and argv[0] not in ("-q", "-v", "--quiet", "--verbose"):
+        return None
+    commands = _commands(parser)
+    if words[0] in commands:
+        return None
+    close = difflib.get_close_matches(words[0], commands, n=1)
+    hint = f"; did you mean '{close[0]}'?" if close else f" (choose from {', '.join(commands)})"
+    return f"vprbench: error: unknown command '{words[0]}'{hint}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    unknown = _unknown_command(parser, argv)
+    if unknown:
+        print(unknown, file=sys.stderr)
+        return 2
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help / --version (0) or a usage error (2)
+        return int(exc.code or 0)
+    from vprbench.runlog import configure_console
+
+    configure_console(args.verbosity or 0)
     try:
         return args.func(args)
     except VPRBenchError as exc:

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import json
 import resource
+import sys
 import time
+import types
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -29,6 +31,7 @@ from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
+from vprbench.folder import claim
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
@@ -43,18 +46,27 @@ from vprbench.results import (
     write_table,
     write_text,
 )
+from vprbench.runlog import log, run_log, stage
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
 
 
 @dataclass
 class RunResult:
+    """A finished run: ``summary`` (one row per cell and condition), ``records`` (one row
+    per query; also as ``queries``), the results folder ``out_dir`` and its manifest."""
+
     out_dir: Path
     summary: pd.DataFrame
     records: pd.DataFrame
     files: list[Path] = field(default_factory=list)
     skipped_cells: list[str] = field(default_factory=list)
     manifest: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def queries(self) -> pd.DataFrame:
+        """The per-query records (``queries.csv``)."""
+        return self.records
 
 
 class _Timer:
@@ -174,13 +186,16 @@ class Models:
         key = self.key(cell, stage)
         if key not in self.trained:
             training = self.protocol.training
+            name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
+            log.info("fine-tuning %s with %s: started", name, loss)
+            start = time.perf_counter()
             model = finetune(
                 conf, stage, loss, getattr(training, stage), training.validation, places,
                 map_rows, store, seed=cell.seed, d=cell.setting.d,
                 checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
             )  # fmt: skip
             self.trained[key] = model.describer
-            name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
+            log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
             self.info[f"{name} seed={cell.seed}"] = model.info
         return self.trained[key]
 
@@ -338,7 +353,7 @@ def _run_environment(
     progress: bool,
     state: dict[str, Any],
 ) -> dict[str, pd.DataFrame]:
-    with timer("load"):
+    with timer("load"), stage(f"load {setting.environment}"):
         adapter = ADAPTERS.get(protocol.dataset.adapter)
         places = adapter.load(
             setting.environment, protocol.dataset.params, cache_dir, progress=progress
@@ -380,6 +395,10 @@ def _run_environment(
         **setting.as_dict(),
         **places.meta,
     }
+    log.info(
+        "%s: %d map images, %d queries; %d cells to run, %d finished before",
+        setting.environment, len(map_all), len(query_rows), len(pending), len(done),
+    )  # fmt: skip
     if not pending:
         return done
     _seed_everything(protocol.seed)
@@ -393,7 +412,9 @@ def _run_environment(
         unit="cell",
         disable=not progress or len(pending) < 2,
     )
-    for cell, path, tag in bar:
+    for number, (cell, path, tag) in enumerate(bar, start=1):
+        cell_start = time.perf_counter()
+        log.debug("cell %s: started", cell.cell_id)
         map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
         with timer("train"):
             stage_models = {
@@ -419,6 +440,10 @@ def _run_environment(
         write_table(path, records)
         write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})
         done[cell.cell_id] = records
+        log.info(
+            "cell %d/%d %s: %s (%.1f s)", number, len(pending), cell.cell_id,
+            headline(records), time.perf_counter() - cell_start,
+        )  # fmt: skip
         state["ran"].append(cell.cell_id)
         models.done(cell)
     state["training"].update(models.info)
@@ -428,6 +453,17 @@ def _run_environment(
         entry["images"] += describe.images[name]
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
+
+
+def headline(records: pd.DataFrame) -> str:
+    """A cell's headline numbers per condition: room accuracy (if any) and Recall@1, in %."""
+    parts = []
+    for condition, rows in records.groupby("condition", sort=False):
+        text = f"{condition} R@1 {rows['correct'].astype(float).mean() * 100:.2f}%"
+        if "room_correct" in rows and rows["room_correct"].notna().all():
+            text += f" room {rows['room_correct'].astype(float).mean() * 100:.2f}%"
+        parts.append(text)
+    return ", ".join(parts)
 
 
 def _examples(
@@ -465,11 +501,38 @@ def run_protocol(
     progress: bool = True,
     source: str = "",
     profile: str | None = None,
+    overwrite: bool = False,
 ) -> RunResult:
-    """Run every cell of ``protocol`` and write its results folder; return the summary."""
+    """Run every cell of ``protocol`` and write its results folder; return the summary.
+
+    The folder belongs to the protocol's hash: another protocol's folder is refused
+    (:class:`~vprbench.folder.FolderInUse`, exit 2) unless ``overwrite`` clears its old
+    outputs first. ``run.log`` records the run; the report is rewritten at the end.
+    """
+    out_dir = protocol.results_dir(results_root)
+    removed = claim(out_dir, protocol.hash(), overwrite)
+    with run_log(out_dir):
+        if removed:
+            log.info("--overwrite: removed %d old outputs from %s", len(removed), out_dir)
+        log.info(
+            "run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir
+        )
+        result = _run(protocol, out_dir, overrides, cache_dir, progress, source, profile)
+        log.info("results in %s (%d files)", out_dir, len(result.files))
+        return result
+
+
+def _run(
+    protocol: Protocol,
+    out_dir: Path,
+    overrides: list[str] | None,
+    cache_dir: Path | None,
+    progress: bool,
+    source: str,
+    profile: str | None,
+) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
-    out_dir = protocol.results_dir(results_root)
     cache_dir = cache_dir or (out_dir.parent / "cache")
     cache = DescriptorCache(cache_dir / "descriptors")
     matrix: Matrix = expand(protocol, source)
@@ -486,7 +549,7 @@ def run_protocol(
                     protocol, setting, cells, out_dir, cache_dir, cache, timer, progress, state
                 )
             )
-    with timer("report"):
+    with timer("report"), stage("summary and figures"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
         summary, files = write_outputs(protocol, matrix, out_dir, records, state)
         as_run = yaml.safe_dump(protocol.model_dump(mode="json"), sort_keys=False)
@@ -530,4 +593,46 @@ def run_protocol(
         "peak_memory": _peak_memory_mb(),
     }
     files.append(write_json(out_dir / "manifest.json", manifest))
+    files.append(write_results_json(out_dir / "results.json", summary, manifest))
+    with stage("report"):
+        from vprbench.report.html import write_report
+
+        files += write_report(out_dir)
     return RunResult(out_dir, summary, records, files, resumed, manifest)
+
+
+def write_results_json(path: Path, summary: pd.DataFrame, manifest: dict[str, Any]) -> Path:
+    """``results.json`` for dashboards: the manifest's headline and every summary row."""
+    git = manifest.get("git") or {}
+    head = {
+        "protocol": manifest["protocol"]["name"],
+        "protocol_hash": manifest["protocol_hash"],
+        "protocol_source": manifest.get("protocol_source"),
+        "profile": manifest.get("profile"),
+        "overrides": manifest.get("overrides"),
+        "dataset": {
+            k: manifest["dataset"][k] for k in ("adapter", "fingerprint") if k in manifest["dataset"]
+        },
+        "seeds": manifest.get("seeds"),
+        "git_commit": git.get("commit"),
+        "git_dirty": git.get("dirty"),
+        "vprbench": manifest.get("versions", {}).get("vprbench"),
+        "started": manifest.get("started"),
+        "finished": manifest.get("finished"),
+        "cells": manifest.get("matrix", {}).get("cells"),
+    }
+    # NaN is not JSON: a missing metric (no rooms in global mode) is null
+    rows = json.loads(summary.to_json(orient="records", double_precision=15))
+    return write_json(path, {"run": head, "summary": rows})
+
+
+class _CallableModule(types.ModuleType):
+    """``vprbench.run`` is this module once it is imported: calling it runs the API."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> RunResult:
+        from vprbench.api import run
+
+        return run(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule

@@ -1,0 +1,85 @@
+"""What a run tells people while it works: ``run.log`` in its folder and console lines.
+
+Everything goes through the stdlib :mod:`logging` logger ``vprbench``. A run adds a file
+handler for ``<results>/run.log`` (stage starts and ends with their times, each cell's
+headline numbers, warnings, at DEBUG and above) for as long as it works; the console
+handler (``configure_console``) is the CLI's and prints INFO and above by default,
+WARNING with ``-q``, DEBUG with ``-v``. Python warnings are routed into the same log.
+Progress bars are for an interactive terminal only: without one (CI, a pipe) or with
+``--no-progress`` the console gets one line per stage and per cell instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+LOGGER = "vprbench"
+LOG_FILE = "run.log"
+FORMAT = "%(asctime)s %(levelname)-7s %(message)s"
+
+log = logging.getLogger(LOGGER)
+
+
+def configure_console(verbosity: int = 0) -> logging.Handler:
+    """One stderr handler on the ``vprbench`` logger: -1 quiet, 0 normal, 1 verbose.
+
+    Calling it again replaces the previous console handler (tests call ``main`` often).
+    """
+    level = {-1: logging.WARNING, 0: logging.INFO}.get(verbosity, logging.DEBUG)
+    for handler in list(log.handlers):
+        if getattr(handler, "_vprbench_console", False):
+            log.removeHandler(handler)
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("vprbench: %(message)s"))
+    handler.setLevel(level)
+    handler._vprbench_console = True  # type: ignore[attr-defined]
+    log.addHandler(handler)
+    log.setLevel(logging.DEBUG)
+    log.propagate = False  # pytest's caplog still sees records through its own handler
+    return handler
+
+
+def show_progress(requested: bool) -> bool:
+    """Bars only when asked for and stderr is a terminal (no control characters in logs)."""
+    return requested and sys.stderr.isatty()
+
+
+@contextmanager
+def run_log(out_dir: Path) -> Iterator[Path]:
+    """Write ``out_dir/run.log`` (replaced at each run) while the block runs."""
+    path = Path(out_dir) / LOG_FILE
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handler = logging.FileHandler(path, mode="w", encoding="utf-8")
+    handler.setFormatter(logging.Formatter(FORMAT))
+    handler.setLevel(logging.DEBUG)
+    if log.level == logging.NOTSET or log.level > logging.DEBUG:
+        log.setLevel(logging.DEBUG)
+    warnings_logger = logging.getLogger("py.warnings")
+    logging.captureWarnings(True)
+    log.addHandler(handler)
+    warnings_logger.addHandler(handler)
+    try:
+        yield path
+    finally:
+        log.removeHandler(handler)
+        warnings_logger.removeHandler(handler)
+        logging.captureWarnings(False)
+        handler.close()
+
+
+@contextmanager
+def stage(name: str, level: int = logging.INFO) -> Iterator[None]:
+    """Log a stage's start and end with its duration."""
+    log.log(level, "%s: started", name)
+    start = time.perf_counter()
+    try:
+        yield
+    except BaseException:
+        log.log(level, "%s: stopped after %.1f s", name, time.perf_counter() - start)
+        raise
+    log.log(level, "%s: finished in %.1f s", name, time.perf_counter() - start)
