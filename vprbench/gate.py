@@ -31,6 +31,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from vprbench.errors import VPRBenchError
 from vprbench.metrics import CELL_KEYS, restore_strings
+from vprbench.report.writers import markdown_table
 from vprbench.results import (
     make_dir_like_mkdir,
     read_table,
@@ -218,16 +219,18 @@ def markdown(result: GateResult, rules: GateRules) -> str:
         "",
         f"A comparison fails when: {rules_text(rules)}.",
         "",
-        "| cell | metric | baseline | current | difference | 95% CI | p (Holm) | verdict |",
-        "|:--|:--|--:|--:|--:|:--:|--:|:--|",
     ]
-    for row in result.table.itertuples():
-        verdict = f"**{row.verdict}**" if row.verdict == "FAIL" else row.verdict
-        lines.append(
-            f"| {row.cell} | {row.metric} | {row.baseline:.2f} | {row.current:.2f} | "
-            f"{row.difference:+.2f} | [{row.ci_low:+.2f}, {row.ci_high:+.2f}] | "
-            f"{row.p_holm:.3g} | {verdict} |"
-        )
+    rows = [
+        [
+            row.cell, row.metric, f"{row.baseline:.2f}", f"{row.current:.2f}",
+            f"{row.difference:+.2f}", f"[{row.ci_low:+.2f}, {row.ci_high:+.2f}]",
+            f"{row.p_holm:.3g}", f"**{row.verdict}**" if row.verdict == "FAIL" else row.verdict,
+        ]
+        for row in result.table.itertuples()
+    ]  # fmt: skip
+    header = ["cell", "metric", "baseline", "current", "difference", "95% CI", "p (Holm)"]
+    # cell names hold " | " (sweeps, losses): the writer escapes them
+    lines.append(markdown_table([*header, "verdict"], rows, list("llrrrlrl")))
     failed = int((result.table["verdict"] == "FAIL").sum())
     lines += ["", f"{failed} of {len(result.table)} comparisons failed."]
     for title, items in (("Missing cells", result.missing), ("Mismatches", result.mismatches)):

@@ -83,6 +83,11 @@ def read_table(path: Path) -> pd.DataFrame:
 
 
 def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
+    """``path`` as PNG (what reports embed) and a vector PDF beside it (for papers)."""
+    write_atomic(
+        Path(path).with_suffix(".pdf"),
+        lambda tmp: fig.savefig(tmp, format="pdf", bbox_inches="tight"),
+    )
     return write_atomic(
         path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
     )

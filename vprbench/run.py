@@ -46,7 +46,8 @@ from vprbench.results import (
     write_table,
     write_text,
 )
-from vprbench.runlog import log, run_log, stage
+from vprbench.runlog import log, run_log
+from vprbench.runlog import stage as log_stage
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
 
@@ -353,7 +354,7 @@ def _run_environment(
     progress: bool,
     state: dict[str, Any],
 ) -> dict[str, pd.DataFrame]:
-    with timer("load"), stage(f"load {setting.environment}"):
+    with timer("load"), log_stage(f"load {setting.environment}"):
         adapter = ADAPTERS.get(protocol.dataset.adapter)
         places = adapter.load(
             setting.environment, protocol.dataset.params, cache_dir, progress=progress
@@ -549,7 +550,7 @@ def _run(
                     protocol, setting, cells, out_dir, cache_dir, cache, timer, progress, state
                 )
             )
-    with timer("report"), stage("summary and figures"):
+    with timer("report"), log_stage("summary and figures"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
         summary, files = write_outputs(protocol, matrix, out_dir, records, state)
         as_run = yaml.safe_dump(protocol.model_dump(mode="json"), sort_keys=False)
@@ -594,7 +595,7 @@ def _run(
     }
     files.append(write_json(out_dir / "manifest.json", manifest))
     files.append(write_results_json(out_dir / "results.json", summary, manifest))
-    with stage("report"):
+    with log_stage("report"):
         from vprbench.report.html import write_report
 
         files += write_report(out_dir)

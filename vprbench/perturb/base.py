@@ -82,6 +82,14 @@ class Perturbation:
     name: ClassVar[str] = ""
     version: ClassVar[int] = 1
     default_apply_to: ClassVar[ApplyTo] = "both"
+    #: What ``level`` measures and its unit, named on figure axes ("noise σ", "grey levels").
+    parameter: ClassVar[str] = "level"
+    unit: ClassVar[str] = ""
+
+    @classmethod
+    def axis_label(cls) -> str:
+        """The level's name with its unit, e.g. "noise σ (grey levels, 0-255)"."""
+        return f"{cls.parameter} ({cls.unit})" if cls.unit else cls.parameter
 
     def __init__(self, level: Any, **params: Any) -> None:
         self.level = _canonical(level)

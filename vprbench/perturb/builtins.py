@@ -29,6 +29,7 @@ class GaussianNoise(Perturbation):
     """``clip(rint(x + sigma * z), 0, 255)``, z ~ N(0, 1) per pixel and channel (float32)."""
 
     name = "gaussian_noise"
+    parameter, unit = "noise σ", "grey levels, 0-255"
 
     def __init__(self, level: float) -> None:
         super().__init__(as_number(level, "gaussian_noise sigma", 0))
@@ -43,6 +44,7 @@ class Occlusion(Perturbation):
     """Black columns ``(start + j) % W`` for ``j < columns``, start uniform in ``[0, W)``."""
 
     name = "occlusion"
+    parameter, unit = "occluded width", "columns"
 
     def __init__(self, level: int) -> None:
         super().__init__(as_int_level(level, "occlusion columns"))
@@ -67,6 +69,7 @@ class MotionBlur(Perturbation):
     """
 
     name = "motion_blur"
+    parameter, unit = "blur kernel width", "px"
 
     def __init__(self, level: int) -> None:
         k = as_int_level(level, "motion_blur kernel")
@@ -92,6 +95,7 @@ class Rotation(Perturbation):
     """Yaw: ``np.roll(x, floor(degrees / 360 * W + 0.5), axis=1)`` (positive = to the right)."""
 
     name = "rotation"
+    parameter, unit = "yaw", "degrees"
     default_apply_to = "queries"
 
     def __init__(self, level: float) -> None:

@@ -19,11 +19,11 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import seaborn as sns
 from matplotlib.figure import Figure
 
 from vprbench.errors import VPRBenchError
 from vprbench.report.robustness import attach_clean_rows
+from vprbench.report.style import OKABE_ITO
 from vprbench.results import save_figure
 
 #: (column, axis label) of the coarse and the fine panel.
@@ -82,11 +82,35 @@ def plot_degradation(
         if perturbation not in present:
             continue
         fig = degradation_figure(
-            rows, title=f"{environment}: {perturbation}", xlabel=f"{perturbation} level"
+            rows, title=f"{environment}: {perturbation}", xlabel=level_label(perturbation)
         )
         path = Path(out_dir) / f"degradation_{_slug(environment)}_{_slug(perturbation)}.png"
         paths.append(_save(fig, path))
     return paths
+
+
+def level_label(perturbation: str) -> str:
+    """The x axis of a sweep: the parameter the perturbation declares, with its unit."""
+    from vprbench.perturb import PERTURBATIONS
+
+    try:
+        cls = PERTURBATIONS.get(perturbation)
+    except VPRBenchError:  # a plug-in that is not installed here: its name will do
+        return f"{perturbation} level"
+    label = cls.axis_label()
+    return f"{perturbation}: {label}" if label != "level" else f"{perturbation} level"
+
+
+def _level_title(perturbation: str, level: float) -> str:
+    """"motion_blur: blur kernel width 7 px" (the level with its declared unit)."""
+    from vprbench.perturb import PERTURBATIONS
+
+    try:
+        cls = PERTURBATIONS.get(perturbation)
+    except VPRBenchError:
+        return f"{perturbation} {level:g}"
+    unit = cls.unit.split(",")[0]
+    return f"{perturbation}: {cls.parameter} {level:g}" + (f" {unit}" if unit else "")
 
 
 def plot_train_size(
@@ -167,7 +191,7 @@ def plot_examples(examples: dict[str, list[tuple[float, np.ndarray]]], out_path:
                 continue
             level, image = pairs[c]
             ax.imshow(np.asarray(image), cmap="gray" if np.ndim(image) == 2 else None)
-            ax.set_title(f"{name} {level:g}", fontsize=8)
+            ax.set_title(_level_title(name, level), fontsize=8)
     fig.tight_layout()
     return _save(fig, Path(out_path))
 
@@ -182,7 +206,7 @@ def _figure(
     all_rows = pd.concat([rows for _, rows in panels])
     metrics = degradation_panels(all_rows)
     conditions = list(dict.fromkeys(all_rows["condition"]))
-    colors = dict(zip(conditions, sns.color_palette(n_colors=len(conditions)), strict=True))
+    colors = {c: OKABE_ITO[i % len(OKABE_ITO)] for i, c in enumerate(conditions)}
     keys = [k for k in line_keys if k in all_rows and all_rows[k].nunique() > 1]
     if not keys and "model" in all_rows:
         keys = ["model"]  # one model: still named in the legend

@@ -29,9 +29,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import seaborn as sns
 
 from vprbench.errors import VPRBenchError
+from vprbench.report.style import series_styles
+from vprbench.report.writers import markdown_table
 from vprbench.results import save_figure, write_text
 
 #: The label of an untrained model in ``loss_coarse`` / ``loss_fine``.
@@ -308,7 +309,8 @@ def plot_environment_bars(
     labelled with its value; the condition names the ticks, the environment is written
     beneath its conditions.
     """
-    return _plot_environments(environment_table(summary, where), Path(out_path), title)
+    table = environment_table(summary, where)
+    return _plot_environments(table, Path(out_path), title, _environment_ci(summary, where))
 
 
 def write_environment_report(
@@ -323,23 +325,54 @@ def write_environment_report(
     # the comparison is baseline vs fine-tuned in each row, so the row's best is bold
     stem = out_dir / "exp3_environments"
     written = _write_pair(table, caption, "tab:exp3environments", stem, best="row")
-    plot = _plot_environments(table, out_dir / "plots" / "exp3_recall.png", "")
+    plot = _plot_environments(
+        table, out_dir / "plots" / "exp3_recall.png", "", _environment_ci(summary, where)
+    )
     return [*written, plot]
 
 
-def _plot_environments(table: pd.DataFrame, path: Path, title: str) -> Path:
+def _environment_ci(
+    summary: pd.DataFrame, where: dict[str, Any] | None
+) -> tuple[pd.DataFrame, pd.DataFrame] | None:
+    """The bootstrap 95% CI bounds laid out as ``environment_table`` (None without them)."""
+    low, high = "recall_at_1_ci_low", "recall_at_1_ci_high"
+    if low not in summary or high not in summary or summary[low].isna().all():
+        return None
+    return tuple(  # type: ignore[return-value]
+        environment_table(summary.assign(recall_at_1=summary[bound]), where).drop(
+            columns=[GAIN], errors="ignore"
+        )
+        for bound in (low, high)
+    )
+
+
+def _plot_environments(
+    table: pd.DataFrame,
+    path: Path,
+    title: str,
+    ci: tuple[pd.DataFrame, pd.DataFrame] | None = None,
+) -> Path:
+    """Grouped bars; ``ci`` (low, high tables) draws the 95% CI of each bar."""
     models = [c for c in table.columns if c != GAIN]
     fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(models) * len(table) + 2), 4.2))
     environments = list(dict.fromkeys(table.index.get_level_values(0)))
     env_of = np.array([environments.index(e) for e in table.index.get_level_values(0)])
     x = np.arange(len(table)) + 0.5 * env_of  # (G,) a gap between environments
     width = 0.8 / len(models)
-    palette = sns.color_palette("deep", len(models))
+    styles = series_styles(len(models))
     for j, model in enumerate(models):
         values = table[model].to_numpy(float)  # (G,)
         shown = ~np.isnan(values)
         offset = (j - (len(models) - 1) / 2) * width
-        bars = ax.bar(x[shown] + offset, values[shown], width, label=model, color=palette[j])
+        yerr = None
+        if ci is not None:
+            below = values - ci[0][model].to_numpy(float)
+            above = ci[1][model].to_numpy(float) - values
+            yerr = np.clip(np.nan_to_num(np.vstack([below, above])[:, shown]), 0, None)
+        bars = ax.bar(
+            x[shown] + offset, values[shown], width, label=model, color=styles[j].color,
+            hatch=styles[j].hatch, yerr=yerr, capsize=2, error_kw={"lw": 0.8},
+        )  # fmt: skip
         ax.bar_label(bars, labels=[f"{v:.1f}" for v in values[shown]], fontsize=7, padding=1)
     ax.set_xticks(x, labels=list(table.index.get_level_values(1)))
     centers = [x[env_of == i].mean() for i in range(len(environments))]
@@ -367,14 +400,11 @@ def table_markdown(table: pd.DataFrame, caption: str, digits: int = 2, best: str
     ``best="row"`` bolds the best model of each row instead (the gain column never).
     """
     header = [*_index_names(table), *map(str, table.columns)]
-    lines = [caption, ""] if caption else []
-    lines += [
-        "| " + " | ".join(_md_escape(h) for h in header) + " |",
-        "|" + "|".join([":--"] * table.index.nlevels + ["--:"] * table.shape[1]) + "|",
-    ]
-    for keys, cells in _formatted(table, digits, lambda text: f"**{text}**", best):
-        lines.append("| " + " | ".join(_md_escape(t) for t in [*keys, *cells]) + " |")
-    return "\n".join(lines) + "\n"
+    formatted = _formatted(table, digits, lambda text: f"**{text}**", best)
+    rows = [[*keys, *cells] for keys, cells in formatted]
+    align = ["l"] * table.index.nlevels + ["r"] * table.shape[1]
+    text = markdown_table(header, rows, align) + "\n"
+    return f"{caption}\n\n{text}" if caption else text
 
 
 def table_latex(
@@ -427,10 +457,6 @@ _LATEX_PATTERN = re.compile("|".join(re.escape(k) for k in _LATEX))
 def latex_escape(text: str) -> str:
     """Text safe in a LaTeX table cell or caption, in one pass (nothing escaped twice)."""
     return _LATEX_PATTERN.sub(lambda m: _LATEX[m.group(0)], str(text))
-
-
-def _md_escape(text: str) -> str:
-    return str(text).replace("|", r"\|")
 
 
 def _index_names(table: pd.DataFrame) -> list[str]:

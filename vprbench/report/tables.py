@@ -22,22 +22,10 @@ def condition_table(
 
 
 def _markdown(table: pd.DataFrame, digits: int = 2) -> str:
-    """Markdown with the best value per column in bold."""
-    index_names = [str(n) for n in table.index.names]
-    header = "| " + " | ".join([*index_names, *map(str, table.columns)]) + " |"
-    align = "|" + "|".join([":--"] * len(index_names) + ["--:"] * len(table.columns)) + "|"
-    best = table.max(axis=0)
-    lines = [header, align]
-    for key, row in table.iterrows():
-        keys = key if isinstance(key, tuple) else (key,)
-        cells = []
-        for col, value in row.items():
-            text = "—" if pd.isna(value) else f"{value:.{digits}f}"
-            if pd.notna(value) and value == best[col]:
-                text = f"**{text}**"
-            cells.append(text)
-        lines.append("| " + " | ".join([*map(str, keys), *cells]) + " |")
-    return "\n".join(lines)
+    """Markdown with the best value per column in bold (the one Markdown table writer)."""
+    from vprbench.report.experiments import table_markdown
+
+    return table_markdown(table, "", digits).rstrip("\n")
 
 
 def summary_markdown(
