@@ -108,6 +108,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_report(args: argparse.Namespace) -> int:
     from vprbench.report.html import write_report
 
+    if args.redraw:
+        from vprbench.report.redraw import redraw
+
+        for path in redraw(Path(args.results_dir)):
+            print(f"redrew {path}")
     for path in write_report(Path(args.results_dir)):
         print(f"wrote {path}")
     return 0
@@ -310,6 +315,12 @@ def build_parser() -> argparse.ArgumentParser:
         "vprbench report results/quickstart",
     )
     p.add_argument("results_dir", help="results folder (RESULTS/<protocol name>)")
+    p.add_argument(
+        "--redraw",
+        action="store_true",
+        help="first redraw the figures and summary.md that follow from summary.csv "
+        "(brings an older folder to the current figures; numbers unchanged)",
+    )
     p.set_defaults(func=_cmd_report)
 
     p = command(

@@ -1,12 +1,21 @@
 """One self-contained report of a results folder, as ``report.html`` and ``report.md``.
 
-The report is gathered once into a list of blocks (headings, key/value tables, data
-tables, Markdown, preformatted text, figures) and rendered twice, so both files say the
-same. Figures are linked by relative path, so the folder can be moved or served as is.
+It reads like a paper's results section: a one-line header, then the headline tables
+and figures of each experiment kind the folder holds (loss tables 4-5, environments,
+degradation curves with their robustness table, the training-size curve; a plain run's
+condition tables and bars), each numbered with a caption that says what it shows and
+how it was measured; qualitative maps after them; the full summary rows, robustness
+rows, protocol and provenance folded in ``<details>`` at the end.
+
+The report is gathered once into blocks and rendered twice, so both files say the same.
+``report.html`` embeds its figures (base64 PNG), so the file alone can be shared;
+``report.md`` links them by relative path (``plots/...``). Tables go through the one
+writer per format (:mod:`vprbench.report.writers`).
 """
 
 from __future__ import annotations
 
+import base64
 import html
 import json
 import re
@@ -21,6 +30,8 @@ import yaml
 from vprbench.errors import VPRBenchError
 from vprbench.metrics import restore_strings
 from vprbench.report.robustness import mean_ce
+from vprbench.report.writers import html_table
+from vprbench.report.writers import markdown_table as writers_markdown_table
 from vprbench.results import read_table, write_text
 
 SUMMARY_COLUMNS = [
@@ -71,23 +82,45 @@ DIGITS = {
 }
 INTEGER_COLUMNS = {"seed", "n_queries", "n_levels", "n_perturbations", "train_size"}
 STYLE = """
-body { font-family: sans-serif; max-width: 80em; margin: 2em auto; padding: 0 1em; }
-table { border-collapse: collapse; margin: 0.5em 0 1.5em; font-size: 0.85em; }
-th, td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: right; }
-th { background: #f2f2f2; } td:first-child, th:first-child { text-align: left; }
-pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; }
-figure { margin: 1em 0; } img { max-width: 100%; }
+body { font-family: sans-serif; max-width: 72em; margin: 1.5em auto; padding: 0 1em;
+       line-height: 1.4; color: #222; }
+h1 { font-size: 1.6em; margin: 0 0 0.2em; } h2 { margin-top: 1.6em; }
+p.lead { color: #555; margin: 0 0 1em; }
+.scroll { max-width: 100%; overflow-x: auto; }
+table { border-collapse: collapse; margin: 0.3em 0 1.2em; font-size: 0.85em; }
+table.raw { font-size: 0.75em; }
+th, td { border: 1px solid #ccc; padding: 0.2em 0.5em; text-align: left; }
+th { background: #f2f2f2; } .r { text-align: right; }
+p.caption { text-align: left; font-size: 0.9em; color: #333; margin: 0.8em 0 0.1em;
+            max-width: 60em; }
+pre { background: #f7f7f7; padding: 0.8em; overflow-x: auto; font-size: 0.8em; }
+figure { margin: 0.8em 0 1.5em; } img { max-width: 100%; height: auto; }
+figcaption { font-size: 0.9em; color: #333; max-width: 60em; }
+details { margin: 0.5em 0; border-top: 1px solid #ddd; padding-top: 0.4em; }
+summary { cursor: pointer; font-weight: bold; }
 """
 
 
 @dataclass(frozen=True)
 class Block:
-    """One piece of the report. kind: heading (level, text) | text | pre | markdown |
-    table (a DataFrame of strings) | pairs (key -> value) | figure (relative path)."""
+    """One piece of the report. kind: heading (level, text) | text | lead | pre |
+    markdown | table ((header, rows, align, caption) of strings) | pairs (key -> value)
+    | figure ((relative path, caption)) | details ((summary, [blocks]))."""
 
     kind: str
     content: Any
     level: int = 2
+
+
+class _Numbers:
+    """Numbers figures and tables in order of appearance, for their captions."""
+
+    def __init__(self) -> None:
+        self.figure = self.table = 0
+
+    def next(self, kind: str) -> int:
+        setattr(self, kind, getattr(self, kind) + 1)
+        return getattr(self, kind)
 
 
 def write_report(results_dir: Path) -> list[Path]:
@@ -95,35 +128,49 @@ def write_report(results_dir: Path) -> list[Path]:
     results_dir = Path(results_dir)
     blocks = collect(results_dir)
     return [
-        write_text(results_dir / "report.html", render_html(blocks)),
+        write_text(results_dir / "report.html", render_html(blocks, results_dir)),
         write_text(results_dir / "report.md", render_markdown(blocks)),
     ]
 
 
 def collect(results_dir: Path) -> list[Block]:
-    """The report's blocks: run provenance, protocol, tables and figures of the folder."""
+    """The report's blocks: headline results first, then maps, then the folded details."""
     results_dir = Path(results_dir)
+    if not results_dir.is_dir():
+        raise ReportError(f"{results_dir}: no such results folder")
     if not (results_dir / "summary.csv").is_file():
-        raise VPRBenchError(f"{results_dir}: not a vprbench results folder (no summary.csv)")
+        raise ReportError(f"{results_dir}: not a vprbench results folder (no summary.csv)")
     summary = restore_strings(read_table(results_dir / "summary.csv"))
     manifest = _manifest(results_dir / "manifest.json")
     name = _protocol_name(results_dir, summary, manifest)
-    blocks = [Block("heading", f"vprbench report: {name}", 1)]
-    blocks += _run_blocks(manifest)
-    blocks += _protocol_blocks(results_dir, manifest)
+    ctx = _Context(results_dir, summary, manifest)
+    blocks = [Block("heading", f"Results: {name}", 1), Block("lead", _lead(ctx))]
+    headline = (
+        _loss_blocks(ctx)
+        + _environment_blocks(ctx)
+        + _robustness_headline(ctx)
+        + _train_size_blocks(ctx)
+    )
+    if not headline:  # a plain run: its condition tables and bars are the result
+        headline = _condition_blocks(ctx)
+    blocks += headline
+    blocks += _map_blocks(ctx)
+    blocks += _other_figure_blocks(ctx)
+    blocks += [Block("heading", "Details")]
     blocks += _summary_blocks(results_dir, summary)
     blocks += _robustness_blocks(results_dir)
-    blocks += _table_blocks(results_dir)
-    blocks += _figure_blocks(results_dir)
+    blocks += _protocol_blocks(results_dir, manifest)
+    blocks += _run_blocks(manifest)
     return blocks
 
 
-def render_html(blocks: list[Block]) -> str:
-    """A standalone HTML page; every text of the folder is escaped."""
+def render_html(blocks: list[Block], results_dir: Path | None = None) -> str:
+    """A standalone HTML page: figures embedded from ``results_dir``, all text escaped."""
     title = next((b.content for b in blocks if b.kind == "heading"), "vprbench report")
-    body = [_html_block(b) for b in blocks]
+    body = [_html_block(b, results_dir) for b in blocks]
     return (
         '<!DOCTYPE html>\n<html lang="en">\n<head>\n<meta charset="utf-8">\n'
+        '<meta name="viewport" content="width=device-width, initial-scale=1">\n'
         f"<title>{html.escape(title)}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
         + "\n".join(body)
         + "\n</body>\n</html>\n"
@@ -131,11 +178,333 @@ def render_html(blocks: list[Block]) -> str:
 
 
 def render_markdown(blocks: list[Block]) -> str:
-    """The same report as Markdown."""
+    """The same report as Markdown (figures linked by relative path)."""
     return "\n\n".join(_markdown_block(b) for b in blocks) + "\n"
 
 
+class ReportError(VPRBenchError):
+    """The folder cannot be reported on (missing, not a results folder, bad JSON)."""
+
+    exit_code = 2
+
+
 # --- gathering --------------------------------------------------------------------------
+
+
+@dataclass
+class _Context:
+    results_dir: Path
+    summary: pd.DataFrame
+    manifest: dict[str, Any]
+
+    def __post_init__(self) -> None:
+        self.numbers = _Numbers()
+        self.used: set[str] = set()  # figures already placed
+
+    def figure(self, relative: str, caption: str) -> Block | None:
+        if not (self.results_dir / relative).is_file() or relative in self.used:
+            return None
+        self.used.add(relative)
+        n = self.numbers.next("figure")
+        return Block("figure", (relative, f"Figure {n}. {caption}"))
+
+    def table(self, header: list[str], rows: list[list[str]], align: list[str], caption: str):
+        n = self.numbers.next("table")
+        return Block("table", (header, rows, align, f"Table {n}. {caption}"))
+
+    def environments(self) -> dict[str, dict[str, Any]]:
+        return (self.manifest.get("dataset") or {}).get("environments") or {}
+
+    def d(self, environment: str) -> float | None:
+        value = self.environments().get(environment, {}).get("d")
+        return float(value) if value is not None else None
+
+    def queries_note(self, rows: pd.DataFrame | None = None) -> str:
+        rows = self.summary if rows is None else rows
+        if "n_queries" not in rows:
+            return ""
+        per = rows.groupby("condition", sort=False)["n_queries"].max()
+        return "Queries per condition: " + ", ".join(f"{c} {int(n)}" for c, n in per.items()) + "."
+
+    def seeds_note(self) -> str:
+        seeds = sorted(self.summary["seed"].unique().tolist()) if "seed" in self.summary else []
+        if len(seeds) > 1:
+            return f" Mean over seeds {', '.join(map(str, seeds))}."
+        return f" Seed {seeds[0]}." if seeds else ""
+
+
+#: The bootstrap behind every interval (vprbench.outputs.N_BOOT).
+CI_NOTE = "95% bootstrap intervals over queries (1000 resamples, paired across cells)"
+
+
+def _lead(ctx: _Context) -> str:
+    m, summary = ctx.manifest, ctx.summary
+    protocol = m.get("protocol") or {}
+    parts = []
+    if protocol.get("description"):
+        parts.append(str(protocol["description"]).strip().rstrip(".") + ".")
+    dataset = m.get("dataset") or {}
+    envs = list(dict.fromkeys(summary["environment"])) if "environment" in summary else []
+    if envs:
+        where = f"{dataset.get('adapter', 'dataset')}: {', '.join(map(str, envs))}"
+        parts.append(f"{where}; {summary['cell'].nunique()} cells, {len(summary)} summary rows.")
+    if m.get("protocol_hash"):
+        git = (m.get("git") or {}).get("commit", "")
+        parts.append(
+            f"Protocol hash {str(m['protocol_hash'])[:12]}"
+            + (f", vprbench commit {git[:10]}" if git else "")
+            + (
+                f", finished {m['finished'][:19].replace('T', ' ')} UTC"
+                if m.get("finished")
+                else ""
+            )
+            + "; provenance and raw rows are under Details."
+        )
+    return " ".join(parts)
+
+
+def _md_table(text: str) -> tuple[str, list[str], list[list[str]], list[str]] | None:
+    """(caption, header, rows, align) of a caption + pipe table Markdown file."""
+    lines = text.strip().splitlines()
+    start = next((i for i, line in enumerate(lines) if line.strip().startswith("|")), None)
+    if start is None:
+        return None
+    caption = " ".join(line.strip() for line in lines[:start] if not line.startswith("#"))
+    rows = [_split_row(line) for line in lines[start:] if line.strip().startswith("|")]
+    if len(rows) < 2 or not all(re.fullmatch(r":?-+:?", c) for c in rows[1] if c):
+        return None
+    align = ["r" if c.endswith(":") and not c.startswith(":") else "l" for c in rows[1]]
+    return caption, rows[0], rows[2:], align
+
+
+def _loss_blocks(ctx: _Context) -> list[Block]:
+    folder = ctx.results_dir / "tables"
+    paths = [folder / "table4_coarse.md", folder / "table5_fine.md"]
+    if not any(p.is_file() for p in paths):
+        return []
+    blocks = [Block("heading", "Loss functions (the paper's Tables 4 and 5)")]
+    bars = ctx.figure("plots/bars.png", _bars_caption(ctx, ctx.summary, ""))
+    if bars:
+        blocks.append(bars)
+    for path in paths:
+        parsed = _md_table(path.read_text()) if path.is_file() else None
+        if parsed:
+            caption, header, rows, align = parsed
+            measured = f" Clean queries, whole training set.{ctx.seeds_note()} {ctx.queries_note()}"
+            tex = path.with_suffix(".tex").relative_to(ctx.results_dir).as_posix()
+            blocks.append(
+                ctx.table(
+                    header,
+                    rows,
+                    align,
+                    f"{caption}{measured} Best per column in bold; LaTeX: {tex}.",
+                )
+            )
+    return blocks
+
+
+def _environment_blocks(ctx: _Context) -> list[Block]:
+    path = ctx.results_dir / "exp3_environments.md"
+    if not path.is_file():
+        return []
+    blocks = [Block("heading", "Environments (the paper's Figure 9)")]
+    figure = ctx.figure(
+        "plots/exp3_recall.png",
+        "Recall@1 (%) per environment and lighting condition, baseline (no fine-tuning) "
+        f"beside the fine-tuned model; error bars: {CI_NOTE}. Clean queries.{ctx.seeds_note()}",
+    )
+    if figure:
+        blocks.append(figure)
+    parsed = _md_table(path.read_text())
+    if parsed:
+        caption, header, rows, align = parsed
+        blocks.append(
+            ctx.table(
+                header,
+                rows,
+                align,
+                f"{caption} gain = fine-tuned - baseline (points); "
+                "best model per row in bold. LaTeX: exp3_environments.tex.",
+            )
+        )
+    return blocks
+
+
+def _robustness_headline(ctx: _Context) -> list[Block]:
+    figures = sorted((ctx.results_dir / "plots").glob("degradation_*.png"))
+    path = ctx.results_dir / "robustness.csv"
+    if not figures and not path.is_file():
+        return []
+    blocks = [Block("heading", "Robustness to perturbations (the paper's Figures 6-8)")]
+    swept = ctx.summary[ctx.summary["perturbation"].astype(str) != "none"]
+    for figure in figures:
+        relative = figure.relative_to(ctx.results_dir).as_posix()
+        rows = _figure_rows(swept, figure.stem)
+        perturbation = str(rows["perturbation"].iloc[0]) if len(rows) else figure.stem
+        environment = str(rows["environment"].iloc[0]) if len(rows) else ""
+        apply_to = ", ".join(dict.fromkeys(rows["apply_to"].astype(str))) if len(rows) else "?"
+        d = ctx.d(environment)
+        within = f" within d = {d:g} m" if d is not None else ""
+        block = ctx.figure(
+            relative,
+            f"{perturbation} in {environment}: coarse room accuracy (where the run has rooms) "
+            f"and fine Recall@1{within} against the perturbation's level, applied to "
+            f"{apply_to}; each curve starts at the clean level; bands: {CI_NOTE}.",
+        )
+        if block:
+            blocks.append(block)
+    if path.is_file():
+        blocks += _robustness_summary(ctx, read_table(path))
+    examples = sorted((ctx.results_dir / "plots").glob("examples*.png"))
+    for example in examples:
+        block = ctx.figure(
+            example.relative_to(ctx.results_dir).as_posix(),
+            "The first query panorama under every swept level of each perturbation "
+            "(the paper's Figure 6 images).",
+        )
+        if block:
+            blocks.append(block)
+    return blocks
+
+
+def _figure_rows(swept: pd.DataFrame, stem: str) -> pd.DataFrame:
+    """The summary rows a degradation figure plots (its name is degradation_<env>_<p>)."""
+    from vprbench.report.degradation import _slug
+
+    for (env, pert), rows in swept.groupby(["environment", "perturbation"], sort=False):
+        if stem == f"degradation_{_slug(env)}_{_slug(pert)}":
+            return rows
+    return swept.iloc[:0]
+
+
+def _robustness_summary(ctx: _Context, table: pd.DataFrame) -> list[Block]:
+    if table.empty:
+        return []
+    for col in ("environment", "model", "perturbation", "apply_to", "train_size", "reference"):
+        if col in table:
+            table[col] = table[col].astype(object).fillna("").astype(str)
+    table = (
+        table[table["condition"].astype(str) == "avg"]
+        if "avg" in set(table["condition"].astype(str))
+        else table
+    )
+    keys = ["environment", "model", "perturbation", "apply_to", "train_size", "seed", "metric"]
+    varying = [k for k in keys if k in table and table[k].astype(str).nunique() > 1]
+    fixed = [k for k in keys if k in table and k not in varying and k != "metric"]
+    metrics = ["clean", "worst", "auc_error", "relative_drop"]
+    if "ce" in table and table["ce"].notna().any() and (table["ce"] != 1).any():
+        metrics += ["ce", "relative_ce"]
+    shown = table[[*(varying or ["metric"]), *metrics]]
+    formatted = _format(shown)
+    header = list(formatted.columns)
+    align = ["l"] * (len(header) - len(metrics)) + ["r"] * len(metrics)
+    same = ", ".join(f"{k} {table[k].iloc[0]}" for k in fixed)
+    caption = (
+        "Robustness per perturbation, averaged over the query conditions: clean and worst "
+        "value (%), auc_error = mean error 100 - metric over the level range (trapezoid), "
+        "relative_drop = (clean - worst) / clean."
+        + (f" All rows: {same}." if same else "")
+        + " Per condition and the corruption errors: robustness.csv (under Details)."
+    )
+    return [ctx.table(header, formatted.values.tolist(), align, caption)]
+
+
+def _train_size_blocks(ctx: _Context) -> list[Block]:
+    figure = ctx.figure(
+        "plots/train_size.png",
+        "Room accuracy and Recall@1 on clean queries against the number of training (map) "
+        f"images the model was fine-tuned and localized with; bands: {CI_NOTE}." + ctx.seeds_note(),
+    )
+    return [Block("heading", "Training-set size (the paper's Figure 5)"), figure] if figure else []
+
+
+def _bars_caption(ctx: _Context, rows: pd.DataFrame, environment: str) -> str:
+    d = ctx.d(environment) if environment else None
+    if d is None and len(ctx.environments()) == 1:
+        d = ctx.d(next(iter(ctx.environments())))
+    within = f" within d = {d:g} m" if d is not None else ""
+    return (
+        "Room retrieval accuracy (coarse stage, where the run has rooms) and Recall@1"
+        f"{within} (fine stage) per query condition, one bar per cell; error bars: "
+        f"{CI_NOTE}. {ctx.queries_note(rows)}"
+    )
+
+
+def _condition_blocks(ctx: _Context) -> list[Block]:
+    """A plain run's headline: per environment, its bars and the two paper tables."""
+    from vprbench.report.tables import condition_table
+
+    blocks = [Block("heading", "Results")]
+    summary = ctx.summary
+    environments = list(dict.fromkeys(summary["environment"]))
+    for env in environments:
+        rows = summary[summary["environment"] == env]
+        if len(environments) > 1:
+            blocks.append(Block("heading", str(env), 3))
+        suffix = f"_{env}" if len(environments) > 1 else ""
+        figure = ctx.figure(f"plots/bars{suffix}.png", _bars_caption(ctx, rows, str(env)))
+        if figure:
+            blocks.append(figure)
+        conditions = list(dict.fromkeys(rows["condition"]))
+        d = ctx.d(str(env))
+        metrics = [("recall_at_1", f"Recall@1 (%) within d = {d:g} m" if d else "Recall@1 (%)")]
+        if rows["room_accuracy"].notna().any():
+            metrics.insert(0, ("room_accuracy", "Room retrieval accuracy (%) of the coarse stage"))
+        for metric, label in metrics:
+            table = condition_table(rows, metric, conditions)
+            blocks.append(
+                _pivot_block(
+                    ctx,
+                    table,
+                    f"{label} per cell and query condition; Avg. "
+                    f"is the unweighted mean over conditions. Best per "
+                    f"column in bold. {ctx.queries_note(rows)}",
+                )
+            )
+    return blocks
+
+
+def _pivot_block(ctx: _Context, table: pd.DataFrame, caption: str) -> Block:
+    from vprbench.report.experiments import table_markdown
+
+    parsed = _md_table(table_markdown(table, ""))
+    assert parsed is not None
+    _, header, rows, align = parsed
+    return ctx.table(header, rows, align, caption)
+
+
+def _map_blocks(ctx: _Context) -> list[Block]:
+    maps = sorted((ctx.results_dir / "plots").glob("map_*.png"))
+    if not maps:
+        return []
+    caption = (
+        "{cell}: where each query was taken (ground truth) on the floor plan, map images in "
+        "grey; top row: the room the coarse stage retrieved (one colour per room), bottom "
+        "row: correct (within d) or incorrect after the fine stage (the paper's Figure 4)."
+    )
+    figures = []
+    for path in maps:
+        cell = path.stem[len("map_") :]
+        block = ctx.figure(path.relative_to(ctx.results_dir).as_posix(), caption.format(cell=cell))
+        if block:
+            figures.append(block)
+    heading = Block("heading", "Qualitative maps (the paper's Figure 4)")
+    if len(figures) <= 4:
+        return [heading, *figures]
+    return [heading, Block("details", (f"{len(figures)} map figures, one per cell", figures))]
+
+
+def _other_figure_blocks(ctx: _Context) -> list[Block]:
+    folder = ctx.results_dir / "plots"
+    pngs = sorted(folder.rglob("*.png")) if folder.is_dir() else []
+    rest = [p for p in pngs if p.relative_to(ctx.results_dir).as_posix() not in ctx.used]
+    blocks = []
+    for path in rest:
+        relative = path.relative_to(ctx.results_dir).as_posix()
+        block = ctx.figure(relative, f"{_alt(relative)} ({relative}).")
+        if block:
+            blocks.append(block)
+    return [Block("heading", "Other figures"), *blocks] if blocks else []
 
 
 def _manifest(path: Path) -> dict[str, Any]:
@@ -144,7 +513,7 @@ def _manifest(path: Path) -> dict[str, Any]:
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as err:
-        raise VPRBenchError(f"{path}: invalid JSON ({err})") from None
+        raise ReportError(f"{path}: invalid JSON ({err})") from None
 
 
 def _protocol_name(results_dir: Path, summary: pd.DataFrame, manifest: dict[str, Any]) -> str:
@@ -156,7 +525,7 @@ def _protocol_name(results_dir: Path, summary: pd.DataFrame, manifest: dict[str,
 
 def _run_blocks(manifest: dict[str, Any]) -> list[Block]:
     if not manifest:
-        return [Block("heading", "Run"), Block("text", "No manifest.json in this folder.")]
+        return [Block("details", ("Run provenance", [Block("text", "No manifest.json here.")]))]
     git = manifest.get("git") or {}
     dataset = manifest.get("dataset") or {}
     pairs = {
@@ -181,42 +550,68 @@ def _run_blocks(manifest: dict[str, Any]) -> list[Block]:
             value = manifest[key]
             pairs[key.replace("_", " ")] = len(value) if isinstance(value, list) else _inline(value)
     pairs = {k: v for k, v in pairs.items() if v is not None and v != ""}
-    blocks = [Block("heading", "Run"), Block("pairs", pairs)]
+    inner = [Block("pairs", pairs)]
     stages = manifest.get("stage_seconds") or {}
     if stages:
-        table = pd.DataFrame({"stage": list(stages), "seconds": list(stages.values())})
-        blocks += [Block("heading", "Stage durations (s)", 3), Block("table", _format(table))]
+        table = _format(pd.DataFrame({"stage": list(stages), "seconds": list(stages.values())}))
+        inner += [Block("heading", "Stage durations (s)", 4), _raw(table)]
     versions = manifest.get("versions") or {}
     if versions:
         table = pd.DataFrame({"package": list(versions), "version": list(versions.values())})
-        blocks += [Block("heading", "Versions", 3), Block("table", _format(table))]
-    return blocks
+        inner += [Block("heading", "Versions", 4), _raw(_format(table))]
+    return [Block("details", ("Run provenance: commit, dataset, seeds, times, versions", inner))]
+
+
+def _raw(table: pd.DataFrame, caption: str = "") -> Block:
+    """An unnumbered table of strings (raw rows, provenance)."""
+    return Block("table", (list(map(str, table.columns)), table.values.tolist(), None, caption))
 
 
 def _protocol_blocks(results_dir: Path, manifest: dict[str, Any]) -> list[Block]:
     path = results_dir / "protocol.yaml"
     if path.is_file():
-        return [Block("heading", "Protocol"), Block("pre", path.read_text())]
+        return [
+            Block("details", ("Protocol (protocol.yaml, as run)", [Block("pre", path.read_text())]))
+        ]
     if manifest.get("protocol"):
         text = yaml.safe_dump(manifest["protocol"], sort_keys=False)
-        return [
-            Block("heading", "Protocol"),
+        inner = [
             Block("text", "No protocol.yaml; the resolved protocol from manifest.json:"),
             Block("pre", text),
         ]
+        return [Block("details", ("Protocol (from manifest.json)", inner))]
     return []
 
 
 def _summary_blocks(results_dir: Path, summary: pd.DataFrame) -> list[Block]:
-    blocks = [Block("heading", "Summary")]
+    blocks = []
     md = results_dir / "summary.md"
     if md.is_file():
-        blocks.append(Block("markdown", md.read_text()))
+        blocks.append(
+            Block(
+                "details",
+                ("All condition tables (summary.md)", [Block("markdown", md.read_text())]),
+            )
+        )
     columns = [c for c in SUMMARY_COLUMNS if c in summary and summary[c].notna().any()]
-    blocks += [
-        Block("heading", f"All summary rows ({len(summary)})", 3),
-        Block("table", _format(summary[columns])),
-    ]
+    blocks.append(
+        Block(
+            "details",
+            (f"All summary rows ({len(summary)}, summary.csv)", [_raw(_format(summary[columns]))]),
+        )
+    )
+    table_dir = results_dir / "tables"
+    mds = sorted(table_dir.glob("*.md")) if table_dir.is_dir() else []
+    others = [p for p in mds if not p.stem.startswith(("table4", "table5"))]
+    inner = []
+    for path in others:
+        inner += [Block("heading", path.name, 4), Block("markdown", path.read_text())]
+    tex = sorted(table_dir.glob("*.tex")) if table_dir.is_dir() else []
+    if tex:
+        names = ", ".join(p.relative_to(results_dir).as_posix() for p in tex)
+        inner.append(Block("text", f"LaTeX versions: {names}"))
+    if inner:
+        blocks.append(Block("details", ("Tables as files (tables/)", inner)))
     return blocks
 
 
@@ -229,7 +624,9 @@ def _robustness_blocks(results_dir: Path) -> list[Block]:
         if col in table:
             table[col] = table[col].astype(object).fillna("").astype(str)
     if table.empty:
-        return [Block("heading", "Robustness"), Block("text", "robustness.csv has no rows.")]
+        return [
+            Block("details", ("Robustness rows", [Block("text", "robustness.csv has no rows.")]))
+        ]
     reference = next((r for r in table.get("reference", []) if r), "")
     note = (
         "Error E = 100 - metric (%); auc_error: mean error over the severity range "
@@ -238,37 +635,12 @@ def _robustness_blocks(results_dir: Path) -> list[Block]:
     if reference:
         note += f" CE and relative CE against the reference model {reference}."
     columns = [c for c in ROBUSTNESS_COLUMNS if c in table and table[c].notna().any()]
-    blocks = [Block("heading", "Robustness"), Block("text", note)]
-    blocks.append(Block("table", _format(table[columns])))
+    inner = [Block("text", note), _raw(_format(table[columns]))]
     if "ce" in table and table["ce"].notna().any():
         mce = mean_ce(table)
         keep = [c for c in mce.columns if mce[c].notna().any()]
-        blocks += [Block("heading", "Mean corruption error", 3), Block("table", _format(mce[keep]))]
-    return blocks
-
-
-def _table_blocks(results_dir: Path) -> list[Block]:
-    folder = results_dir / "tables"
-    if not folder.is_dir():
-        return []
-    blocks = [Block("heading", "Tables")]
-    for path in sorted(folder.glob("*.md")):
-        blocks += [Block("heading", path.name, 3), Block("markdown", path.read_text())]
-    tex = sorted(folder.glob("*.tex"))
-    if tex:
-        names = ", ".join(p.relative_to(results_dir).as_posix() for p in tex)
-        blocks.append(Block("text", f"LaTeX versions: {names}"))
-    return blocks if len(blocks) > 1 else []
-
-
-def _figure_blocks(results_dir: Path) -> list[Block]:
-    folder = results_dir / "plots"
-    figures = sorted(folder.rglob("*.png")) if folder.is_dir() else []
-    if not figures:
-        return []
-    return [Block("heading", "Figures")] + [
-        Block("figure", p.relative_to(results_dir).as_posix()) for p in figures
-    ]
+        inner += [Block("heading", "Mean corruption error", 4), _raw(_format(mce[keep]))]
+    return [Block("details", (f"Robustness rows ({len(table)}, robustness.csv)", inner))]
 
 
 def _inline(value: Any) -> str | None:
@@ -300,36 +672,60 @@ def _format(table: pd.DataFrame) -> pd.DataFrame:
 # --- rendering --------------------------------------------------------------------------
 
 
-def _html_block(block: Block) -> str:
+def _embedded(results_dir: Path | None, relative: str) -> str:
+    """The figure as a data: URI (the page needs nothing beside it); a missing file keeps
+    its relative link, so the loss shows instead of vanishing."""
+    if results_dir is not None:
+        path = Path(results_dir) / relative
+        if path.is_file():
+            return "data:image/png;base64," + base64.b64encode(path.read_bytes()).decode()
+    return quote(relative)
+
+
+def _html_block(block: Block, results_dir: Path | None = None) -> str:
     e = html.escape
     if block.kind == "heading":
         return f"<h{block.level}>{e(block.content)}</h{block.level}>"
     if block.kind == "text":
         return f"<p>{e(block.content)}</p>"
+    if block.kind == "lead":
+        return f'<p class="lead">{e(block.content)}</p>'
     if block.kind == "pre":
         return f"<pre>{e(block.content)}</pre>"
     if block.kind == "markdown":
         return markdown_to_html(block.content, shift=2)
     if block.kind == "table":
-        return block.content.to_html(index=False, escape=True, border=0)
+        header, rows, align, caption = block.content
+        table = html_table(header, rows, align, css_class="" if caption else "raw")
+        above = f'<p class="caption">{_inline_html(caption)}</p>' if caption else ""
+        return f'{above}<div class="scroll">{table}</div>'
     if block.kind == "pairs":
         rows = "".join(
             f"<tr><th>{e(str(k))}</th><td>{e(str(v))}</td></tr>" for k, v in block.content.items()
         )
-        return f"<table>{rows}</table>"
+        return f'<div class="scroll"><table>{rows}</table></div>'
     if block.kind == "figure":
-        src, alt = e(quote(block.content)), e(_alt(block.content))
+        relative, caption = block.content
+        src, alt = e(_embedded(results_dir, relative)), e(_alt(relative))
+        pdf = Path(relative).with_suffix(".pdf").as_posix()
+        vector = ""
+        if results_dir is not None and (Path(results_dir) / pdf).is_file():
+            vector = f" Vector version: {pdf}."
         return (
             f'<figure><img src="{src}" alt="{alt}">'
-            f"<figcaption>{e(block.content)}</figcaption></figure>"
+            f"<figcaption>{_inline_html(caption + vector)}</figcaption></figure>"
         )
+    if block.kind == "details":
+        summary, inner = block.content
+        body = "\n".join(_html_block(b, results_dir) for b in inner)
+        return f"<details><summary>{e(summary)}</summary>\n{body}\n</details>"
     raise ValueError(f"unknown block kind {block.kind!r}")
 
 
 def _markdown_block(block: Block) -> str:
     if block.kind == "heading":
         return "#" * block.level + " " + block.content
-    if block.kind == "text":
+    if block.kind in ("text", "lead"):
         return block.content
     if block.kind == "pre":
         fence = "````" if "```" in block.content else "```"
@@ -337,26 +733,24 @@ def _markdown_block(block: Block) -> str:
     if block.kind == "markdown":
         return _shift_headings(block.content.strip(), 2)
     if block.kind == "table":
-        return markdown_table(block.content)
+        header, rows, align, caption = block.content
+        table = writers_markdown_table(header, rows, align)
+        return f"{caption}\n\n{table}" if caption else table
     if block.kind == "pairs":
-        return markdown_table(
-            pd.DataFrame({"item": list(block.content), "value": list(block.content.values())})
-        )
+        return writers_markdown_table(["item", "value"], [[k, v] for k, v in block.content.items()])
     if block.kind == "figure":
-        return f"![{_alt(block.content)}]({quote(block.content)})"
+        relative, caption = block.content
+        return f"![{_alt(relative)}]({quote(relative)})\n\n*{caption}*"
+    if block.kind == "details":
+        summary, inner = block.content
+        body = "\n\n".join(_markdown_block(b) for b in inner)
+        return f"<details><summary>{html.escape(summary)}</summary>\n\n{body}\n\n</details>"
     raise ValueError(f"unknown block kind {block.kind!r}")
 
 
 def markdown_table(table: pd.DataFrame) -> str:
     """A pipe table of a DataFrame of strings (``|`` in cells escaped)."""
-
-    def cell(value: Any) -> str:
-        return str(value).replace("|", "\\|").replace("\n", " ")
-
-    header = "| " + " | ".join(cell(c) for c in table.columns) + " |"
-    align = "|" + "|".join(":--" for _ in table.columns) + "|"
-    rows = ["| " + " | ".join(cell(v) for v in row) + " |" for row in table.itertuples(False)]
-    return "\n".join([header, align, *rows])
+    return writers_markdown_table(list(table.columns), [list(r) for r in table.itertuples(False)])
 
 
 def markdown_to_html(text: str, shift: int = 0) -> str:
@@ -402,12 +796,12 @@ def _split_row(line: str) -> list[str]:
 def _html_pipe_table(rows: list[list[str]]) -> str:
     is_align = len(rows) > 1 and all(re.fullmatch(r":?-+:?", c) for c in rows[1] if c)
     header, body = (rows[0], rows[2:]) if is_align else ([], rows)
-    parts = ["<table>"]
+    parts = ['<div class="scroll"><table>']
     if header:
         parts.append("<tr>" + "".join(f"<th>{_inline_html(c)}</th>" for c in header) + "</tr>")
     for row in body:
         parts.append("<tr>" + "".join(f"<td>{_inline_html(c)}</td>" for c in row) + "</tr>")
-    parts.append("</table>")
+    parts.append("</table></div>")
     return "".join(parts)
 
 
