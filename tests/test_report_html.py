@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
+import base64
 import json
 from html.parser import HTMLParser
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
 import pandas as pd
@@ -133,7 +133,9 @@ def test_minimal_folder(tmp_path):
     text = paths[0].read_text()
     assert "deadbeef1234" in text and "0123abcd (dirty)" in text and "misses=12" in text
     md = paths[1].read_text()
-    assert md.startswith("# vprbench report: demo")
+    assert md.startswith("# Results: demo")
+    # with no headline files, the plain run's condition tables lead (numbered, captioned)
+    assert md.index("Table 1. Room retrieval accuracy") < md.index("<details>")
     assert "| seeds | protocol=0, world=7 |" in md
     assert "| describe | 12.5 |" in md
     assert "hits=0" in md  # a zero counter is a fact, not an empty field
@@ -144,14 +146,20 @@ def test_full_folder_html(full):
     text = html_path.read_text()
     page = Page(text)
     assert page.errors == [] and page.stack == []
-    # figures: relative links that resolve inside the folder, with alt text
+    # figures: embedded, byte for byte the folder's PNGs, with alt text
     srcs = [img["src"] for img in page.imgs]
-    assert srcs == ["plots/bars.png", "plots/sub/map%20one.png"]
-    assert all((full / unquote(s)).is_file() for s in srcs)
+    prefix = "data:image/png;base64,"
+    assert all(s.startswith(prefix) for s in srcs) and len(srcs) == 2
+    embedded = sorted(base64.b64decode(s[len(prefix) :]) for s in srcs)
+    files = sorted(p.read_bytes() for p in (full / "plots").rglob("*.png"))
+    assert embedded == files
     assert all(img["alt"] for img in page.imgs)
-    # tables: summary.md, all rows, robustness, mean CE, tables/*.md
+    assert "plots/" not in "".join(srcs)
+    # tables: headline, summary.md, all rows, robustness, mean CE, tables/*.md
     assert {"auc_error", "ce", "mce", "Cloudy", "a", "recall_at_1"} <= set(page.headers)
     assert page.tables >= 7
+    # headline first, the raw rows and protocol folded below it
+    assert text.index("<figure>") < text.index("<details>") < text.index("<pre>")
     # everything from the folder is escaped: the protocol comes back verbatim as text
     assert NASTY in "".join(page.pre) and "<script>" not in text
     assert "script" not in page.tags and "b" not in page.tags
@@ -162,7 +170,8 @@ def test_full_folder_markdown(full):
     _, md_path = write_report(full)
     md = md_path.read_text()
     assert "![bars](plots/bars.png)" in md and "![map one](plots/sub/map%20one.png)" in md
-    assert "### demo results" in md  # summary.md nested under "## Summary"
+    assert "*Figure 1. " in md and "*Figure 2. " in md  # every figure numbered, captioned
+    assert "### demo results" in md  # summary.md nested under its fold
     assert "### Table 4 <b>" in md and "tables/table4.tex" in md
     assert "| clean | worst | auc_error | relative_drop | ce | relative_ce |" in md
     # Recall@1 90 -> 70 over levels 0, 0.1: errors 10, 30, area 20, drop 20/90, CE 1 (itself)
@@ -173,8 +182,10 @@ def test_full_folder_markdown(full):
 def test_global_mode_summary_drops_the_empty_column(tmp_path):
     root = _folder(tmp_path / "global", global_mode=True)
     _, md = write_report(root)
-    header = next(line for line in md.read_text().splitlines() if line.startswith("| cell |"))
+    raw = md.read_text().split("All summary rows")[1]
+    header = next(line for line in raw.splitlines() if line.startswith("| cell |"))
     assert "room_accuracy" not in header and "recall_at_1" in header
+    assert "Room retrieval accuracy" not in md.read_text().split("<details>")[0]
 
 
 def test_levels_keep_their_digits(tmp_path):
@@ -190,6 +201,19 @@ def test_not_a_results_folder(tmp_path):
     with pytest.raises(VPRBenchError) as err:
         write_report(tmp_path)
     assert str(err.value) == f"{tmp_path}: not a vprbench results folder (no summary.csv)"
+    assert err.value.exit_code == 2  # bad input, not a gate regression
+
+
+def test_report_on_a_wrong_folder_exits_2(tmp_path, capsys):
+    from vprbench.cli import main
+
+    assert main(["report", str(tmp_path / "nowhere")]) == 2
+    assert main(["report", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        f"vprbench: error: {tmp_path / 'nowhere'}: no such results folder",
+        f"vprbench: error: {tmp_path}: not a vprbench results folder (no summary.csv)",
+    ]
 
 
 def test_markdown_table_escapes_pipes():
@@ -202,6 +226,7 @@ def test_markdown_to_html_table_and_heading():
         "# T & U\n\n| h1 | h2 |\n|:--|--:|\n| a\\|b | **2** |\n| c | d |", shift=1
     )
     assert out == (
-        "<h2>T &amp; U</h2>\n<table><tr><th>h1</th><th>h2</th></tr>"
-        "<tr><td>a|b</td><td><strong>2</strong></td></tr><tr><td>c</td><td>d</td></tr></table>"
+        '<h2>T &amp; U</h2>\n<div class="scroll"><table><tr><th>h1</th><th>h2</th></tr>'
+        "<tr><td>a|b</td><td><strong>2</strong></td></tr><tr><td>c</td><td>d</td></tr>"
+        "</table></div>"
     )

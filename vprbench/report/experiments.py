@@ -373,7 +373,18 @@ def _plot_environments(
             x[shown] + offset, values[shown], width, label=model, color=styles[j].color,
             hatch=styles[j].hatch, yerr=yerr, capsize=2, error_kw={"lw": 0.8},
         )  # fmt: skip
-        ax.bar_label(bars, labels=[f"{v:.1f}" for v in values[shown]], fontsize=7, padding=1)
+        tops = values[shown] + (yerr[1] if yerr is not None else 0)  # above the error bar
+        for bar, value, top in zip(
+            bars, values[shown], np.broadcast_to(tops, values[shown].shape), strict=True
+        ):
+            ax.text(
+                bar.get_x() + bar.get_width() / 2,
+                top + 1,
+                f"{value:.1f}",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
     ax.set_xticks(x, labels=list(table.index.get_level_values(1)))
     centers = [x[env_of == i].mean() for i in range(len(environments))]
     below = ax.secondary_xaxis("bottom")

@@ -233,6 +233,8 @@ class _Context:
         return f" Seed {seeds[0]}." if seeds else ""
 
 
+#: The loss tables (vprbench.report.experiments.write_loss_tables) a report leads with.
+LOSS_TABLES = ("table4_coarse.md", "table5_fine.md")
 #: The bootstrap behind every interval (vprbench.outputs.N_BOOT).
 CI_NOTE = "95% bootstrap intervals over queries (1000 resamples, paired across cells)"
 
@@ -279,7 +281,7 @@ def _md_table(text: str) -> tuple[str, list[str], list[list[str]], list[str]] | 
 
 def _loss_blocks(ctx: _Context) -> list[Block]:
     folder = ctx.results_dir / "tables"
-    paths = [folder / "table4_coarse.md", folder / "table5_fine.md"]
+    paths = [folder / name for name in LOSS_TABLES]
     if not any(p.is_file() for p in paths):
         return []
     blocks = [Block("heading", "Loss functions (the paper's Tables 4 and 5)")]
@@ -602,7 +604,7 @@ def _summary_blocks(results_dir: Path, summary: pd.DataFrame) -> list[Block]:
     )
     table_dir = results_dir / "tables"
     mds = sorted(table_dir.glob("*.md")) if table_dir.is_dir() else []
-    others = [p for p in mds if not p.stem.startswith(("table4", "table5"))]
+    others = [p for p in mds if p.name not in LOSS_TABLES]  # those lead the report
     inner = []
     for path in others:
         inner += [Block("heading", path.name, 4), Block("markdown", path.read_text())]
