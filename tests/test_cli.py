@@ -165,7 +165,11 @@ def test_changed_describer_code_is_not_resumed(tmp_path, root, monkeypatch):
 def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
     assert (
-        run_cli("run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0") == 0
+        run_cli(
+            "run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0",
+            "--overwrite",
+        )
+        == 0
     )
     summary = pd.read_csv(root / "tiny" / "summary.csv")
     manifest = json.loads((root / "tiny" / "manifest.json").read_text())

@@ -114,7 +114,10 @@ def test_changed_levels_reuse_finished_cells(tmp_path):
     raw = {**SWEEP, "sweep": {"perturbations": [{"name": "motion_blur", "levels": [1, 5]}]}}
     first = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
     raw["sweep"] = {"perturbations": [{"name": "motion_blur", "levels": [1, 5, 9]}]}
-    second = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
+    # another protocol for the folder: --overwrite replaces the results, keeps the cells
+    second = run_protocol(
+        parse_protocol(raw), results_root=tmp_path, progress=False, overwrite=True
+    )
     # only the new level is described; the two finished cells are kept
     n_images = first.manifest["cache"]["described"] // 2
     assert second.manifest["cache"]["described"] == n_images
