@@ -175,7 +175,9 @@ def test_version_and_did_you_mean(capsys):
     code, out, _ = _run(capsys, "--version")
     assert code == 0 and out.strip() == f"vprbench {vprbench.__version__}"
     code, _, err = _run(capsys, "rnu", "protocols/quickstart.yaml")
-    assert code == 2 and err.strip() == "vprbench: error: unknown command 'rnu'; did you mean 'run'?"
+    assert (
+        code == 2 and err.strip() == "vprbench: error: unknown command 'rnu'; did you mean 'run'?"
+    )
     code, _, err = _run(capsys, "-q", "reprot", "x")
     assert code == 2 and "did you mean 'report'?" in err
     code, _, err = _run(capsys, "run")  # a usage error is exit 2 as well
