@@ -166,7 +166,13 @@ def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
     assert (
         run_cli(
-            "run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0",
+            "run",
+            path,
+            "--results",
+            root,
+            "--no-progress",
+            "--set",
+            "localization.d=2.0",
             "--overwrite",
         )
         == 0

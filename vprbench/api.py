@@ -13,7 +13,6 @@ folder rules (another protocol's folder is refused unless ``overwrite=True``).
 from __future__ import annotations
 
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 from vprbench.protocol import Protocol

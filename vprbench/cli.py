@@ -401,7 +401,9 @@ def _commands(parser: argparse.ArgumentParser) -> list[str]:
 def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> str | None:
     """A "did you mean" line when the first word is not a sub-command (None when it is)."""
     words = [a for a in argv if not a.startswith("-")]
-    if not words or argv[0].startswith("-") and argv[0] not in ("-q", "-v", "--quiet", "--verbose"):
+    if not words or (
+        argv[0].startswith("-") and argv[0] not in ("-q", "-v", "--quiet", "--verbose")
+    ):
         return None
     commands = _commands(parser)
     if words[0] in commands:

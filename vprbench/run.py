@@ -515,9 +515,7 @@ def run_protocol(
     with run_log(out_dir):
         if removed:
             log.info("--overwrite: removed %d old outputs from %s", len(removed), out_dir)
-        log.info(
-            "run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir
-        )
+        log.info("run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir)
         result = _run(protocol, out_dir, overrides, cache_dir, progress, source, profile)
         log.info("results in %s (%d files)", out_dir, len(result.files))
         return result
@@ -612,7 +610,9 @@ def write_results_json(path: Path, summary: pd.DataFrame, manifest: dict[str, An
         "profile": manifest.get("profile"),
         "overrides": manifest.get("overrides"),
         "dataset": {
-            k: manifest["dataset"][k] for k in ("adapter", "fingerprint") if k in manifest["dataset"]
+            k: manifest["dataset"][k]
+            for k in ("adapter", "fingerprint")
+            if k in manifest["dataset"]
         },
         "seeds": manifest.get("seeds"),
         "git_commit": git.get("commit"),

@@ -102,7 +102,7 @@ def level_label(perturbation: str) -> str:
 
 
 def _level_title(perturbation: str, level: float) -> str:
-    """"motion_blur: blur kernel width 7 px" (the level with its declared unit)."""
+    """ "motion_blur: blur kernel width 7 px" (the level with its declared unit)."""
     from vprbench.perturb import PERTURBATIONS
 
     try:

@@ -102,9 +102,7 @@ def plot_qualitative_maps(
                 for room, group in rows.groupby(rows["room_pred"].astype(str), sort=True):
                     style = room_style.get(room)
                     color, marker = (style.color, style.marker) if style else ("0.3", "x")
-                    ax.scatter(
-                        group["x_true"], group["y_true"], s=7, c=color, marker=marker, lw=0
-                    )
+                    ax.scatter(group["x_true"], group["y_true"], s=7, c=color, marker=marker, lw=0)
                 acc = rows["room_correct"].astype(float).mean() * 100
                 ax.set_title(f"{condition}: retrieved room ({acc:.1f}% correct)", fontsize=9)
             else:
@@ -123,7 +121,9 @@ def plot_qualitative_maps(
     outcome = [
         plt.Line2D([], [], ls="", marker="o", color=CORRECT, label="correct (within d)"),
         plt.Line2D([], [], ls="", marker="X", color=INCORRECT, label="incorrect"),
-        plt.Line2D([], [], ls="", marker="o", color=NOT_EVALUATED, label="map image (not evaluated)"),
+        plt.Line2D(
+            [], [], ls="", marker="o", color=NOT_EVALUATED, label="map image (not evaluated)"
+        ),
     ]
     fig.suptitle(title)
     fig.tight_layout()
