@@ -9,8 +9,8 @@ name=$(basename "$src")
 dest="$(dirname "$0")/$name"
 vprbench report "$src" >/dev/null
 rm -rf "$dest" && mkdir -p "$dest"
-for item in summary.md summary.csv robustness.csv protocol.yaml manifest.json report.html \
-            report.md exp3_environments.md exp3_environments.tex tables plots; do
+for item in summary.md summary.csv results.json robustness.csv protocol.yaml manifest.json \
+            report.html report.md exp3_environments.md exp3_environments.tex tables plots; do
   if [ -e "$src/$item" ]; then cp -r "$src/$item" "$dest/"; fi
 done
 echo "shipped $src -> $dest"

@@ -3,9 +3,9 @@
 ``vprbench report --redraw`` uses it to bring a folder written by an older version (the
 shipped reports under ``report/``) to the current figures without rerunning anything:
 every figure that follows from ``summary.csv`` (condition bars with their intervals,
-degradation curves, the training-size curve, the environment bars) and ``summary.md``
-are rewritten from ``summary.csv`` and ``manifest.json``; the numbers are the folder's
-own. Figures that need per-query records or images (the maps, the example panoramas)
+degradation curves, the training-size curve, the environment bars), ``summary.md`` and
+``results.json`` are rewritten from ``summary.csv`` and ``manifest.json``; the numbers
+are the folder's own. Figures that need per-query records or images (the maps, the example panoramas)
 are left as they are: a rerun of the protocol redraws them.
 """
 
@@ -59,6 +59,10 @@ def redraw(results_dir: Path) -> list[Path]:
         written.append(plot_environment_bars(summary, plots / "exp3_recall.png"))
     if (results_dir / "summary.md").is_file():
         written.append(write_text(results_dir / "summary.md", _summary_md(summary, manifest)))
+    if manifest.get("protocol_hash"):  # results.json, as a run of this version writes it
+        from vprbench.run import write_results_json
+
+        written.append(write_results_json(results_dir / "results.json", summary, manifest))
     return written
 
 
