@@ -145,11 +145,12 @@ def collect(results_dir: Path) -> list[Block]:
     name = _protocol_name(results_dir, summary, manifest)
     ctx = _Context(results_dir, summary, manifest)
     blocks = [Block("heading", f"Results: {name}", 1), Block("lead", _lead(ctx))]
+    # the swept axis leads (a training-size sweep also writes loss tables of its "all" rows)
     headline = (
-        _loss_blocks(ctx)
+        _train_size_blocks(ctx)
         + _environment_blocks(ctx)
         + _robustness_headline(ctx)
-        + _train_size_blocks(ctx)
+        + _loss_blocks(ctx)
     )
     if not headline:  # a plain run: its condition tables and bars are the result
         headline = _condition_blocks(ctx)
