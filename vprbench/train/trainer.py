@@ -67,6 +67,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import re
 import time
@@ -83,6 +84,10 @@ from tqdm import tqdm
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 from vprbench.results import write_atomic
+
+#: The run's logger (vprbench.runlog): a long training reports its progress in run.log
+#: and, without a terminal, on the console.
+_log = logging.getLogger("vprbench")
 
 __all__ = [
     "OPTIMIZERS",
@@ -558,6 +563,11 @@ def _run(
             bar.update(b)
             bar.set_postfix(loss=f"{losses[-1]:.4f}", **({"w": f"{w:.3f}"} if curriculum else {}))
             last = step + 1 == total_steps
+            if last or (step + 1) % max(1, total_steps // 10) == 0:  # ~10 lines a training
+                _log.info(
+                    "train: step %d/%d, loss %.4f%s", step + 1, total_steps, losses[-1],
+                    f", curriculum w {w:.3f}" if curriculum else "",
+                )  # fmt: skip
             if checkpoint_dir is not None and (last or (every and (step + 1) % every == 0)):
                 save(step + 1)
             if callback is not None:
