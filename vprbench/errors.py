@@ -2,9 +2,13 @@
 
 
 class VPRBenchError(Exception):
-    """Base class for user-facing errors (bad input, unknown names, missing files)."""
+    """Base class for user-facing errors (bad input, unknown names, missing files).
 
-    exit_code = 1
+    All exit 2 ("bad input or usage"): exit code 1 means only that a gate found a
+    regression, so a script can tell the two apart.
+    """
+
+    exit_code = 2
 
 
 class ProtocolError(VPRBenchError):
