@@ -226,7 +226,7 @@ def test_markdown_to_html_table_and_heading():
         "# T & U\n\n| h1 | h2 |\n|:--|--:|\n| a\\|b | **2** |\n| c | d |", shift=1
     )
     assert out == (
-        '<h2>T &amp; U</h2>\n<div class="scroll"><table><tr><th>h1</th><th>h2</th></tr>'
-        "<tr><td>a|b</td><td><strong>2</strong></td></tr><tr><td>c</td><td>d</td></tr>"
-        "</table></div>"
+        '<h2>T &amp; U</h2>\n<div class="scroll"><table><tr><th>h1</th><th class="r">h2</th>'
+        '</tr><tr><td>a|b</td><td class="r"><strong>2</strong></td></tr><tr><td>c</td>'
+        '<td class="r">d</td></tr></table></div>'
     )

@@ -703,10 +703,8 @@ def _html_block(block: Block, results_dir: Path | None = None) -> str:
         above = f'<p class="caption">{_inline_html(caption)}</p>' if caption else ""
         return f'{above}<div class="scroll">{table}</div>'
     if block.kind == "pairs":
-        rows = "".join(
-            f"<tr><th>{e(str(k))}</th><td>{e(str(v))}</td></tr>" for k, v in block.content.items()
-        )
-        return f'<div class="scroll"><table>{rows}</table></div>'
+        rows = [[k, v] for k, v in block.content.items()]
+        return f'<div class="scroll">{html_table(["item", "value"], rows)}</div>'
     if block.kind == "figure":
         relative, caption = block.content
         src, alt = e(_embedded(results_dir, relative)), e(_alt(relative))
@@ -797,15 +795,12 @@ def _split_row(line: str) -> list[str]:
 
 
 def _html_pipe_table(rows: list[list[str]]) -> str:
+    """A parsed pipe table through the one HTML table writer (alignment kept)."""
     is_align = len(rows) > 1 and all(re.fullmatch(r":?-+:?", c) for c in rows[1] if c)
-    header, body = (rows[0], rows[2:]) if is_align else ([], rows)
-    parts = ['<div class="scroll"><table>']
-    if header:
-        parts.append("<tr>" + "".join(f"<th>{_inline_html(c)}</th>" for c in header) + "</tr>")
-    for row in body:
-        parts.append("<tr>" + "".join(f"<td>{_inline_html(c)}</td>" for c in row) + "</tr>")
-    parts.append("</table></div>")
-    return "".join(parts)
+    if not is_align:  # not a table this project writes: show its text
+        return "".join(f"<p>{_inline_html(' | '.join(row))}</p>" for row in rows)
+    align = ["r" if c.endswith(":") and not c.startswith(":") else "l" for c in rows[1]]
+    return f'<div class="scroll">{html_table(rows[0], rows[2:], align)}</div>'
 
 
 def _inline_html(text: str) -> str:

@@ -5,8 +5,8 @@ shipped reports under ``report/``) to the current figures without rerunning anyt
 every figure that follows from ``summary.csv`` (condition bars with their intervals,
 degradation curves, the training-size curve, the environment bars), ``summary.md`` and
 ``results.json`` are rewritten from ``summary.csv`` and ``manifest.json``; the numbers
-are the folder's own. Figures that need per-query records or images (the maps, the example panoramas)
-are left as they are: a rerun of the protocol redraws them.
+are the folder's own. Figures that need per-query records or images (the maps, the
+example panoramas) are left as they are: a rerun of the protocol redraws them.
 """
 
 from __future__ import annotations
