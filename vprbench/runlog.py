@@ -40,7 +40,7 @@ def configure_console(verbosity: int = 0) -> logging.Handler:
     handler._vprbench_console = True  # type: ignore[attr-defined]
     log.addHandler(handler)
     log.setLevel(logging.DEBUG)
-    log.propagate = False  # pytest's caplog still sees records through its own handler
+    log.propagate = False  # the console handler prints it; a root handler would print it twice
     return handler
 
 
