@@ -197,7 +197,10 @@ def test_bad_protocol_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys,
     results = tmp_path / "results"
     assert run_cli("run", path, "--results", results) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    # one error line; the run's progress lines before it (if it got as far) are not errors
+    errors = [line for line in err.splitlines() if not line.startswith("vprbench: load ")]
+    errors = [line for line in errors if not line.startswith("vprbench: run bad ")]
+    assert len(errors) == 1 and message in errors[0] and "Traceback" not in err
     assert not (results / "bad").exists()
 
 
@@ -220,9 +223,7 @@ def test_validate_and_list(tmp_path, capsys):
 
 def test_help_on_each_subcommand(capsys):
     for command in ("run", "validate", "list", "render"):
-        with pytest.raises(SystemExit) as info:
-            main([command, "--help"])
-        assert info.value.code == 0
+        assert main([command, "--help"]) == 0  # main returns argparse's exit code
     assert "usage: vprbench render" in capsys.readouterr().out
 
 

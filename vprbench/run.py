@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import json
 import resource
+import shutil
 import sys
 import time
 import types
@@ -30,6 +31,7 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
+from vprbench.errors import VPRBenchError
 from vprbench.finetune import finetune
 from vprbench.folder import claim
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
@@ -511,7 +513,29 @@ def run_protocol(
     outputs first. ``run.log`` records the run; the report is rewritten at the end.
     """
     out_dir = protocol.results_dir(results_root)
+    new = not out_dir.exists()
     removed = claim(out_dir, protocol.hash(), overwrite)
+    try:
+        return _logged_run(protocol, out_dir, removed, overrides, cache_dir, progress, source,
+                           profile)  # fmt: skip
+    except VPRBenchError:
+        # bad input found on the way (no images for a selection...): a folder this run
+        # created holds nothing yet but its marker and log, so nothing half-written stays
+        if new and not (out_dir / "cells").exists():
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+
+
+def _logged_run(
+    protocol: Protocol,
+    out_dir: Path,
+    removed: list[Path],
+    overrides: list[str] | None,
+    cache_dir: Path | None,
+    progress: bool,
+    source: str,
+    profile: str | None,
+) -> RunResult:
     with run_log(out_dir):
         if removed:
             log.info("--overwrite: removed %d old outputs from %s", len(removed), out_dir)
