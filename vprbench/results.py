@@ -86,7 +86,10 @@ def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
     """``path`` as PNG (what reports embed) and a vector PDF beside it (for papers)."""
     write_atomic(
         Path(path).with_suffix(".pdf"),
-        lambda tmp: fig.savefig(tmp, format="pdf", bbox_inches="tight"),
+        # no creation date: the same figure gives the same bytes on every run
+        lambda tmp: fig.savefig(
+            tmp, format="pdf", bbox_inches="tight", metadata={"CreationDate": None}
+        ),
     )
     return write_atomic(
         path, lambda tmp: fig.savefig(tmp, dpi=dpi, format="png", bbox_inches="tight")
