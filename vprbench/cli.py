@@ -231,17 +231,23 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=_Help,
     )
     parser.add_argument("--version", action="version", version=f"vprbench {__version__}")
-    # -q / -v work before or after the sub-command (vprbench -q run ... / run ... -q)
+
+    # -q / -v work before or after the sub-command (vprbench -q run ... / run ... -q); the
+    # sub-command's copies default to SUPPRESS so they never overwrite the main one's
+    def loudness(p: argparse.ArgumentParser, default: Any) -> None:
+        loud = p.add_mutually_exclusive_group()
+        loud.add_argument(
+            "-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=default,
+            help="print warnings and errors only (run.log keeps everything)",
+        )  # fmt: skip
+        loud.add_argument(
+            "-v", "--verbose", action="store_const", const=1, dest="verbosity", default=default,
+            help="also print debug lines (every stage of every cell)",
+        )  # fmt: skip
+
+    loudness(parser, None)
     verbosity = argparse.ArgumentParser(add_help=False)
-    loud = verbosity.add_mutually_exclusive_group()
-    loud.add_argument(
-        "-q", "--quiet", action="store_const", const=-1, dest="verbosity", default=None,
-        help="print warnings and errors only (run.log keeps everything)",
-    )  # fmt: skip
-    loud.add_argument(
-        "-v", "--verbose", action="store_const", const=1, dest="verbosity", default=None,
-        help="also print debug lines (every stage of every cell)",
-    )  # fmt: skip
+    loudness(verbosity, argparse.SUPPRESS)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def command(name: str, help: str, example: str, *, extra: str = "") -> argparse.ArgumentParser:
@@ -426,7 +432,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(exc.code or 0)
     from vprbench.runlog import configure_console
 
-    configure_console(args.verbosity or 0)
+    configure_console(getattr(args, "verbosity", None) or 0)
     try:
         return args.func(args)
     except VPRBenchError as exc:
