@@ -29,7 +29,6 @@ imports torch; the describer registry names it lazily.
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -38,9 +37,10 @@ import numpy as np
 import torch
 from torch import nn
 
-from vprbench.describe.base import Describer
-from vprbench.describe.efficientnet import _mismatch, state_dict_sha256
+from vprbench.describe.base import TrainableDescriber
+from vprbench.describe.efficientnet import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
+from vprbench.describe.torchnet import read_state_dict
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 
@@ -139,35 +139,6 @@ class EigenPlacesNet(nn.Module):
         return self.aggregation(x)  # (B, D)
 
 
-def _load_error(exc: Exception) -> str:
-    """The informative first sentence of a ``torch.load`` error (they span many lines)."""
-    text = str(exc)
-    # weights_only failures bury the reason after this marker, behind generic advice.
-    found = re.search(r"WeightsUnpickler error:\s*(.+)", text)
-    text = found.group(1) if found else text
-    line = next((t.strip() for t in text.splitlines() if t.strip()), type(exc).__name__)
-    return re.sub(r"\x1b\[[0-9;]*m", "", line).split(". ")[0]
-
-
-def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """Read a tensor state dict (never pickled code), unwrapped and without ``module.``."""
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for bad or pickled files
-        raise VPRBenchError(
-            f"cannot read weights file '{path}' as a torch state dict: {_load_error(exc)}"
-        ) from None
-    # Training checkpoints (EigenPlaces' own: model_state_dict) hold the weights one level down.
-    for wrapper in ("model_state_dict", "state_dict"):
-        if isinstance(obj, dict) and isinstance(obj.get(wrapper), dict):
-            obj = obj[wrapper]
-    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
-        raise VPRBenchError(
-            f"weights file '{path}' does not hold a state dict (a mapping of names to tensors)"
-        )
-    return {str(k).removeprefix("module."): v for k, v in obj.items()}
-
-
 def _shapes(module: nn.Module, prefix: str = "") -> dict[str, tuple[int, ...]]:
     return {prefix + k: tuple(v.shape) for k, v in module.state_dict().items()}
 
@@ -203,7 +174,7 @@ def load_weights(model: EigenPlacesNet, path: Path) -> str:
     )
 
 
-class EigenPlacesVGG16(Describer):
+class EigenPlacesVGG16(TrainableDescriber):
     """EigenPlaces VGG16: GeM over conv5_3 features, projected to ``fc_dim``, unit norm.
 
     d = L2(W . GeM_p(L2_c(f(norm(I))))), f = VGG16 ``features[:-2]`` (Simonyan &
@@ -260,7 +231,6 @@ class EigenPlacesVGG16(Describer):
         mean, std = NORMALIZATIONS[c["normalize"]]
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
         self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
-        self._hash_cache: tuple[tuple[int, ...], str] | None = None
 
     @property
     def dim(self) -> int:
@@ -284,14 +254,6 @@ class EigenPlacesVGG16(Describer):
                 return self.model(self.preprocess(images)).float().cpu().numpy()
         finally:
             self.model.train(was_training)
-
-    def weights_hash(self) -> str:
-        """sha256 of the network's current state dict (so fine-tuning changes it)."""
-        # In-place updates bump each tensor's _version: rehash (~0.1 s) only after a change.
-        versions = tuple(t._version for t in self.model.state_dict(keep_vars=True).values())
-        if self._hash_cache is None or self._hash_cache[0] != versions:
-            self._hash_cache = (versions, state_dict_sha256(self.model))
-        return self._hash_cache[1]
 
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.
