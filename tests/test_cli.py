@@ -199,7 +199,6 @@ def test_bad_protocol_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys,
     err = capsys.readouterr().err
     # one error line; the run's progress lines before it (if it got as far) are not errors
     errors = [line for line in err.splitlines() if not line.startswith("vprbench: load ")]
-    errors = [line for line in errors if not line.startswith("vprbench: run bad ")]
     assert len(errors) == 1 and message in errors[0] and "Traceback" not in err
     assert not (results / "bad").exists()
 

@@ -181,7 +181,7 @@ def test_version_and_did_you_mean(capsys):
     code, _, err = _run(capsys, "-q", "reprot", "x")
     assert code == 2 and "did you mean 'report'?" in err
     code, out, err = _run(capsys, "-q", "list")  # -q / -v before the sub-command too
-    assert code == 0 and "describers:" in out and err == ""
+    assert code == 0 and "describers" in out and err == ""
     code, _, err = _run(capsys, "run")  # a usage error is exit 2 as well
     assert code == 2 and "protocol" in err
 

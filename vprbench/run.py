@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import resource
-import shutil
 import sys
 import time
 import types
@@ -33,7 +32,7 @@ from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.errors import VPRBenchError
 from vprbench.finetune import finetune
-from vprbench.folder import claim
+from vprbench.folder import MARKER, claim
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
@@ -48,7 +47,7 @@ from vprbench.results import (
     write_table,
     write_text,
 )
-from vprbench.runlog import log, run_log
+from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
@@ -514,16 +513,23 @@ def run_protocol(
     outputs first. ``run.log`` records the run; the report is rewritten at the end.
     """
     out_dir = protocol.results_dir(results_root)
-    new = not out_dir.exists()
+    created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
     removed = claim(out_dir, protocol.hash(), overwrite)
     try:
         return _logged_run(protocol, out_dir, removed, overrides, cache_dir, progress, source,
                            profile)  # fmt: skip
     except VPRBenchError:
-        # bad input found on the way (no images for a selection...): a folder this run
-        # created holds nothing yet but its marker and log, so nothing half-written stays
-        if new and not (out_dir / "cells").exists():
-            shutil.rmtree(out_dir, ignore_errors=True)
+        # bad input found on the way (a describer that cannot be built, no images for a
+        # selection): the folders this run created go again if they hold nothing else
+        # than its marker and log, so nothing half-written stays
+        if created:
+            for name in (MARKER, LOG_FILE):
+                (out_dir / name).unlink(missing_ok=True)
+            for folder in created:
+                try:
+                    folder.rmdir()
+                except OSError:  # not empty: something else was written, keep it
+                    break
         raise
 
 
@@ -540,7 +546,7 @@ def _logged_run(
     with run_log(out_dir):
         if removed:
             log.info("--overwrite: removed %d old outputs from %s", len(removed), out_dir)
-        log.info("run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir)
+        log.debug("run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir)
         result = _run(protocol, out_dir, overrides, cache_dir, progress, source, profile)
         log.info("results in %s (%d files)", out_dir, len(result.files))
         return result
