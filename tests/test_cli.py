@@ -165,7 +165,17 @@ def test_changed_describer_code_is_not_resumed(tmp_path, root, monkeypatch):
 def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
     assert (
-        run_cli("run", path, "--results", root, "--no-progress", "--set", "localization.d=2.0") == 0
+        run_cli(
+            "run",
+            path,
+            "--results",
+            root,
+            "--no-progress",
+            "--set",
+            "localization.d=2.0",
+            "--overwrite",
+        )
+        == 0
     )
     summary = pd.read_csv(root / "tiny" / "summary.csv")
     manifest = json.loads((root / "tiny" / "manifest.json").read_text())
@@ -187,7 +197,9 @@ def test_bad_protocol_exits_2_with_one_line_and_writes_nothing(tmp_path, capsys,
     results = tmp_path / "results"
     assert run_cli("run", path, "--results", results) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+    # one error line; the run's progress lines before it (if it got as far) are not errors
+    errors = [line for line in err.splitlines() if not line.startswith("vprbench: load ")]
+    assert len(errors) == 1 and message in errors[0] and "Traceback" not in err
     assert not (results / "bad").exists()
 
 
@@ -210,9 +222,7 @@ def test_validate_and_list(tmp_path, capsys):
 
 def test_help_on_each_subcommand(capsys):
     for command in ("run", "validate", "list", "render"):
-        with pytest.raises(SystemExit) as info:
-            main([command, "--help"])
-        assert info.value.code == 0
+        assert main([command, "--help"]) == 0  # main returns argparse's exit code
     assert "usage: vprbench render" in capsys.readouterr().out
 
 

@@ -114,7 +114,10 @@ def test_changed_levels_reuse_finished_cells(tmp_path):
     raw = {**SWEEP, "sweep": {"perturbations": [{"name": "motion_blur", "levels": [1, 5]}]}}
     first = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
     raw["sweep"] = {"perturbations": [{"name": "motion_blur", "levels": [1, 5, 9]}]}
-    second = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
+    # another protocol for the folder: --overwrite replaces the results, keeps the cells
+    second = run_protocol(
+        parse_protocol(raw), results_root=tmp_path, progress=False, overwrite=True
+    )
     # only the new level is described; the two finished cells are kept
     n_images = first.manifest["cache"]["described"] // 2
     assert second.manifest["cache"]["described"] == n_images
@@ -166,5 +169,5 @@ def test_plan_and_report_commands(swept, capsys, tmp_path):
     assert main(["report", str(root / "r" / "sweep")]) == 0
     html = (root / "r" / "sweep" / "report.html").read_text()
     assert "robustness" in html.lower() and (root / "r" / "sweep" / "report.md").exists()
-    assert main(["report", str(tmp_path)]) == 1  # not a results folder: one-line error
+    assert main(["report", str(tmp_path)]) == 2  # not a results folder: bad input, one line
     assert "not a vprbench results folder" in capsys.readouterr().err
