@@ -272,7 +272,10 @@ def test_resume_equals_uninterrupted(toy, tmp_path: Path) -> None:
     assert result.losses == ref.losses and result.ws == ref.ws
     names = [p.name for p in result.checkpoints]
     assert names == [f"step_{s:06d}.pt" for s in range(2, 31, 2)]
-    assert sorted(p.name for p in ckpt.iterdir()) == names  # no temporary files left
+    # no temporary files left; each checkpoint has its digest beside it
+    assert sorted(p.name for p in ckpt.iterdir()) == sorted(
+        [*names, *(f"{n}.sha256" for n in names)]
+    )
     saved = load_checkpoint(ckpt / "step_000030.pt", tiny_model())
     assert saved["step"] == 30 and saved["losses"] == ref.losses
 

@@ -81,6 +81,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     if result.skipped_cells:
         print(f"resumed {len(result.skipped_cells)} finished cells")
+    for item in result.manifest.get("recomputed", []):
+        print(f"recomputed {item['what']}: {item['why']}")
     print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see summary.md)")
     return 0
 

@@ -19,6 +19,7 @@ images.
 from __future__ import annotations
 
 import hashlib
+import logging
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,12 +31,15 @@ import pandas as pd
 from vprbench.data import PlaceSet, representatives
 from vprbench.describe import Describer, build_describer, describe_images
 from vprbench.errors import ProtocolError, VPRBenchError
+from vprbench.integrity import checkpoint_damage, file_sha256, remove_checkpoint, seal, unseal
 from vprbench.localize import descriptor_distances
 from vprbench.matrix import config_hash
 from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
 from vprbench.results import write_json, write_table
 
 __all__ = ["TrainedModel", "finetune", "split_validation"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -232,6 +236,7 @@ def finetune(
     steps = -(-conf.triplets // conf.batch_size)
     every = max(1, -(-steps // conf.checkpoints))
 
+    recomputed = _check_stored(directory)
     train_images = images(train_rows)
     result = train(
         model,
@@ -275,16 +280,18 @@ def finetune(
         # training complete); the others are only needed for this selection.
         keep = [p for p in saved if p.name in (best, saved[-1].name)]
         chosen = {"checkpoint": best, "scores": scores, "checkpoints": [p.name for p in keep]}
-        write_json(selection, chosen)
+        chosen["checkpoint_sha256"] = file_sha256(directory / best)
+        write_json(selection, seal(chosen))
         for path in saved:
             if path not in keep:
-                path.unlink(missing_ok=True)
+                remove_checkpoint(path)
     load_checkpoint(directory / chosen["checkpoint"], model)
     model.eval()
     if chosen.get("fingerprint") != describer.fingerprint():
         # lets `vprbench plan` find this model's cached descriptors without loading it
         chosen["fingerprint"] = describer.fingerprint()
-        write_json(selection, chosen)
+        write_json(selection, seal(chosen))
+    recomputed += result.discarded
     info = {
         "stage": stage,
         "loss": label,
@@ -302,7 +309,66 @@ def finetune(
         "final_loss": result.losses[-1] if result.losses else None,
         "fingerprint": describer.fingerprint(),
     }
+    if recomputed:
+        info["recomputed"] = recomputed
     return TrainedModel(describer, directory, info)
+
+
+def _check_stored(directory: Path) -> list[str]:
+    """Verify a training folder before reuse; start it over when its selection is unsound.
+
+    A selection whose chosen or listed checkpoint is missing or damaged, or that fails
+    its own checksum, cannot be trusted or redone from what is left (the other
+    checkpoints were deleted once it was made), so the folder is cleared and the
+    (deterministic) training runs again and is validated again. Without a selection,
+    damaged checkpoints are dropped and training resumes from the last intact one.
+    Returns "what: why" for each thing discarded (for the log and manifest).
+    """
+    import json
+
+    from vprbench.train import checkpoints
+
+    selection = directory / "selection.json"
+    saved = checkpoints(directory)
+    problem = None
+    if selection.exists():
+        try:
+            chosen = json.loads(selection.read_text())
+        except (OSError, ValueError):
+            chosen, problem = None, "selection.json unreadable"
+        if chosen is not None:
+            problem = unseal(chosen)
+            if problem is not None:
+                problem = f"selection.json: {problem}"
+            else:
+                for name in chosen.get("checkpoints", []):
+                    damage = checkpoint_damage(directory / name)
+                    if damage is not None:
+                        problem = f"{name} (listed by selection.json): {damage}"
+                        break
+                chosen_path = directory / str(chosen.get("checkpoint"))
+                if problem is None and (
+                    not chosen_path.is_file()
+                    or chosen.get("checkpoint_sha256") != file_sha256(chosen_path)
+                ):
+                    problem = f"{chosen.get('checkpoint')} (chosen): missing or changed"
+    if problem is not None:
+        logger.warning("%s: %s; training again and validating again", directory, problem)
+        for path in saved:
+            remove_checkpoint(path)
+        selection.unlink(missing_ok=True)
+        return [f"{directory.name}: {problem}; retrained"]
+    if selection.exists():
+        return []
+    for n, path in enumerate(saved):
+        damage = checkpoint_damage(path)
+        if damage is not None:
+            # this and every later checkpoint are trained again (each is a candidate)
+            for later in saved[n:]:
+                remove_checkpoint(later)
+            logger.warning("%s: %s; training again from the checkpoint before it", path, damage)
+            return [f"{directory.name}/{path.name}: {damage}; retrained from step before"]
+    return []
 
 
 def _read_selection(path: Path, saved: list[Path]) -> dict[str, Any] | None:
@@ -311,6 +377,8 @@ def _read_selection(path: Path, saved: list[Path]) -> dict[str, Any] | None:
     try:
         chosen = json.loads(path.read_text())
     except (OSError, ValueError):
+        return None
+    if unseal(chosen) is not None:
         return None
     if chosen.get("checkpoints") != [p.name for p in saved]:
         return None  # training went on since: validate again

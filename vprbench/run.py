@@ -13,6 +13,7 @@ image is described twice by the same model under the same perturbation.
 from __future__ import annotations
 
 import json
+import logging
 import resource
 import time
 from dataclasses import dataclass, field
@@ -29,22 +30,23 @@ from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
+from vprbench.integrity import check_records, read_cell_records, write_cell_records
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
-from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
+from vprbench.metrics import CELL_KEYS, score_queries
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
 from vprbench.results import (
     git_commit,
     package_versions,
-    read_table,
     write_json,
-    write_table,
     write_text,
 )
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -193,21 +195,46 @@ class Models:
 
 
 def is_finished(path: Path, tag: str) -> bool:
-    """A cell's records are stored at ``path`` with the tag this run would give them."""
+    """A cell's records are stored at ``path`` with this run's tag and an intact checksum."""
     meta = path.with_suffix(".json")
     try:
-        return path.exists() and json.loads(meta.read_text()).get("tag") == tag
-    except (OSError, ValueError):
+        cell = json.loads(meta.read_text()).get("cell")
+    except (OSError, ValueError, AttributeError):
         return False
+    return read_cell_records(path, tag, str(cell))[0] is not None
 
 
-def _finished_cell(path: Path, tag: str) -> pd.DataFrame | None:
-    if not is_finished(path, tag):
+def _finished_cell(
+    path: Path, tag: str, cell: Cell, query_rows: pd.DataFrame, state: dict[str, Any]
+) -> pd.DataFrame | None:
+    """The stored records of ``cell`` if they are intact and complete; else None (recompute).
+
+    Damage is reported in ``state["recomputed"]`` (manifest) and on stderr.
+    """
+    records, meta, why = read_cell_records(path, tag, cell.cell_id)
+    if records is not None:
+        expected = {
+            c: query_rows.loc[query_rows["condition"] == c, "id"].astype(str).tolist()
+            for c in cell.setting.query_conditions
+        }
+        why = check_records(records, expected)
+    if why is not None:
+        _note_recomputed(state, f"cell records {path.name}", why)
         return None
-    try:
-        return restore_strings(read_table(path))
-    except (OSError, ValueError, pd.errors.ParserError):
-        return None  # unreadable: recompute the cell
+    for name, entry in (meta.get("describe") or {}).items():
+        _add_timing(state, name, entry)
+    return records
+
+
+def _note_recomputed(state: dict[str, Any], what: str, why: str) -> None:
+    state["recomputed"].append({"what": what, "why": why})
+    logger.warning("vprbench: %s: %s; recomputing it", what, why)
+
+
+def _add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None:
+    total = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
+    total["seconds"] += float(entry.get("seconds", 0.0))
+    total["images"] += int(entry.get("images", 0))
 
 
 def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
@@ -364,7 +391,7 @@ def _run_environment(
     for cell in cells:
         path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
         tag = _cell_tag(protocol, cell, places, base_fps)
-        finished = _finished_cell(path, tag)
+        finished = _finished_cell(path, tag, cell, query_rows, state)
         if finished is not None:
             done[cell.cell_id] = finished
         else:
@@ -394,6 +421,7 @@ def _run_environment(
         disable=not progress or len(pending) < 2,
     )
     for cell, path, tag in bar:
+        before = {n: (describe.seconds[n], describe.images[n]) for n in describe.seconds}
         map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
         with timer("train"):
             stage_models = {
@@ -416,16 +444,25 @@ def _run_environment(
             records = _localize(
                 cell, protocol, map_rows, query_rows, desc.get("coarse"), desc["fine"], reps
             )
-        write_table(path, records)
-        write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})
+        # The describing time of this cell is stored with its records, so a resumed
+        # run still reports the time per image of every image, not of the new ones only.
+        timing = {
+            n: {
+                "seconds": describe.seconds[n] - before.get(n, (0.0, 0))[0],
+                "images": describe.images[n] - before.get(n, (0.0, 0))[1],
+            }
+            for n in describe.seconds
+        }
+        write_cell_records(path, records, tag, cell.cell_id, describe=timing)
         done[cell.cell_id] = records
         state["ran"].append(cell.cell_id)
         models.done(cell)
+        for name, entry in timing.items():
+            _add_timing(state, name, entry)
     state["training"].update(models.info)
-    for name, seconds in describe.seconds.items():
-        entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
-        entry["seconds"] += seconds
-        entry["images"] += describe.images[name]
+    for name, info in models.info.items():
+        for why in info.get("recomputed", []):
+            state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
 
@@ -475,7 +512,7 @@ def run_protocol(
     matrix: Matrix = expand(protocol, source)
     state: dict[str, Any] = {
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
-        "plans": {}, "map_rows": {},
+        "plans": {}, "map_rows": {}, "recomputed": [],
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
@@ -522,6 +559,7 @@ def run_protocol(
         "training": state["training"],
         "cache": cache.stats.as_dict(),
         "cells_resumed": resumed,
+        "recomputed": state["recomputed"],
         "versions": package_versions(),
         "git": git_commit(),
         "started": started.isoformat(),

@@ -66,6 +66,7 @@ directory with :func:`checkpoint_key` so different configurations never share on
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import re
@@ -82,6 +83,7 @@ from tqdm import tqdm
 
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
+from vprbench.integrity import checkpoint_damage, remove_checkpoint, write_checkpoint_digest
 from vprbench.results import write_atomic
 
 __all__ = [
@@ -125,6 +127,8 @@ class TrainResult:
     resumed_from: int = 0
     cache_seconds: float = 0.0
     cache_bytes: int = 0
+    #: damaged checkpoints found (and removed) before resuming, "name: why"
+    discarded: list[str] = field(default_factory=list)
 
 
 def checkpoint_key(config: dict[str, Any], data_fingerprint: str, seed: int) -> str:
@@ -284,7 +288,13 @@ def checkpoints(checkpoint_dir: Path) -> list[Path]:
 
 
 def load_checkpoint(path: Path, model: nn.Module | None = None) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`train`; load its weights into ``model`` if given."""
+    """Read a checkpoint written by :func:`train`; load its weights into ``model`` if given.
+
+    A checkpoint whose ``.sha256`` sidecar does not match its bytes is refused.
+    """
+    damage = checkpoint_damage(Path(path))
+    if damage is not None and damage != "no checksum":
+        raise VPRBenchError(f"cannot read checkpoint '{path}': {damage}")
     try:
         state = torch.load(Path(path), map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for bad files
@@ -493,7 +503,13 @@ def _run(
     losses: list[float] = []
     ws: list[float | None] = []
     start = 0
-    if checkpoint_dir is not None and (found := checkpoints(checkpoint_dir)):
+    discarded: list[str] = []
+    found = checkpoints(checkpoint_dir) if checkpoint_dir is not None else []
+    while found and (damage := checkpoint_damage(found[-1])) is not None:
+        # never resume from a damaged checkpoint: drop it and go on from the one before
+        discarded.append(f"{found[-1].name}: {damage}")
+        remove_checkpoint(found.pop())
+    if found:
         state = load_checkpoint(found[-1])
         if state["config_hash"] != config_hash:
             raise VPRBenchError(
@@ -518,7 +534,12 @@ def _run(
             "ws": ws,
         }
         path = Path(checkpoint_dir) / f"step_{step:06d}.pt"
-        write_atomic(path, lambda tmp: torch.save(state, tmp))
+        buffer = io.BytesIO()
+        torch.save(state, buffer)
+        blob = buffer.getvalue()
+        write_atomic(path, lambda tmp: tmp.write_bytes(blob))
+        # the digest goes last: a kill between the two leaves a checkpoint that is not used
+        write_checkpoint_digest(path, hashlib.sha256(blob).hexdigest())
 
     cache, rows, cache_seconds = None, None, 0.0
     if split is not None and start < total_steps:
@@ -574,6 +595,7 @@ def _run(
         resumed_from=start,
         cache_seconds=cache_seconds,
         cache_bytes=0 if cache is None else cache.element_size() * cache.nelement(),
+        discarded=discarded,
     )
 
 

@@ -1,0 +1,224 @@
+"""Checksums for everything a run persists and later reuses, checked before reuse.
+
+A run trusts nothing it reads back from disk by name alone. Each persisted artifact
+carries a sha256 digest written with it, over its content *and* its identity (a cell
+record's tag and cell id), so a truncated, edited, padded or swapped-in file is detected
+and recomputed, never reused:
+
+- cell records (``cells/<cell>.csv``): the sidecar ``<cell>.json`` holds ``{"tag", "cell",
+  "rows", "sha256"}``; the digest covers tag, cell id and the CSV bytes. On read the
+  records must also be one row per expected query (:func:`check_records`);
+- training checkpoints (``step_XXXXXX.pt``): the sidecar ``step_XXXXXX.pt.sha256``;
+- ``selection.json`` and ``manifest.json``: sealed JSON, an embedded ``"sha256"`` over
+  the canonical JSON of every other key (:func:`seal`, :func:`unseal`).
+
+The descriptor cache (``vprbench.cache``), the render cache (``vprbench.world.cache``)
+and the image cache (``vprbench.data.images``) carry their own digests.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from vprbench.results import write_atomic, write_json
+
+__all__ = [
+    "RECORD_FORMAT",
+    "check_records",
+    "checkpoint_damage",
+    "file_sha256",
+    "read_cell_records",
+    "read_checkpoint_digest",
+    "record_digest",
+    "seal",
+    "unseal",
+    "write_cell_records",
+    "write_checkpoint_digest",
+]
+
+#: bump when the record sidecar's meaning changes (old sidecars then fail verification)
+RECORD_FORMAT = "vprbench-cell-records/1"
+_BOOL_COLUMNS = ("correct",)
+_NULLABLE_BOOL_COLUMNS = ("room_correct",)
+
+
+def record_digest(tag: str, cell: str, data: bytes) -> str:
+    """sha256 hex over the format, the cell's tag and id, and the CSV bytes."""
+    hasher = hashlib.sha256(json.dumps([RECORD_FORMAT, tag, cell]).encode())
+    hasher.update(data)
+    return hasher.hexdigest()
+
+
+def write_cell_records(
+    path: Path, records: pd.DataFrame, tag: str, cell: str, **extra: Any
+) -> None:
+    """Write a cell's records and then the sidecar that vouches for them (both atomic).
+
+    The sidecar goes last: a run killed between the two leaves a sidecar that does not
+    match, and the cell is recomputed. ``extra`` (e.g. timing) is stored in the sidecar.
+    """
+    data = records.to_csv(index=False).encode()
+    write_atomic(path, lambda tmp: tmp.write_bytes(data))
+    meta = {"tag": tag, "cell": cell, "rows": len(records), **extra}
+    meta["sha256"] = record_digest(tag, cell, data)
+    write_json(Path(path).with_suffix(".json"), meta)
+
+
+def read_cell_records(
+    path: Path, tag: str, cell: str
+) -> tuple[pd.DataFrame | None, dict[str, Any], str | None]:
+    """``(records, sidecar, why_not)`` of a stored cell.
+
+    ``records`` is None when the cell must be (re)computed; ``why_not`` is then None
+    when nothing usable was stored for this tag (no file, or a stale tag: the config
+    changed) and otherwise says what was wrong with the stored file (damage).
+    """
+    from vprbench.metrics import restore_strings
+
+    path = Path(path)
+    try:
+        meta = json.loads(path.with_suffix(".json").read_text())
+    except FileNotFoundError:
+        return None, {}, None
+    except (OSError, ValueError) as exc:
+        return None, {}, f"unreadable sidecar ({type(exc).__name__})"
+    if not isinstance(meta, dict):
+        return None, {}, "sidecar is not a JSON object"
+    if meta.get("tag") != tag:
+        return None, {}, None  # another configuration's cell: not damage
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None, meta, "records file missing"
+    except OSError as exc:
+        return None, meta, f"records unreadable ({exc.strerror or exc})"
+    if "sha256" not in meta:
+        return None, meta, "no checksum (written by an older vprbench)"
+    if meta.get("cell") != cell:
+        return None, meta, f"sidecar names cell {meta.get('cell')!r}"
+    if record_digest(tag, cell, data) != meta["sha256"]:
+        return None, meta, "checksum mismatch (records edited, truncated or swapped)"
+    try:
+        records = pd.read_csv(io.BytesIO(data), keep_default_na=False, na_values=[""])
+    except (ValueError, pd.errors.ParserError) as exc:
+        return None, meta, f"records unparsable ({type(exc).__name__})"
+    if len(records) != meta.get("rows"):
+        return None, meta, f"{len(records)} rows, the sidecar says {meta.get('rows')}"
+    return restore_strings(records), meta, None
+
+
+def check_records(records: pd.DataFrame, expected_ids: dict[str, list[str]]) -> str | None:
+    """What is wrong with a cell's records, or None: one valid row per expected query.
+
+    ``expected_ids`` maps each condition to the query ids it must hold.
+    """
+    for column in ("query_id", "condition", "correct", "error_m"):
+        if column not in records.columns:
+            return f"column {column!r} missing"
+    for column in _BOOL_COLUMNS:
+        values = records[column]
+        if values.isna().any() or not values.isin([True, False]).all():
+            return f"column {column!r} holds a value that is not True/False"
+    for column in _NULLABLE_BOOL_COLUMNS:
+        if column in records.columns:
+            values = records[column].dropna()
+            if not values.isin([True, False]).all():
+                return f"column {column!r} holds a value that is not True/False"
+    errors = pd.to_numeric(records["error_m"], errors="coerce").to_numpy(np.float64)
+    if not np.isfinite(errors).all() or (errors < 0).any():
+        return "column 'error_m' holds a value that is not a finite distance"
+    for condition, ids in expected_ids.items():
+        got = records.loc[records["condition"] == condition, "query_id"].astype(str)
+        if got.duplicated().any():
+            return f"condition {condition!r}: query {got[got.duplicated()].iloc[0]!r} twice"
+        if set(got) != set(ids) or len(got) != len(ids):
+            return f"condition {condition!r}: {len(got)} records for {len(ids)} queries"
+    extra = set(records["condition"].astype(str)) - set(expected_ids)
+    if extra:
+        return f"records of unexpected conditions {sorted(extra)}"
+    return None
+
+
+# ----------------------------------------------------------------------------- sealed JSON
+
+
+def _canonical(data: Any) -> bytes:
+    return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str).encode()
+
+
+def seal(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` plus ``"sha256"``: the digest of the canonical JSON of the other keys."""
+    body = {k: v for k, v in data.items() if k != "sha256"}
+    # round trip first, so the digest is that of what a reader will parse
+    body = json.loads(json.dumps(body, default=str))
+    return {**body, "sha256": hashlib.sha256(_canonical(body)).hexdigest()}
+
+
+def unseal(data: Any, *, required: bool = True) -> str | None:
+    """What is wrong with a sealed object, or None when its digest matches.
+
+    ``required=False`` accepts an object with no seal at all (files of older versions).
+    """
+    if not isinstance(data, dict):
+        return "not a JSON object"
+    if "sha256" not in data:
+        return "no checksum" if required else None
+    body = {k: v for k, v in data.items() if k != "sha256"}
+    if hashlib.sha256(_canonical(body)).hexdigest() != data["sha256"]:
+        return "checksum mismatch (edited or damaged)"
+    return None
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def file_sha256(path: Path) -> str:
+    hasher = hashlib.sha256()
+    with open(path, "rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            hasher.update(block)
+    return hasher.hexdigest()
+
+
+def _digest_path(path: Path) -> Path:
+    return Path(path).with_name(Path(path).name + ".sha256")
+
+
+def write_checkpoint_digest(path: Path, digest: str) -> None:
+    """The sidecar ``<checkpoint>.sha256`` (written after the checkpoint itself)."""
+    write_atomic(_digest_path(path), lambda tmp: tmp.write_text(f"{digest}  {Path(path).name}\n"))
+
+
+def read_checkpoint_digest(path: Path) -> str | None:
+    try:
+        text = _digest_path(path).read_text().split()
+    except (OSError, UnicodeDecodeError):
+        return None
+    return text[0] if text and len(text[0]) == 64 else None
+
+
+def checkpoint_damage(path: Path) -> str | None:
+    """Why the checkpoint at ``path`` must not be used, or None when it matches its digest."""
+    path = Path(path)
+    if not path.is_file():
+        return "missing"
+    expected = read_checkpoint_digest(path)
+    if expected is None:
+        return "no checksum"
+    try:
+        actual = file_sha256(path)
+    except OSError as exc:
+        return f"unreadable ({exc.strerror or exc})"
+    return None if actual == expected else "checksum mismatch"
+
+
+def remove_checkpoint(path: Path) -> None:
+    Path(path).unlink(missing_ok=True)
+    _digest_path(path).unlink(missing_ok=True)
