@@ -138,7 +138,9 @@ def test_mismatches_are_refused_unless_allowed():
 def test_missing_cells_are_reported():
     base = make_run({"night": flips(50, 5), "sunny": flips(50, 5)})
     cur = make_run({"night": flips(50, 5), "cloudy": flips(50, 5)})
-    result = compare(base, cur, GateRules())
+    with pytest.raises(GateMismatch, match="cannot judge incomplete evidence: only in"):
+        compare(base, cur, GateRules())
+    result = compare(base, cur, GateRules(), allow_missing=True)
     assert "only in baseline: raw / env / sunny" in result.missing
     assert "only in current: raw / env / cloudy" in result.missing
     text = markdown(result, GateRules())

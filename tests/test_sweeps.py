@@ -166,5 +166,5 @@ def test_plan_and_report_commands(swept, capsys, tmp_path):
     assert main(["report", str(root / "r" / "sweep")]) == 0
     html = (root / "r" / "sweep" / "report.html").read_text()
     assert "robustness" in html.lower() and (root / "r" / "sweep" / "report.md").exists()
-    assert main(["report", str(tmp_path)]) == 1  # not a results folder: one-line error
+    assert main(["report", str(tmp_path)]) == 2  # not a results folder: one-line error
     assert "not a vprbench results folder" in capsys.readouterr().err

@@ -365,6 +365,8 @@ def _decode(blob: bytes, key: str) -> tuple[list[str], np.ndarray]:
     if not intact:
         raise _Damaged(ids)
     desc = np.frombuffer(data, dtype="<f4").reshape(n, dim).astype(np.float32, copy=False)
+    if not np.isfinite(desc).all():
+        raise _Damaged(ids)  # never written by this cache: it refuses non-finite rows
     return ids, desc
 
 
@@ -392,6 +394,12 @@ def _check_output(out: Any, n: int, dim: int | None) -> np.ndarray:
     if dim is not None and out.shape[1] != dim:
         raise VPRBenchError(
             f"compute returned descriptors of dimension {out.shape[1]}, the block stores {dim}"
+        )
+    bad = ~np.isfinite(out).all(axis=1)
+    if bad.any():
+        raise VPRBenchError(
+            f"compute returned non-finite descriptors for {int(bad.sum())} of {n} images "
+            f"(first at position {int(np.flatnonzero(bad)[0])}); they are never stored"
         )
     desc = np.array(out, dtype=np.float32, order="C", copy=True)
     desc.flags.writeable = False

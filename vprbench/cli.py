@@ -160,7 +160,13 @@ def _cmd_gate(args: argparse.Namespace) -> int:
         rules = rules_from(current.manifest, overrides)
     except ValueError as exc:
         raise UsageError(f"gate rules: {str(exc).splitlines()[-1].strip()}") from None
-    result = compare(baseline, current, rules, allow_mismatch=args.allow_mismatch)
+    result = compare(
+        baseline,
+        current,
+        rules,
+        allow_mismatch=args.allow_mismatch,
+        allow_missing=args.allow_missing,
+    )
     report_dir = Path(args.report) if args.report else Path(args.results_dir) / "gate"
     print(markdown(result, rules))
     for path in write_reports(result, rules, report_dir):
@@ -236,6 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--require", choices=["all", "any"], help="fail when all / any criterion holds")
     p.add_argument("--metrics", help="comma-separated: room_accuracy,recall_at_1,recall_at_5")
     p.add_argument("--allow-mismatch", action="store_true", help="compare shared queries anyway")
+    p.add_argument(
+        "--allow-missing",
+        action="store_true",
+        help="list cells missing on one side or with empty/invalid outcomes; judge the rest",
+    )
     p.add_argument("--report", help="where gate.md and junit.xml go (default RESULTS_DIR/gate)")
     p.set_defaults(func=_cmd_gate)
 

@@ -2,9 +2,12 @@
 
 
 class VPRBenchError(Exception):
-    """Base class for user-facing errors (bad input, unknown names, missing files)."""
+    """Base class for user-facing errors (bad input, unknown names, missing files).
 
-    exit_code = 1
+    Exit code 2: exit code 1 means only "the gate found a regression".
+    """
+
+    exit_code = 2
 
 
 class ProtocolError(VPRBenchError):
@@ -21,5 +24,11 @@ class RegistryError(VPRBenchError):
 
 class UsageError(VPRBenchError):
     """A command-line option has an impossible value."""
+
+    exit_code = 2
+
+
+class ResourceError(VPRBenchError):
+    """The environment refused a write or a lock (disk full, read-only, not a directory)."""
 
     exit_code = 2

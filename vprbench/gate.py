@@ -26,10 +26,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
+import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field
 
 from vprbench.errors import VPRBenchError
+from vprbench.integrity import file_sha256, seal, unseal
 from vprbench.metrics import CELL_KEYS, restore_strings
 from vprbench.results import (
     make_dir_like_mkdir,
@@ -96,14 +98,39 @@ def load_run(path: Path) -> Run:
             raise GateMismatch(f"{path}: not a results folder ({needed.name} missing)")
     try:
         manifest = json.loads(manifest_path.read_text())
-    except ValueError:
+    except (ValueError, UnicodeDecodeError):
         raise GateMismatch(f"{manifest_path}: not valid JSON") from None
-    queries = restore_strings(read_table(queries_path))
+    damage = unseal(manifest, required=False)  # baselines blessed before seals: no seal
+    if damage is not None:
+        raise GateMismatch(f"{manifest_path}: {damage}")
+    expected = (manifest.get("files_sha256") or {}).get(queries_path.name)
+    if expected is not None and file_sha256(queries_path) != expected:
+        raise GateMismatch(
+            f"{queries_path}: checksum mismatch with manifest.json (edited or damaged)"
+        )
+    try:
+        queries = restore_strings(read_table(queries_path))
+    except (ValueError, UnicodeDecodeError, pd.errors.ParserError) as exc:
+        raise GateMismatch(f"{queries_path}: unreadable ({type(exc).__name__})") from None
     missing = [c for c in BASELINE_COLUMNS if c not in queries.columns]
     if missing:
         raise GateMismatch(f"{queries_path}: missing columns {missing}")
-    queries["top5"] = queries["first_correct_rank"].between(1, 5)
+    for column in ("room_correct", "correct"):
+        queries[column] = queries[column].map(_as_outcome)
+    rank = pd.to_numeric(queries["first_correct_rank"], errors="coerce")
+    queries["top5"] = rank.between(1, 5).where(rank.notna(), other=None)
     return Run(path, manifest, queries)
+
+
+_OUTCOME_VALUES = {True: True, False: False, "True": True, "False": False}
+
+
+def _as_outcome(value: Any) -> Any:
+    """True/False as stored (CSV turns a column with one odd value into strings); NaN
+    stays empty; anything else is kept as is, so the gate names it as invalid."""
+    if isinstance(value, float) and value != value:
+        return value
+    return _OUTCOME_VALUES.get(value, value) if isinstance(value, bool | str) else value
 
 
 def _cell_name(key: tuple[Any, ...]) -> str:
@@ -133,10 +160,31 @@ def _check_comparable(baseline: Run, current: Run) -> list[str]:
     return problems
 
 
+def _outcome_problem(outcomes: pd.Series) -> str | None:
+    """Why a cell's outcome column cannot be judged (None: all True/False, or all empty)."""
+    if outcomes.isna().all():
+        return None  # not measured (room accuracy in global mode)
+    if outcomes.isna().any():
+        return f"{int(outcomes.isna().sum())} empty outcomes"
+    valid = outcomes.map(lambda v: isinstance(v, bool | np.bool_))
+    if not valid.all():
+        return f"invalid outcome {outcomes[~valid].iloc[0]!r}"
+    return None
+
+
 def compare(
-    baseline: Run, current: Run, rules: GateRules, allow_mismatch: bool = False
+    baseline: Run,
+    current: Run,
+    rules: GateRules,
+    allow_mismatch: bool = False,
+    allow_missing: bool = False,
 ) -> GateResult:
-    """Compare two runs cell by cell; raise GateMismatch when they are not comparable."""
+    """Compare two runs cell by cell; raise GateMismatch when they are not comparable.
+
+    The gate judges only complete evidence: a cell (or condition) present on one side
+    only, a duplicated query or an empty or invalid outcome is refused (GateMismatch,
+    exit 2) unless ``allow_missing``, which lists them in ``missing`` and judges the rest.
+    """
     mismatches = _check_comparable(baseline, current)
     base_cells = dict(tuple(baseline.queries.groupby(CELL_COLUMNS, sort=True)))
     cur_cells = dict(tuple(current.queries.groupby(CELL_COLUMNS, sort=True)))
@@ -146,12 +194,28 @@ def compare(
     for key in sorted(set(base_cells) & set(cur_cells)):
         b = base_cells[key].set_index("query_id")
         c = cur_cells[key].set_index("query_id")
+        duplicated = [
+            side for side, t in (("baseline", b), ("current", c)) if t.index.duplicated().any()
+        ]
+        if duplicated:
+            missing.append(f"{_cell_name(key)}: duplicated queries in {', '.join(duplicated)}")
+            continue
         if set(b.index) != set(c.index):
             mismatches.append(f"{_cell_name(key)}: query sets differ")
         shared = b.index.intersection(c.index).sort_values()
         for metric in rules.metrics:
             column = OUTCOMES[metric]
             base_out, cur_out = b.loc[shared, column], c.loc[shared, column]
+            problems = [
+                f"{side} has {why}"
+                for side, out in (("baseline", b[column]), ("current", c[column]))
+                if (why := _outcome_problem(out)) is not None
+            ]
+            if base_out.isna().all() != cur_out.isna().all():
+                problems.append("measured on one side only")
+            if problems:
+                missing.append(f"{_cell_name(key)}: {metric}: {'; '.join(problems)}")
+                continue
             if base_out.isna().any() or cur_out.isna().any() or len(shared) == 0:
                 continue  # e.g. room accuracy in global mode
             base_arr = base_out.astype(bool).to_numpy()
@@ -178,6 +242,12 @@ def compare(
             f"runs are not comparable: {mismatches[0]}"
             + (f" (and {len(mismatches) - 1} more)" if len(mismatches) > 1 else "")
             + "; use --allow-mismatch to compare the shared queries anyway"
+        )
+    if missing and not allow_missing:
+        raise GateMismatch(
+            f"the gate cannot judge incomplete evidence: {missing[0]}"
+            + (f" (and {len(missing) - 1} more)" if len(missing) > 1 else "")
+            + "; use --allow-missing to list them and judge the rest"
         )
     table = pd.DataFrame(rows)
     if table.empty:
@@ -277,7 +347,8 @@ def bless(results_dir: Path, baseline_dir: Path) -> Path:
     make_dir_like_mkdir(staging)
     try:
         write_table(staging / "queries.csv", run.queries[BASELINE_COLUMNS])
-        write_json(staging / "manifest.json", run.manifest)
+        files = {"queries.csv": file_sha256(staging / "queries.csv")}
+        write_json(staging / "manifest.json", seal({**run.manifest, "files_sha256": files}))
         summary = Path(results_dir) / "summary.csv"
         if summary.exists():
             shutil.copyfile(summary, staging / "summary.csv")

@@ -31,6 +31,7 @@ from vprbench.results import write_atomic, write_json
 
 __all__ = [
     "RECORD_FORMAT",
+    "check_descriptors",
     "check_records",
     "checkpoint_damage",
     "file_sha256",
@@ -144,6 +145,36 @@ def check_records(records: pd.DataFrame, expected_ids: dict[str, list[str]]) -> 
     if extra:
         return f"records of unexpected conditions {sorted(extra)}"
     return None
+
+
+def check_descriptors(desc: Any, describer: Any, ids: list[str]) -> None:
+    """Refuse a describer's output unless it is ``(len(ids), describer.dim)`` and finite.
+
+    The error names the describer and the first bad image ids: a NaN or inf descriptor
+    would otherwise be ranked like any other and give a plausible but wrong result.
+    """
+    from vprbench.errors import VPRBenchError
+
+    name = getattr(describer, "name", type(describer).__name__)
+    dim = getattr(describer, "dim", None)
+    shape = getattr(desc, "shape", None)
+    if not isinstance(desc, np.ndarray) or desc.ndim != 2 or desc.shape[0] != len(ids):
+        raise VPRBenchError(
+            f"describer '{name}' returned {type(desc).__name__} of shape {shape} for "
+            f"{len(ids)} images; expected ({len(ids)}, {dim})"
+        )
+    if dim is not None and desc.shape[1] != dim:
+        raise VPRBenchError(
+            f"describer '{name}' returned descriptors of dimension {desc.shape[1]}; "
+            f"it declares dim = {dim}"
+        )
+    bad = np.flatnonzero(~np.isfinite(desc).all(axis=1))
+    if len(bad):
+        first = ", ".join(str(ids[i]) for i in bad[:3])
+        raise VPRBenchError(
+            f"describer '{name}' returned non-finite (NaN or inf) descriptors for "
+            f"{len(bad)} of {len(ids)} images, first: {first}"
+        )
 
 
 # ----------------------------------------------------------------------------- sealed JSON

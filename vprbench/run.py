@@ -30,7 +30,14 @@ from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.finetune import finetune
-from vprbench.integrity import check_records, read_cell_records, write_cell_records
+from vprbench.integrity import (
+    check_descriptors,
+    check_records,
+    file_sha256,
+    read_cell_records,
+    seal,
+    write_cell_records,
+)
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, score_queries
@@ -303,6 +310,7 @@ class _Describe:
             out = describe_stream(
                 describer, len(sub), load, progress=self.progress, desc=describer.name
             )
+            check_descriptors(out, describer, sub["id"].tolist())
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
             )
@@ -567,5 +575,11 @@ def run_protocol(
         "stage_seconds": timer.stages,
         "peak_memory": _peak_memory_mb(),
     }
-    files.append(write_json(out_dir / "manifest.json", manifest))
+    # The manifest vouches for the per-query tables the gate and the reports read.
+    manifest["files_sha256"] = {
+        name: file_sha256(out_dir / name)
+        for name in ("queries.csv", "summary.csv")
+        if (out_dir / name).exists()
+    }
+    files.append(write_json(out_dir / "manifest.json", seal(manifest)))
     return RunResult(out_dir, summary, records, files, resumed, manifest)
