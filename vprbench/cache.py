@@ -256,10 +256,8 @@ class DescriptorCache:
         blob = _encode(key, ids, desc)
         try:
             write_atomic(self._dir(key) / name, lambda tmp: tmp.write_bytes(blob))
-        except OSError as error:
-            raise VPRBenchError(
-                f"cannot write the descriptor cache under {self.root}: {error}"
-            ) from error
+        except OSError as error:  # a ResourceError: one line naming the file and the cause
+            raise VPRBenchError(f"descriptor cache: {error}") from None
         return name
 
     def _dir(self, key: str) -> Path:

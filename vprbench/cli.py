@@ -61,6 +61,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         source=str(args.protocol),
         profile=args.profile,
+        lock_timeout=args.lock_timeout,
     )
     summary = result.summary
     if summary["cell"].nunique() <= 24:
@@ -216,6 +217,13 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(p)
     folders(p)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    p.add_argument(
+        "--lock-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="when another run holds the results folder or cache, give up (exit 2) after "
+        "this long instead of waiting",
+    )
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("validate", help="check a protocol without running it")
@@ -275,14 +283,21 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    from vprbench.faults import os_error_line, sigterm_as_interrupt
+
     try:
-        return args.func(args)
+        with sigterm_as_interrupt():
+            return args.func(args)
     except VPRBenchError as exc:
         print(f"vprbench: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("vprbench: interrupted; finished cells are kept and a rerun resumes", file=sys.stderr)
-        return 130
+    except OSError as exc:  # an environment fault outside the writers: still one line
+        print(f"vprbench: error: {os_error_line(exc, doing='use')}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        why = "terminated (SIGTERM)" if str(exc) == "SIGTERM" else "interrupted"
+        print(f"vprbench: {why}; finished cells are kept and a rerun resumes", file=sys.stderr)
+        return 143 if str(exc) == "SIGTERM" else 130
 
 
 if __name__ == "__main__":

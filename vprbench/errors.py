@@ -28,7 +28,11 @@ class UsageError(VPRBenchError):
     exit_code = 2
 
 
-class ResourceError(VPRBenchError):
-    """The environment refused a write or a lock (disk full, read-only, not a directory)."""
+class ResourceError(VPRBenchError, OSError):
+    """The environment refused a write or a lock (disk full, read-only, not a directory).
+
+    Also an OSError, so code that tolerates a failed optional write (a cache that only
+    saves time) keeps doing so.
+    """
 
     exit_code = 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import platform
@@ -13,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 import pandas as pd
+
+from vprbench.errors import ResourceError
 
 TRACKED_PACKAGES = [
     "vprbench",
@@ -35,17 +38,28 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
 
     A reader never sees a half-written file, and an interrupted run leaves the old
     file (or none) behind.
+    An OSError (disk full, read-only, a path through a file, a name too long) becomes a
+    :class:`~vprbench.errors.ResourceError`: one line naming ``path`` and the cause.
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+        os.close(fd)
         write(Path(tmp))
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from others
         os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+    except BaseException as exc:
+        if tmp is not None:
+            with contextlib.suppress(OSError):
+                Path(tmp).unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, ResourceError):
+            from vprbench.faults import os_error_line
+
+            error = ResourceError(os_error_line(exc, path))
+            error.errno = exc.errno
+            raise error from None
         raise
     return path
 

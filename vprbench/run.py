@@ -12,6 +12,7 @@ image is described twice by the same model under the same perturbation.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import resource
@@ -29,6 +30,7 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
+from vprbench.faults import clean_stale_temporaries, folder_lock
 from vprbench.finetune import finetune
 from vprbench.integrity import (
     check_descriptors,
@@ -510,12 +512,35 @@ def run_protocol(
     progress: bool = True,
     source: str = "",
     profile: str | None = None,
+    lock_timeout: float | None = None,
 ) -> RunResult:
-    """Run every cell of ``protocol`` and write its results folder; return the summary."""
+    """Run every cell of ``protocol`` and write its results folder; return the summary.
+
+    The results folder and the cache are checked to be writable and locked first
+    (``vprbench.faults``): another run of them waits, or gives up after ``lock_timeout``
+    seconds; then the temporaries a killed run left there are removed.
+    """
+    out_dir = protocol.results_dir(results_root)
+    cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
+    with contextlib.ExitStack() as locks:
+        for folder, what in ((out_dir, "results folder"), (cache_dir, "cache")):
+            if folder.resolve() != out_dir.resolve() or what == "results folder":
+                locks.enter_context(folder_lock(folder, what, lock_timeout))
+            clean_stale_temporaries(folder)
+        return _run_protocol(protocol, overrides, out_dir, cache_dir, progress, source, profile)
+
+
+def _run_protocol(
+    protocol: Protocol,
+    overrides: list[str] | None,
+    out_dir: Path,
+    cache_dir: Path,
+    progress: bool,
+    source: str,
+    profile: str | None,
+) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
-    out_dir = protocol.results_dir(results_root)
-    cache_dir = cache_dir or (out_dir.parent / "cache")
     cache = DescriptorCache(cache_dir / "descriptors")
     matrix: Matrix = expand(protocol, source)
     state: dict[str, Any] = {
