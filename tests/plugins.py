@@ -25,3 +25,14 @@ class DegradableRaw(Raw):
             scale = np.linalg.norm(desc, axis=1, keepdims=True) / np.sqrt(desc.shape[1])
             desc = desc + rng.normal(0.0, 10.0, desc.shape).astype(np.float32) * scale
         return desc
+
+
+class NaNRaw(Raw):
+    """``raw``, but NaN for every seventh image of a batch: a broken plug-in to refuse."""
+
+    name = "nan-raw"
+
+    def _describe(self, images: np.ndarray) -> np.ndarray:
+        desc = np.array(super()._describe(images), dtype=np.float32)
+        desc[::7] = np.nan
+        return desc

@@ -84,9 +84,7 @@ def check_writable(folder: Path, what: str) -> Path:
             os.close(fd)
             Path(probe).unlink(missing_ok=True)
     except OSError as exc:
-        raise ResourceError(
-            f"the {what} folder is not usable: {os_error_line(exc, folder)}"
-        ) from None
+        raise ResourceError(f"the {what} is not usable: {os_error_line(exc, folder)}") from None
     return folder
 
 

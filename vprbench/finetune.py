@@ -356,6 +356,8 @@ def _check_stored(directory: Path) -> list[str]:
         logger.warning("%s: %s; training again and validating again", directory, problem)
         for path in saved:
             remove_checkpoint(path)
+        for orphan in directory.glob("step_*.pt.sha256"):  # of a checkpoint already gone
+            orphan.unlink(missing_ok=True)
         selection.unlink(missing_ok=True)
         return [f"{directory.name}: {problem}; retrained"]
     if selection.exists():
