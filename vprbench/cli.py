@@ -84,6 +84,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         print(f"resumed {len(result.skipped_cells)} finished cells")
     for item in result.manifest.get("recomputed", []):
         print(f"recomputed {item['what']}: {item['why']}")
+    for warning in result.manifest.get("warnings", []):
+        print(f"warning: {warning}")
     print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see summary.md)")
     return 0
 

@@ -30,6 +30,7 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
+from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock
 from vprbench.finetune import finetune
 from vprbench.integrity import (
@@ -235,6 +236,26 @@ def _finished_cell(
     return records
 
 
+def _rooms_absent_from_map(map_rows: pd.DataFrame, query_rows: pd.DataFrame) -> dict[str, int]:
+    """{room: number of queries} for query rooms that no map image has."""
+    rooms = query_rows["room"].astype(str)
+    absent = rooms[(rooms != "") & ~rooms.isin(set(map_rows["room"].astype(str)))]
+    return {str(k): int(v) for k, v in absent.value_counts().sort_index().items()}
+
+
+def _check_counts(records: pd.DataFrame, datasets: dict[str, dict[str, Any]]) -> None:
+    """Every (cell, condition) holds one record per query of its condition, no more, no less."""
+    groups = records.groupby([*CELL_KEYS, "condition"], sort=False, dropna=False)
+    for key, group in groups:
+        parts = dict(zip([*CELL_KEYS, "condition"], key, strict=True))
+        expected = datasets[parts["environment"]]["n_queries"].get(parts["condition"])
+        if expected != len(group) or group["query_id"].duplicated().any():
+            raise VPRBenchError(
+                f"cell {parts['cell']} / {parts['condition']}: {len(group)} records for "
+                f"{expected} queries; the results folder is inconsistent (rerun)"
+            )
+
+
 def _note_recomputed(state: dict[str, Any], what: str, why: str) -> None:
     state["recomputed"].append({"what": what, "why": why})
     logger.warning("vprbench: %s: %s; recomputing it", what, why)
@@ -406,6 +427,15 @@ def _run_environment(
             done[cell.cell_id] = finished
         else:
             pending.append((cell, path, tag))
+    absent = _rooms_absent_from_map(map_all, query_rows)
+    if absent:
+        text = ", ".join(f"{room} ({n} queries)" for room, n in absent.items())
+        message = (
+            f"{setting.environment}: query rooms absent from the map: {text}; their room "
+            "retrieval can only fail (counted as misses)"
+        )
+        state["warnings"].append(message)
+        logger.warning("vprbench: warning: %s", message)
     state["plans"][setting.environment] = places.draw_plan
     state["map_rows"][setting.environment] = map_all
     state["datasets"][setting.environment] = {
@@ -416,6 +446,7 @@ def _run_environment(
         },
         **setting.as_dict(),
         **places.meta,
+        **({"queries_in_rooms_absent_from_map": absent} if absent else {}),
     }
     if not pending:
         return done
@@ -545,7 +576,7 @@ def _run_protocol(
     matrix: Matrix = expand(protocol, source)
     state: dict[str, Any] = {
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
-        "plans": {}, "map_rows": {}, "recomputed": [],
+        "plans": {}, "map_rows": {}, "recomputed": [], "warnings": [],
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
@@ -558,6 +589,7 @@ def _run_protocol(
             )
     with timer("report"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
+        _check_counts(records, state["datasets"])
         summary, files = write_outputs(protocol, matrix, out_dir, records, state)
         as_run = yaml.safe_dump(protocol.model_dump(mode="json"), sort_keys=False)
         files.append(write_text(out_dir / "protocol.yaml", as_run))
@@ -593,6 +625,7 @@ def _run_protocol(
         "cache": cache.stats.as_dict(),
         "cells_resumed": resumed,
         "recomputed": state["recomputed"],
+        "warnings": state["warnings"],
         "versions": package_versions(),
         "git": git_commit(),
         "started": started.isoformat(),

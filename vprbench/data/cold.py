@@ -14,13 +14,21 @@ Validation validation     ``map_condition``
 Test<C>    query          ``c`` (lower case)   TestCloudy, TestNight, TestSunny
 ========== ============== ==================== ======================================
 
-Set names are matched case-insensitively; other folders are ignored (listed in
+Set names are matched as said above; other folders are ignored (listed in
 ``meta["ignored"]``). The room folder ``none`` means "no room" (room ""), which is how
 ``vprbench render`` writes room-less synthetic worlds; any other room folder is the room
 label. Coordinates come from the ``_x``, ``_y`` and ``_a`` fields of the file name
-(floats, possibly negative or in exponent form): x, y in metres and a the yaw, in degrees
-unless ``yaw_unit: rad``. The ``sequence`` column holds the set folder's name, so
-``queries.sequences: [TestNight]`` selects a set.
+(floats, possibly negative or in exponent form): x, y in metres and a the heading in
+**radians**, COLD's unit (its odometry, and the authors' preparation code), stored as
+degrees in the ``yaw`` column; ``yaw_unit: deg`` reads files named in degrees. A
+coordinate that is not finite (``_x1e999``) is an error naming the file. The
+``sequence`` column holds the set folder's name, so ``queries.sequences: [TestNight]``
+selects a set. Set names are normalised: case, spaces, ``_`` and ``-`` are ignored
+(``Test Night`` is the set ``TestNight``, condition ``night``).
+
+Environment folders: ``FR-A`` is found as ``FR-A/`` or under the authors' names
+``FR_A/`` or ``FRIBURGO_A/`` (likewise FR-B, SA-A ``SA_A``/``SAARBRUECKEN_A``, SA-B).
+An unreadable folder is one error line naming it.
 
 The conditions of an environment are read from its folders (the map condition plus one
 per ``Test<C>`` folder). The COLD release has FR-A and SA-B: cloudy/night/sunny, FR-B:
@@ -52,6 +60,7 @@ several images or with no map images. Unreadable images: see ``vprbench.data.ima
 
 from __future__ import annotations
 
+import os
 import re
 from pathlib import Path
 from typing import Any, Literal
@@ -64,8 +73,10 @@ from vprbench.data.images import (
     ImageRecord,
     build_placeset,
     is_image_file,
+    list_folder,
     locate_environment,
     parse_params,
+    resolve_root,
 )
 from vprbench.data.places import EnvironmentInfo, PlaceSet
 from vprbench.data.unwrap import UnwrapParams
@@ -85,18 +96,45 @@ EXPECTED_NAME = "<name>_x<X>_y<Y>_a<A>.<ext>, e.g. t1_rlp_0_x-1.234_y5.6_a-90.5.
 _CONDITION_ORDER = ("cloudy", "night", "sunny")
 
 
+#: The authors' folder names for each environment: ``FRIBURGO_A`` in the paper's code,
+#: ``FR_A`` in the same group's handcrafted-feature code.
+ALIASES = {
+    "FR-A": ("FR_A", "FRIBURGO_A", "Friburgo_A"),
+    "FR-B": ("FR_B", "FRIBURGO_B", "Friburgo_B"),
+    "SA-A": ("SA_A", "SAARBRUECKEN_A", "SAARBRUCKEN_A", "Saarbruecken_A"),
+    "SA-B": ("SA_B", "SAARBRUECKEN_B", "SAARBRUCKEN_B", "Saarbruecken_B"),
+}
+
+
 class ColdParams(ImageParams):
     map_condition: str = "cloudy"
-    yaw_unit: Literal["deg", "rad"] = "deg"
+    #: unit of the ``_a`` field: radians in COLD (its odometry) and the authors' code
+    yaw_unit: Literal["deg", "rad"] = "rad"
     unwrap: UnwrapParams | None = None
 
 
 def parse_name(path: Path) -> tuple[float, float, float] | None:
-    """(x, y, a) from ``<name>_x<X>_y<Y>_a<A>.<ext>``, or None when the name has no coordinates."""
+    """(x, y, a) from ``<name>_x<X>_y<Y>_a<A>.<ext>``, or None when the name has no coordinates.
+
+    A coordinate too large for a float (``_x1e999``) is a VPRBenchError naming the file.
+    """
     match = NAME_PATTERN.match(path.stem)
     if match is None:
         return None
-    return float(match["x"]), float(match["y"]), float(match["a"])
+    values = float(match["x"]), float(match["y"]), float(match["a"])
+    for name, value in zip("xya", values, strict=True):
+        if not np.isfinite(value):
+            raise VPRBenchError(
+                f"{path}: coordinate _{name}{match[name]} is not a finite number; "
+                f"expected {EXPECTED_NAME}"
+            )
+    return values
+
+
+def set_key(name: str) -> str:
+    """A set folder's name, normalised: case, spaces, ``_`` and ``-`` do not matter
+    (``Test Night``, ``test_night`` and ``TestNight`` are one set, condition ``night``)."""
+    return re.sub(r"[\s_-]+", "", name).lower()
 
 
 SetFolders = dict[str, tuple[Path, str, str]]
@@ -106,8 +144,8 @@ def _set_folders(env_dir: Path, map_condition: str) -> tuple[SetFolders, list[st
     """{kind: (folder, role, condition)} with kind train/repimages/validation/test<c>."""
     sets: SetFolders = {}
     ignored: list[str] = []
-    for folder in sorted(env_dir.iterdir()):
-        key = folder.name.lower()
+    for folder in list_folder(env_dir, "environment folder"):
+        key = set_key(folder.name)
         if key in sets and folder.is_dir():
             raise ProtocolError(
                 f"root: {env_dir} has two folders for one set: {sets[key][0].name} and "
@@ -145,7 +183,8 @@ def _conditions(sets: SetFolders) -> tuple[str, ...]:
 
 
 def _rooms(set_dir: Path) -> list[Path]:
-    return sorted(p for p in set_dir.iterdir() if p.is_dir() and not p.name.startswith("."))
+    entries = list_folder(set_dir, "set folder")
+    return [p for p in entries if p.is_dir() and not p.name.startswith(".")]
 
 
 class ColdAdapter(Adapter):
@@ -155,6 +194,12 @@ class ColdAdapter(Adapter):
         return list(KNOWN_CONDITIONS)
 
     def _locate(self, environment: str, params: ColdParams) -> Path:
+        if params.root is not None or os.environ.get(ENV_VAR):
+            root = resolve_root(params.root, ENV_VAR, "COLD", "FR-A/, FR-B/, ...", environment)
+            if not (root / environment).is_dir():
+                for alias in ALIASES.get(environment.upper().replace("_", "-"), ()):
+                    if (root / alias).is_dir():
+                        return root / alias
         return locate_environment(
             params.root, ENV_VAR, "COLD", environment, list(KNOWN_CONDITIONS), "FR-A/, FR-B/, ..."
         )
@@ -212,7 +257,7 @@ class ColdAdapter(Adapter):
     ) -> list[ImageRecord]:
         records = []
         names: dict[str, Path] = {}
-        for entry in sorted(set_dir.iterdir()):
+        for entry in list_folder(set_dir, "set folder"):
             rel = entry.relative_to(env_dir).as_posix()
             if entry.is_file() and is_image_file(entry):
                 raise VPRBenchError(
@@ -223,7 +268,7 @@ class ColdAdapter(Adapter):
                 ignored.append(rel)
                 continue
             room = "" if entry.name == NO_ROOM else entry.name
-            for path in sorted(entry.iterdir()):
+            for path in list_folder(entry, "room folder"):
                 if not (path.is_file() and is_image_file(path)):
                     ignored.append(path.relative_to(env_dir).as_posix())
                     continue

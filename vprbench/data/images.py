@@ -69,6 +69,16 @@ def is_image_file(path: Path) -> bool:
     return path.suffix.lower() in IMAGE_EXTENSIONS and not path.name.startswith(".")
 
 
+def list_folder(folder: Path, what: str = "folder") -> list[Path]:
+    """The entries of ``folder``, sorted; an unreadable folder is one VPRBenchError line."""
+    try:
+        return sorted(Path(folder).iterdir())
+    except OSError as exc:
+        raise VPRBenchError(
+            f"{folder}: cannot read this {what} ({exc.strerror or exc}); check its permissions"
+        ) from None
+
+
 # ----------------------------------------------------------------------------- parameters
 
 
@@ -383,6 +393,15 @@ def build_placeset(
                 f" ({seen[rec.id].where or seen[rec.id].path} and {rec.where or rec.path})"
             )
         seen[rec.id] = rec
+        # an overflowing coordinate (``_x1e999``) would become inf and, e.g., be picked as
+        # its room's representative: refuse it where it enters
+        for name in ("x", "y"):
+            value = getattr(rec, name)
+            if not isinstance(value, int | float) or not np.isfinite(value):
+                raise VPRBenchError(
+                    f"{rec.path}{f' (listed in {rec.where})' if rec.where else ''}: "
+                    f"coordinate {name} = {value!r} is not a finite number (metres)"
+                )
     image_cache = (Path(cache_dir) / "images") if (params.cache and cache_dir) else None
     reader = ImageReader(params.size, image_cache, params.workers, transform, transform_key)
 

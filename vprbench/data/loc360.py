@@ -79,7 +79,11 @@ def yaw_from_quaternion(qw: float, qx: float, qy: float, qz: float) -> float:
 def read_poses(path: Path, rel: str) -> list[tuple[int, str, tuple[float, ...]]]:
     """(line number, image name, (x, y, z, qw, qx, qy, qz)) of each pose line of ``path``."""
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # a byte-order mark is not part of a name
+    except UnicodeDecodeError as exc:
+        raise VPRBenchError(
+            f"{rel}: not UTF-8 text (byte {exc.start}); expected lines {EXPECTED_LINE}"
+        ) from None
     except OSError as exc:
         raise VPRBenchError(f"{rel}: cannot read the pose file ({exc.strerror})") from None
     poses = []
@@ -88,10 +92,13 @@ def read_poses(path: Path, rel: str) -> list[tuple[int, str, tuple[float, ...]]]
         if not stripped or stripped.startswith("#"):
             continue
         parts = stripped.rsplit(None, 7)
-        if len(parts) != 8:
+        numbers = _numbers_after_name(stripped)
+        if len(parts) != 8 or (numbers is not None and numbers != 7):
+            fields = len(parts) if numbers is None else numbers + 1
+            excerpt = stripped if len(stripped) <= 120 else stripped[:117] + "..."
             raise VPRBenchError(
-                f"{rel} line {number}: expected {EXPECTED_LINE} (8 fields), "
-                f"got {len(parts)}: {stripped!r}"
+                f"{rel} line {number}: expected {EXPECTED_LINE} (8 fields: the image name "
+                f"and 7 numbers), got {fields}: {excerpt!r}"
             )
         name, values = parts[0], []
         for field, text_value in zip(POSE_FIELDS, parts[1:], strict=True):
@@ -111,6 +118,17 @@ def read_poses(path: Path, rel: str) -> list[tuple[int, str, tuple[float, ...]]]
         q = [v / norm for v in values[3:]]
         poses.append((number, name, (*values[:3], *q)))
     return poses
+
+
+def _numbers_after_name(line: str) -> int | None:
+    """How many fields follow the last one that ends like an image file name, if any.
+
+    Names may hold spaces, so a line with an extra or a missing column still splits into
+    "a name and 7 fields"; the image extension tells where the name really ends.
+    """
+    fields = line.split()
+    ends = [i for i, f in enumerate(fields) if is_image_file(Path(f.rsplit("/", 1)[-1]))]
+    return None if not ends else len(fields) - ends[-1] - 1
 
 
 class _Finder:

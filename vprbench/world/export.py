@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import cv2
@@ -17,7 +18,8 @@ def cold_set_name(role: str, condition: str) -> str:
 
 
 def cold_file_name(index: int, x: float, y: float, yaw: float) -> str:
-    return f"img{index:05d}_x{x:.3f}_y{y:.3f}_a{yaw:.2f}.png"
+    """COLD's naming: ``_a`` is the heading in radians (``yaw`` is in degrees)."""
+    return f"img{index:05d}_x{x:.3f}_y{y:.3f}_a{math.radians(yaw):.6f}.png"
 
 
 def write_cold_layout(world: World, out_dir: Path, progress: bool = False) -> Path:
