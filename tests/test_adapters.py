@@ -101,14 +101,15 @@ def test_cold_reads_the_prepared_layout(tmp_path):
         ("query", "sunny"): 1,
     }
     row = t.loc["Train/corridor/t1_rlp_0_x-1.234_y5.6_a-90.5.jpeg"]
+    # _a is in radians (COLD's unit); the yaw column is in degrees
     assert (row.x, row.y, row.yaw, row.room, row.sequence) == (
         -1.234,
         5.6,
-        -90.5,
+        np.degrees(-90.5),
         "corridor",
         "Train",
     )
-    assert t.loc["Train/kitchen/t1_rlp_8_x4_y-2.5_a1e1.jpeg", "yaw"] == 10.0
+    assert t.loc["Train/kitchen/t1_rlp_8_x4_y-2.5_a1e1.jpeg", "yaw"] == np.degrees(10.0)
     assert set(t.loc[t["sequence"] == "TestNight", "room"]) == {"corridor", "kitchen"}
     # the corridor representative is a Train image (same name, other extension); the
     # kitchen one is not in Train, so it is a row of its own
