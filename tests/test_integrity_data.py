@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from tests.test_adapters import COLD_FILES, SIZE, cold_tree, loc360_tree, pose_line
@@ -120,3 +121,18 @@ def test_query_room_absent_from_the_map_is_warned_and_counted():
     query_rows = pd.DataFrame({"room": ["a", "c", "c", "", "b", "d"]})
     assert _rooms_absent_from_map(map_rows, query_rows) == {"c": 2, "d": 1}
     assert _rooms_absent_from_map(map_rows, query_rows[query_rows["room"] != "c"]) == {"d": 1}
+
+
+def test_damaged_image_cache_file_is_decoded_again(tmp_path):
+    root = cold_tree(tmp_path / "c")
+    params = {"root": str(root), "size": SIZE}
+    first = COLD.load("FR-A", params, tmp_path / "cache")
+    reference = first.load(first.table)
+    files = sorted((tmp_path / "cache" / "images").rglob("*.npy"))
+    assert files
+    for path in files:  # flip one pixel byte in every cached image
+        blob = bytearray(path.read_bytes())
+        blob[-40] ^= 0xFF
+        path.write_bytes(bytes(blob))
+    again = COLD.load("FR-A", params, tmp_path / "cache")
+    assert np.array_equal(again.load(again.table), reference)

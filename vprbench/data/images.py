@@ -27,7 +27,8 @@ With ``on_bad_image: skip`` the unreadable images are left out of the table, and
 is listed (id, path, reason) in ``PlaceSet.meta["skipped_images"]`` and counted in a
 warning; nothing is dropped silently.
 
-The image cache holds one ``.npy`` per image, keyed by the file's path, modification time
+The image cache holds one ``.npy`` per image (followed by its sha256: a damaged file is
+decoded again, never reused), keyed by the file's path, modification time
 and size and by everything that changes the pixels (the size, an unwrapping step); a
 changed file or parameter simply misses the cache.
 """
@@ -37,6 +38,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import hashlib
+import io
 import json
 import os
 import stat
@@ -296,12 +298,10 @@ class ImageReader:
             raise BadImageError(path, f"cannot read it ({exc.strerror})", where) from None
         cached = self._cache_file(path, st)
         if cached is not None and cached.exists():
-            try:
-                image = np.load(cached, allow_pickle=False)
-                if image.shape == (*self.size, 3) and image.dtype == np.uint8:
-                    return image
-            except (OSError, ValueError):
-                pass  # a torn or foreign cache file: decode again
+            image = _load_npy(cached)
+            if image is not None and image.shape == (*self.size, 3) and image.dtype == np.uint8:
+                return image
+            # a damaged, torn or foreign cache file: decode again (and overwrite it)
         try:
             data = np.fromfile(path, np.uint8)
         except OSError as exc:
@@ -362,10 +362,33 @@ class ImageReader:
 
 
 def _save_npy(path: Path, array: np.ndarray) -> None:
-    """Write via a temporary file and rename, so a reader never sees half an image."""
+    """Write via a temporary file and rename, so a reader never sees half an image.
+
+    The file is a ``.npy`` followed by the sha256 (32 bytes) of the ``.npy`` bytes, so
+    a flipped pixel is detected (:func:`_load_npy`) instead of reused.
+    """
+    buffer = io.BytesIO()
+    np.save(buffer, array, allow_pickle=False)
+    data = buffer.getvalue()
+    blob = data + hashlib.sha256(data).digest()
     # the cache is an optimisation; a read-only cache folder only costs time
     with contextlib.suppress(OSError):
-        write_atomic(path, lambda tmp: np.save(tmp, array, allow_pickle=False))
+        write_atomic(path, lambda tmp: tmp.write_bytes(blob))
+
+
+def _load_npy(path: Path) -> np.ndarray | None:
+    """The array of an intact cache file written by :func:`_save_npy`, else None."""
+    try:
+        blob = path.read_bytes()
+    except OSError:
+        return None
+    data, digest = blob[:-32], blob[-32:]
+    if len(blob) <= 32 or hashlib.sha256(data).digest() != digest:
+        return None
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (OSError, ValueError):
+        return None
 
 
 # ----------------------------------------------------------------------------- assembly
