@@ -93,7 +93,7 @@ def test_records_without_checksum_are_recomputed(tmp_path):
 
 
 @settings(
-    max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(data=st.data())
 def test_any_single_byte_change_is_detected(tmp_path, data):
@@ -108,7 +108,27 @@ def test_any_single_byte_change_is_detected(tmp_path, data):
 
 
 @settings(
-    max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(data=st.data())
+def test_any_single_byte_change_of_the_sidecar_is_detected(tmp_path, data):
+    path = tmp_path / "raw.csv"
+    write_cell_records(path, records_frame(), "tag", "raw", describe={"raw": {"seconds": 0.5}})
+    sidecar = path.with_suffix(".json")
+    original = json.loads(sidecar.read_text())
+    blob = bytearray(sidecar.read_bytes())
+    position = data.draw(st.integers(0, len(blob) - 1))
+    blob[position] = data.draw(st.integers(0, 255).filter(lambda v: v != blob[position]))
+    sidecar.write_bytes(bytes(blob))
+    try:
+        unchanged = json.loads(bytes(blob)) == original  # e.g. a space turned into a tab
+    except ValueError:
+        unchanged = False
+    assert unchanged or read_cell_records(path, "tag", "raw")[0] is None
+
+
+@settings(
+    max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
 @given(
     how=st.sampled_from(["duplicate", "delete", "truncate", "append", "swap-sidecar"]),

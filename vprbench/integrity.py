@@ -5,9 +5,10 @@ carries a sha256 digest written with it, over its content *and* its identity (a 
 record's tag and cell id), so a truncated, edited, padded or swapped-in file is detected
 and recomputed, never reused:
 
-- cell records (``cells/<cell>.csv``): the sidecar ``<cell>.json`` holds ``{"tag", "cell",
-  "rows", "sha256"}``; the digest covers tag, cell id and the CSV bytes. On read the
-  records must also be one row per expected query (:func:`check_records`);
+- cell records (``cells/<cell>.csv``): the sealed sidecar ``<cell>.json`` holds ``{"tag",
+  "cell", "rows", "records_sha256", ...}``; that digest covers tag, cell id and the CSV
+  bytes. On read the records must also be one row per expected query
+  (:func:`check_records`);
 - training checkpoints (``step_XXXXXX.pt``): the sidecar ``step_XXXXXX.pt.sha256``;
 - ``selection.json`` and ``manifest.json``: sealed JSON, an embedded ``"sha256"`` over
   the canonical JSON of every other key (:func:`seal`, :func:`unseal`).
@@ -68,8 +69,8 @@ def write_cell_records(
     data = records.to_csv(index=False).encode()
     write_atomic(path, lambda tmp: tmp.write_bytes(data))
     meta = {"tag": tag, "cell": cell, "rows": len(records), **extra}
-    meta["sha256"] = record_digest(tag, cell, data)
-    write_json(Path(path).with_suffix(".json"), meta)
+    meta["records_sha256"] = record_digest(tag, cell, data)
+    write_json(Path(path).with_suffix(".json"), seal(meta))  # the sidecar vouches for itself too
 
 
 def read_cell_records(
@@ -100,11 +101,14 @@ def read_cell_records(
         return None, meta, "records file missing"
     except OSError as exc:
         return None, meta, f"records unreadable ({exc.strerror or exc})"
-    if "sha256" not in meta:
+    if "records_sha256" not in meta:
         return None, meta, "no checksum (written by an older vprbench)"
+    damage = unseal(meta)
+    if damage is not None:
+        return None, meta, f"sidecar {damage}"
     if meta.get("cell") != cell:
         return None, meta, f"sidecar names cell {meta.get('cell')!r}"
-    if record_digest(tag, cell, data) != meta["sha256"]:
+    if record_digest(tag, cell, data) != meta["records_sha256"]:
         return None, meta, "checksum mismatch (records edited, truncated or swapped)"
     try:
         records = pd.read_csv(io.BytesIO(data), keep_default_na=False, na_values=[""])
