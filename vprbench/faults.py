@@ -41,6 +41,7 @@ __all__ = [
     "clean_stale_temporaries",
     "folder_lock",
     "os_error_line",
+    "remove_if_only_lock",
     "sigterm_as_interrupt",
 ]
 
@@ -105,6 +106,18 @@ def clean_stale_temporaries(folder: Path) -> list[Path]:
                     path.unlink()
                     removed.append(path)
     return removed
+
+
+def remove_if_only_lock(folder: Path) -> None:
+    """Remove ``folder`` when it holds nothing but the lock files (a run that did nothing)."""
+    folder = Path(folder)
+    try:
+        if {p.name for p in folder.iterdir()} <= {LOCK_NAME, HOLDER_NAME}:
+            for name in (LOCK_NAME, HOLDER_NAME):
+                (folder / name).unlink(missing_ok=True)
+            folder.rmdir()
+    except OSError:
+        pass  # not ours to clean, or already gone
 
 
 def _holder_text(folder: Path) -> str:

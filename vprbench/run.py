@@ -31,7 +31,7 @@ from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.errors import VPRBenchError
-from vprbench.faults import clean_stale_temporaries, folder_lock
+from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
 from vprbench.integrity import (
     check_descriptors,
@@ -553,12 +553,18 @@ def run_protocol(
     """
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
-    with contextlib.ExitStack() as locks:
-        for folder, what in ((out_dir, "results folder"), (cache_dir, "cache")):
-            if folder.resolve() != out_dir.resolve() or what == "results folder":
-                locks.enter_context(folder_lock(folder, what, lock_timeout))
-            clean_stale_temporaries(folder)
-        return _run_protocol(protocol, overrides, out_dir, cache_dir, progress, source, profile)
+    created = [f for f in (out_dir, cache_dir) if not f.exists()]
+    try:
+        with contextlib.ExitStack() as locks:
+            for folder, what in ((out_dir, "results folder"), (cache_dir, "cache")):
+                if folder.resolve() != out_dir.resolve() or what == "results folder":
+                    locks.enter_context(folder_lock(folder, what, lock_timeout))
+                clean_stale_temporaries(folder)
+            return _run_protocol(protocol, overrides, out_dir, cache_dir, progress, source, profile)
+    except BaseException:
+        for folder in created:  # a run that failed before writing anything leaves nothing
+            remove_if_only_lock(folder)
+        raise
 
 
 def _run_protocol(

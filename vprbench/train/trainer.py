@@ -66,7 +66,6 @@ directory with :func:`checkpoint_key` so different configurations never share on
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import math
 import re
@@ -83,7 +82,12 @@ from tqdm import tqdm
 
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
-from vprbench.integrity import checkpoint_damage, remove_checkpoint, write_checkpoint_digest
+from vprbench.integrity import (
+    checkpoint_damage,
+    file_sha256,
+    remove_checkpoint,
+    write_checkpoint_digest,
+)
 from vprbench.results import write_atomic
 
 __all__ = [
@@ -534,12 +538,15 @@ def _run(
             "ws": ws,
         }
         path = Path(checkpoint_dir) / f"step_{step:06d}.pt"
-        buffer = io.BytesIO()
-        torch.save(state, buffer)
-        blob = buffer.getvalue()
-        write_atomic(path, lambda tmp: tmp.write_bytes(blob))
+        digest: list[str] = []
+
+        def write(tmp: Path) -> None:
+            torch.save(state, tmp)
+            digest.append(file_sha256(tmp))  # of the bytes that are renamed into place
+
+        write_atomic(path, write)
         # the digest goes last: a kill between the two leaves a checkpoint that is not used
-        write_checkpoint_digest(path, hashlib.sha256(blob).hexdigest())
+        write_checkpoint_digest(path, digest[0])
 
     cache, rows, cache_seconds = None, None, 0.0
     if split is not None and start < total_steps:
