@@ -222,10 +222,11 @@ def test_cold_export_names_and_counts(courtyard, tmp_path):
     sets = {p.relative_to(root).parts[0] for p in files}
     assert sets == {"Train", *(f"Test{c.capitalize()}" for c in courtyard.spec.conditions)}
     assert {p.parent.name for p in files} == {"none"}
-    pattern = re.compile(r"img\d{5}_x-?\d+\.\d{3}_y-?\d+\.\d{3}_a-?\d+\.\d{2}\.png")
+    # _a in radians, COLD's unit
+    pattern = re.compile(r"img\d{5}_x-?\d+\.\d{3}_y-?\d+\.\d{3}_a-?\d+\.\d{6}\.png")
     assert all(pattern.fullmatch(p.name) for p in files)
     first = table.iloc[0]
-    name = f"img00000_x{first.x:.3f}_y{first.y:.3f}_a{first.yaw:.2f}.png"
+    name = f"img00000_x{first.x:.3f}_y{first.y:.3f}_a{np.radians(first.yaw):.6f}.png"
     assert (root / "Train" / "none" / name).exists()
     assert len(list((root / "Train").rglob("*.png"))) == (table["role"] == "map").sum()
 
