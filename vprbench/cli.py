@@ -81,6 +81,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         source=str(args.protocol),
         profile=args.profile,
         overwrite=args.overwrite,
+        lock_timeout=args.lock_timeout,
     )
     summary = result.summary
     if summary["cell"].nunique() <= 24:
@@ -101,6 +102,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     )
     if result.skipped_cells:
         print(f"resumed {len(result.skipped_cells)} finished cells")
+    for item in result.manifest.get("recomputed", []):
+        print(f"recomputed {item['what']}: {item['why']}")
+    for warning in result.manifest.get("warnings", []):
+        print(f"warning: {warning}")
     print(f"\nresults in {result.out_dir}/ ({len(result.files)} files; see report.html)")
     return 0
 
@@ -210,7 +215,13 @@ def _cmd_gate(args: argparse.Namespace) -> int:
         rules = rules_from(current.manifest, overrides)
     except ValueError as exc:
         raise UsageError(f"gate rules: {str(exc).splitlines()[-1].strip()}") from None
-    result = compare(baseline, current, rules, allow_mismatch=args.allow_mismatch)
+    result = compare(
+        baseline,
+        current,
+        rules,
+        allow_mismatch=args.allow_mismatch,
+        allow_missing=args.allow_missing,
+    )
     report_dir = Path(args.report) if args.report else Path(args.results_dir) / "gate"
     print(markdown(result, rules))
     for path in write_reports(result, rules, report_dir):
@@ -318,6 +329,13 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="no progress bars: one line per stage and cell (the default without a terminal)",
     )
+    p.add_argument(
+        "--lock-timeout",
+        type=float,
+        metavar="SECONDS",
+        help="when another run holds the results folder or cache, give up (exit 2) after "
+        "this long instead of waiting",
+    )
     p.set_defaults(func=_cmd_run)
 
     p = command(
@@ -385,6 +403,11 @@ def build_parser() -> argparse.ArgumentParser:
         f"else {','.join(builtin.metrics)})",
     )
     p.add_argument("--allow-mismatch", action="store_true", help="compare shared queries anyway")
+    p.add_argument(
+        "--allow-missing",
+        action="store_true",
+        help="list cells missing on one side or with empty/invalid outcomes; judge the rest",
+    )
     p.add_argument("--report", help="where gate.md and junit.xml go (default: RESULTS_DIR/gate)")
     p.set_defaults(func=_cmd_gate)
 
@@ -470,14 +493,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     from vprbench.runlog import configure_console
 
     configure_console(getattr(args, "verbosity", None) or 0)
+    from vprbench.faults import os_error_line, sigterm_as_interrupt
+
     try:
-        return args.func(args)
+        with sigterm_as_interrupt():
+            return args.func(args)
     except VPRBenchError as exc:
         print(f"vprbench: error: {exc}", file=sys.stderr)
         return exc.exit_code
-    except KeyboardInterrupt:
-        print("vprbench: interrupted; finished cells are kept and a rerun resumes", file=sys.stderr)
-        return 130
+    except OSError as exc:  # an environment fault outside the writers: still one line
+        print(f"vprbench: error: {os_error_line(exc, doing='use')}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt as exc:
+        why = "terminated (SIGTERM)" if str(exc) == "SIGTERM" else "interrupted"
+        print(f"vprbench: {why}; finished cells are kept and a rerun resumes", file=sys.stderr)
+        return 143 if str(exc) == "SIGTERM" else 130
 
 
 if __name__ == "__main__":

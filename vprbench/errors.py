@@ -31,6 +31,16 @@ class UsageError(VPRBenchError):
     exit_code = 2
 
 
+class ResourceError(VPRBenchError, OSError):
+    """The environment refused a write or a lock (disk full, read-only, not a directory).
+
+    Also an OSError, so code that tolerates a failed optional write (a cache that only
+    saves time) keeps doing so.
+    """
+
+    exit_code = 2
+
+
 def excerpt(value: object, limit: int = 60) -> str:
     """``str(value)`` cut to ``limit`` characters, so no error line echoes a huge input."""
     # reprlib bounds the work too: a YAML alias bomb's repr would take forever.

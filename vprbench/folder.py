@@ -23,7 +23,8 @@ __all__ = ["KEPT", "MARKER", "FolderInUse", "claim", "owner"]
 
 MARKER = ".protocol_hash"
 #: Entries an overwrite keeps: caches whose entries are verified before reuse.
-KEPT = ("cells", "checkpoints", "cache")
+#: The run lock is held while an overwrite clears, so it stays too.
+KEPT = ("cells", "checkpoints", "cache", ".vprbench.lock", ".vprbench.lock.holder")
 
 
 class FolderInUse(VPRBenchError):

@@ -12,7 +12,9 @@ image is described twice by the same model under the same perturbation.
 
 from __future__ import annotations
 
+import contextlib
 import json
+import logging
 import resource
 import sys
 import time
@@ -31,26 +33,35 @@ from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
 from vprbench.errors import VPRBenchError
+from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
 from vprbench.folder import MARKER, claim
+from vprbench.integrity import (
+    check_descriptors,
+    check_records,
+    file_sha256,
+    read_cell_records,
+    seal,
+    write_cell_records,
+)
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
-from vprbench.metrics import CELL_KEYS, SCORING_VERSION, restore_strings, score_queries
+from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
 from vprbench.results import (
     git_commit,
     package_versions,
-    read_table,
     write_json,
-    write_table,
     write_text,
 )
 from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass
@@ -210,21 +221,66 @@ class Models:
 
 
 def is_finished(path: Path, tag: str) -> bool:
-    """A cell's records are stored at ``path`` with the tag this run would give them."""
+    """A cell's records are stored at ``path`` with this run's tag and an intact checksum."""
     meta = path.with_suffix(".json")
     try:
-        return path.exists() and json.loads(meta.read_text()).get("tag") == tag
-    except (OSError, ValueError):
+        cell = json.loads(meta.read_text()).get("cell")
+    except (OSError, ValueError, AttributeError):
         return False
+    return read_cell_records(path, tag, str(cell))[0] is not None
 
 
-def _finished_cell(path: Path, tag: str) -> pd.DataFrame | None:
-    if not is_finished(path, tag):
+def _finished_cell(
+    path: Path, tag: str, cell: Cell, query_rows: pd.DataFrame, state: dict[str, Any]
+) -> pd.DataFrame | None:
+    """The stored records of ``cell`` if they are intact and complete; else None (recompute).
+
+    Damage is reported in ``state["recomputed"]`` (manifest) and on stderr.
+    """
+    records, meta, why = read_cell_records(path, tag, cell.cell_id)
+    if records is not None:
+        expected = {
+            c: query_rows.loc[query_rows["condition"] == c, "id"].astype(str).tolist()
+            for c in cell.setting.query_conditions
+        }
+        why = check_records(records, expected)
+    if why is not None:
+        _note_recomputed(state, f"cell records {path.name}", why)
         return None
-    try:
-        return restore_strings(read_table(path))
-    except (OSError, ValueError, pd.errors.ParserError):
-        return None  # unreadable: recompute the cell
+    for name, entry in (meta.get("describe") or {}).items():
+        _add_timing(state, name, entry)
+    return records
+
+
+def _rooms_absent_from_map(map_rows: pd.DataFrame, query_rows: pd.DataFrame) -> dict[str, int]:
+    """{room: number of queries} for query rooms that no map image has."""
+    rooms = query_rows["room"].astype(str)
+    absent = rooms[(rooms != "") & ~rooms.isin(set(map_rows["room"].astype(str)))]
+    return {str(k): int(v) for k, v in absent.value_counts().sort_index().items()}
+
+
+def _check_counts(records: pd.DataFrame, datasets: dict[str, dict[str, Any]]) -> None:
+    """Every (cell, condition) holds one record per query of its condition, no more, no less."""
+    groups = records.groupby([*CELL_KEYS, "condition"], sort=False, dropna=False)
+    for key, group in groups:
+        parts = dict(zip([*CELL_KEYS, "condition"], key, strict=True))
+        expected = datasets[parts["environment"]]["n_queries"].get(parts["condition"])
+        if expected != len(group) or group["query_id"].duplicated().any():
+            raise VPRBenchError(
+                f"cell {parts['cell']} / {parts['condition']}: {len(group)} records for "
+                f"{expected} queries; the results folder is inconsistent (rerun)"
+            )
+
+
+def _note_recomputed(state: dict[str, Any], what: str, why: str) -> None:
+    state["recomputed"].append({"what": what, "why": why})
+    logger.warning("vprbench: %s: %s; recomputing it", what, why)
+
+
+def _add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None:
+    total = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
+    total["seconds"] += float(entry.get("seconds", 0.0))
+    total["images"] += int(entry.get("images", 0))
 
 
 def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
@@ -298,6 +354,7 @@ class _Describe:
             out = describe_stream(
                 describer, len(sub), load, progress=self.progress, desc=describer.name
             )
+            check_descriptors(out, describer, sub["id"].tolist())
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
             )
@@ -387,11 +444,20 @@ def _run_environment(
     for cell in cells:
         path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
         tag = _cell_tag(protocol, cell, places, base_fps)
-        finished = _finished_cell(path, tag)
+        finished = _finished_cell(path, tag, cell, query_rows, state)
         if finished is not None:
             done[cell.cell_id] = finished
         else:
             pending.append((cell, path, tag))
+    absent = _rooms_absent_from_map(map_all, query_rows)
+    if absent:
+        text = ", ".join(f"{room} ({n} queries)" for room, n in absent.items())
+        message = (
+            f"{setting.environment}: query rooms absent from the map: {text}; their room "
+            "retrieval can only fail (counted as misses)"
+        )
+        state["warnings"].append(message)
+        logger.warning("vprbench: warning: %s", message)
     state["plans"][setting.environment] = places.draw_plan
     state["map_rows"][setting.environment] = map_all
     state["datasets"][setting.environment] = {
@@ -402,6 +468,7 @@ def _run_environment(
         },
         **setting.as_dict(),
         **places.meta,
+        **({"queries_in_rooms_absent_from_map": absent} if absent else {}),
     }
     log.info(
         "%s: %d map images, %d queries; %d cells to run, %d finished before",
@@ -425,6 +492,7 @@ def _run_environment(
     for number, (cell, path, tag) in enumerate(bar, start=1):
         cell_start = time.perf_counter()
         log.debug("cell %s: started", cell.cell_id)
+        before = {n: (describe.seconds[n], describe.images[n]) for n in describe.seconds}
         map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
         with timer("train"):
             stage_models = {
@@ -447,8 +515,16 @@ def _run_environment(
             records = _localize(
                 cell, protocol, map_rows, query_rows, desc.get("coarse"), desc["fine"], reps
             )
-        write_table(path, records)
-        write_json(path.with_suffix(".json"), {"tag": tag, "cell": cell.cell_id})
+        # The describing time of this cell is stored with its records, so a resumed
+        # run still reports the time per image of every image, not of the new ones only.
+        timing = {
+            n: {
+                "seconds": describe.seconds[n] - before.get(n, (0.0, 0))[0],
+                "images": describe.images[n] - before.get(n, (0.0, 0))[1],
+            }
+            for n in describe.seconds
+        }
+        write_cell_records(path, records, tag, cell.cell_id, describe=timing)
         done[cell.cell_id] = records
         log.info(
             "cell %d/%d %s: %s (%.1f s)", number, len(pending), cell.cell_id,
@@ -456,11 +532,12 @@ def _run_environment(
         )  # fmt: skip
         state["ran"].append(cell.cell_id)
         models.done(cell)
+        for name, entry in timing.items():
+            _add_timing(state, name, entry)
     state["training"].update(models.info)
-    for name, seconds in describe.seconds.items():
-        entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
-        entry["seconds"] += seconds
-        entry["images"] += describe.images[name]
+    for name, info in models.info.items():
+        for why in info.get("recomputed", []):
+            state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
 
@@ -513,31 +590,44 @@ def run_protocol(
     source: str = "",
     profile: str | None = None,
     overwrite: bool = False,
+    lock_timeout: float | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary.
 
-    The folder belongs to the protocol's hash: another protocol's folder is refused
+    The results folder and the cache are checked to be writable and locked first
+    (``vprbench.faults``): another run of them waits, or gives up after ``lock_timeout``
+    seconds; then the temporaries a killed run left there are removed. The folder
+    belongs to the protocol's hash: another protocol's folder is refused
     (:class:`~vprbench.folder.FolderInUse`, exit 2) unless ``overwrite`` clears its old
     outputs first. ``run.log`` records the run; the report is rewritten at the end.
     """
     out_dir = protocol.results_dir(results_root)
+    cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
-    removed = claim(out_dir, protocol.hash(), overwrite)
+    new_cache = not cache_dir.exists()
     try:
-        return _logged_run(protocol, out_dir, removed, overrides, cache_dir, progress, source,
-                           profile)  # fmt: skip
-    except VPRBenchError:
+        with contextlib.ExitStack() as locks:
+            for folder, what in ((out_dir, "results folder"), (cache_dir, "cache")):
+                if folder.resolve() != out_dir.resolve() or what == "results folder":
+                    locks.enter_context(folder_lock(folder, what, lock_timeout))
+                clean_stale_temporaries(folder)
+            removed = claim(out_dir, protocol.hash(), overwrite)
+            return _logged_run(protocol, out_dir, removed, overrides, cache_dir, progress,
+                               source, profile)  # fmt: skip
+    except BaseException as exc:
         # bad input found on the way (a describer that cannot be built, no images for a
-        # selection): the folders this run created go again if they hold nothing else
-        # than its marker and log, so nothing half-written stays
-        if created:
+        # selection) or an interruption before any cell: the folders this run created go
+        # again if they hold nothing else than its marker, log and lock, so nothing
+        # half-written stays
+        if created and isinstance(exc, VPRBenchError):
             for name in (MARKER, LOG_FILE):
                 (out_dir / name).unlink(missing_ok=True)
-            for folder in created:
-                try:
-                    folder.rmdir()
-                except OSError:  # not empty: something else was written, keep it
-                    break
+        if new_cache:
+            remove_if_only_lock(cache_dir)
+        for folder in created:
+            remove_if_only_lock(folder)
+            if folder.exists():
+                break  # not empty: something else was written, keep it
         raise
 
 
@@ -546,7 +636,7 @@ def _logged_run(
     out_dir: Path,
     removed: list[Path],
     overrides: list[str] | None,
-    cache_dir: Path | None,
+    cache_dir: Path,
     progress: bool,
     source: str,
     profile: str | None,
@@ -564,19 +654,18 @@ def _run(
     protocol: Protocol,
     out_dir: Path,
     overrides: list[str] | None,
-    cache_dir: Path | None,
+    cache_dir: Path,
     progress: bool,
     source: str,
     profile: str | None,
 ) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
-    cache_dir = cache_dir or (out_dir.parent / "cache")
     cache = DescriptorCache(cache_dir / "descriptors")
     matrix: Matrix = expand(protocol, source)
     state: dict[str, Any] = {
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
-        "plans": {}, "map_rows": {},
+        "plans": {}, "map_rows": {}, "recomputed": [], "warnings": [],
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
@@ -589,6 +678,7 @@ def _run(
             )
     with timer("report"), log_stage("summary and figures"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
+        _check_counts(records, state["datasets"])
         summary, files = write_outputs(protocol, matrix, out_dir, records, state)
         as_run = yaml.safe_dump(protocol.model_dump(mode="json"), sort_keys=False)
         files.append(write_text(out_dir / "protocol.yaml", as_run))
@@ -623,6 +713,8 @@ def _run(
         "training": state["training"],
         "cache": cache.stats.as_dict(),
         "cells_resumed": resumed,
+        "recomputed": state["recomputed"],
+        "warnings": state["warnings"],
         "versions": package_versions(),
         "git": git_commit(),
         "started": started.isoformat(),
@@ -630,7 +722,13 @@ def _run(
         "stage_seconds": timer.stages,
         "peak_memory": _peak_memory_mb(),
     }
-    files.append(write_json(out_dir / "manifest.json", manifest))
+    # The manifest vouches for the per-query tables the gate and the reports read.
+    manifest["files_sha256"] = {
+        name: file_sha256(out_dir / name)
+        for name in ("queries.csv", "summary.csv")
+        if (out_dir / name).exists()
+    }
+    files.append(write_json(out_dir / "manifest.json", seal(manifest)))
     files.append(write_results_json(out_dir / "results.json", summary, manifest))
     with log_stage("report"):
         from vprbench.report.html import write_report
