@@ -1,8 +1,10 @@
 """Localizers: hierarchical (room, then position inside the room(s)) and global.
 
 Descriptors are L2-normalised, so the Euclidean distance is sqrt(2 - 2 cos); both
-stages rank by it. Queries are localized one at a time, as a robot would, so the
-recorded search time is a real per-query latency and not a share of a batch.
+stages rank by it. All queries of a cell are searched together (vprbench.search:
+float32 batches through faiss or numpy, then an exact float64 re-rank), so the recorded
+search time is the batch's wall time divided by its queries, an amortised per-query
+cost; benchmarks/bench_search.py also times the one-query path.
 
 Coarse-stage confidence (the paper leaves it undefined): the distances d_r from the
 query to each room representative become confidences that sum to one over rooms,
@@ -23,6 +25,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import VPRBenchError
+from vprbench.search import FlatIndex, rerank_many
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -66,10 +69,29 @@ class Prediction:
     topk: np.ndarray  # (Q, k) map indices in ranked order, -1 where fewer candidates
 
 
-def _nearest(dist: np.ndarray, candidates: np.ndarray, k: int) -> np.ndarray:
-    """The k nearest ``candidates`` given their distances ``dist``, padded with -1."""
-    order = candidates[np.argsort(dist, kind="stable")[:k]]
-    return np.pad(order, (0, k - len(order)), constant_values=-1)
+def _table(
+    room_pred: list[str],
+    room_pred2: list[str],
+    conf: np.ndarray,
+    n_rooms: np.ndarray,
+    topk: np.ndarray,
+    map_xy: np.ndarray,
+    search_ms: float,
+) -> pd.DataFrame:
+    best = topk[:, 0] if topk.shape[1] else np.zeros(0, dtype=np.int64)
+    return pd.DataFrame(
+        {
+            "room_pred": pd.Series(room_pred, dtype=object),
+            "room_pred2": pd.Series(room_pred2, dtype=object),
+            "confidence1": conf[:, 0],
+            "confidence2": conf[:, 1],
+            "n_rooms_fine": n_rooms.astype(np.int64),
+            "map_index": best.astype(np.int64),
+            "x_est": map_xy[best, 0].astype(np.float64),
+            "y_est": map_xy[best, 1].astype(np.float64),
+            "search_ms": np.full(len(best), search_ms),
+        }
+    )
 
 
 def localize_hierarchical(
@@ -86,6 +108,8 @@ def localize_hierarchical(
     confidence: str = "softmax",
     temperature: float = 0.05,
     k: int = 5,
+    backend: str = "auto",
+    batch_size: int = 256,
 ) -> Prediction:
     """Coarse room retrieval against one representative per room, then fine NN search.
 
@@ -93,67 +117,75 @@ def localize_hierarchical(
     map_fine (M, Df) with map_rooms (M,) and positions map_xy (M, 2).
     Table columns: room_pred, room_pred2 ('' when only one room went on), confidence1,
     confidence2, n_rooms_fine, map_index, x_est, y_est, search_ms.
+
+    All queries are searched together (vprbench.search: one exact index per room,
+    float32 batches of ``batch_size`` queries, float64 re-rank); ties go to the first
+    room sent on, then the lower map index. ``search_ms`` is the wall time of the
+    whole search divided by the number of queries (amortised, not a one-query latency).
     """
     rep_rooms = np.asarray(rep_rooms)
     map_rooms = np.asarray(map_rooms)
     if len(np.unique(rep_rooms)) != len(rep_rooms):
         raise VPRBenchError("room representatives must be one per room")
-    candidates_of = {room: np.flatnonzero(map_rooms == room) for room in rep_rooms}
-    rows, topk = [], np.full((len(query_coarse), k), -1, dtype=np.int64)
-    for q in range(len(query_coarse)):
-        start = time.perf_counter()
-        rep_dist = descriptor_distances(query_coarse[q : q + 1], rep_coarse)  # (1, R)
-        conf = room_confidences(rep_dist, confidence, temperature)[0]
-        chosen, top_conf = choose_rooms(conf, h1, h2)
-        candidates = np.concatenate([candidates_of[rep_rooms[r]] for r in chosen])
-        fine_dist = descriptor_distances(query_fine[q : q + 1], map_fine[candidates])[0]
-        ranked = _nearest(fine_dist, candidates, k)
-        elapsed = (time.perf_counter() - start) * 1e3
-        topk[q] = ranked
-        best = ranked[0]
-        rows.append(
-            {
-                "room_pred": rep_rooms[chosen[0]],
-                "room_pred2": rep_rooms[chosen[1]] if len(chosen) > 1 else "",
-                "confidence1": float(top_conf[0]),
-                "confidence2": float(top_conf[1]) if len(top_conf) > 1 else 0.0,
-                "n_rooms_fine": len(chosen),
-                "map_index": int(best),
-                "x_est": float(map_xy[best, 0]),
-                "y_est": float(map_xy[best, 1]),
-                "search_ms": elapsed,
-            }
-        )
-    return Prediction(pd.DataFrame(rows), topk)
+    n_q = len(query_coarse)
+    candidates_of = [np.flatnonzero(map_rooms == room) for room in rep_rooms]
+    # building an index is a one-off per map, like building the map: not search time
+    indexes = [FlatIndex(map_fine[c], backend, batch_size) for c in candidates_of]
+    start = time.perf_counter()
+    conf = room_confidences(descriptor_distances(query_coarse, rep_coarse), confidence, temperature)
+    chosen = [choose_rooms(conf[q], h1, h2) for q in range(n_q)]
+    found: list[dict[int, np.ndarray]] = [{} for _ in range(n_q)]
+    for r, index in enumerate(indexes):
+        asking = [q for q in range(n_q) if r in chosen[q][0]]
+        if asking:
+            for q, pos in zip(asking, index.shortlist(query_fine[asking], k), strict=True):
+                found[q][r] = candidates_of[r][pos]
+    # rooms in the order they were sent on, each in map order: the tie-break
+    cand = [np.concatenate([found[q][r] for r in chosen[q][0]]) for q in range(n_q)]
+    topk = rerank_many(query_fine, cand, map_fine, k)
+    per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+    top_conf = np.zeros((n_q, 2))
+    for q, (_, top) in enumerate(chosen):
+        top_conf[q, : len(top)] = top
+    table = _table(
+        [str(rep_rooms[c[0]]) for c, _ in chosen],
+        [str(rep_rooms[c[1]]) if len(c) > 1 else "" for c, _ in chosen],
+        top_conf,
+        np.array([len(c) for c, _ in chosen], dtype=np.int64),
+        topk,
+        map_xy,
+        per_query,
+    )
+    return Prediction(table, topk)
 
 
 def localize_global(
-    query_fine: np.ndarray, map_fine: np.ndarray, map_xy: np.ndarray, *, k: int = 5
+    query_fine: np.ndarray,
+    map_fine: np.ndarray,
+    map_xy: np.ndarray,
+    *,
+    k: int = 5,
+    backend: str = "auto",
+    batch_size: int = 256,
 ) -> Prediction:
     """Single-step retrieval: nearest neighbour over the whole map.
 
     Table columns: map_index, x_est, y_est, search_ms (room columns are left empty).
+    Searched batched like the fine stage of localize_hierarchical (ties to the lower map
+    index; ``search_ms`` amortised over the queries).
     """
-    everything = np.arange(len(map_fine))
-    rows, topk = [], np.full((len(query_fine), k), -1, dtype=np.int64)
-    for q in range(len(query_fine)):
-        start = time.perf_counter()
-        dist = descriptor_distances(query_fine[q : q + 1], map_fine)[0]
-        ranked = _nearest(dist, everything, k)
-        elapsed = (time.perf_counter() - start) * 1e3
-        topk[q] = ranked
-        best = ranked[0]
-        rows.append(
-            {
-                "room_pred": "",
-                "room_pred2": "",
-                "confidence1": np.nan,
-                "confidence2": np.nan,
-                "n_rooms_fine": 0,
-                "map_index": int(best),
-                "x_est": float(map_xy[best, 0]),
-                "y_est": float(map_xy[best, 1]),
-                "search_ms": elapsed,
-            }
-        )
-    return Prediction(pd.DataFrame(rows), topk)
+    n_q = len(query_fine)
+    index = FlatIndex(map_fine, backend, batch_size)
+    start = time.perf_counter()
+    topk = rerank_many(query_fine, index.shortlist(query_fine, k), index.base, k)
+    per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+    table = _table(
+        [""] * n_q,
+        [""] * n_q,
+        np.full((n_q, 2), np.nan),
+        np.zeros(n_q, dtype=np.int64),
+        topk,
+        map_xy,
+        per_query,
+    )
+    return Prediction(table, topk)

@@ -1,0 +1,226 @@
+"""Search cost against map size: vprbench's batched exact search vs numpy and faiss.
+
+    python benchmarks/bench_search.py [--sizes 1000,10000,100000,1000000] [--dim 512]
+                                      [--queries 1000] [--rooms 16] [--threads 2]
+
+Random unit descriptors (D = ``--dim``), queries are noisy copies of map rows (so each
+has near neighbours, like a real query), k = 5. Per map size it times, for all queries
+at once:
+
+- ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
+  the numpy backend (float32 batches, float64 re-rank of the shortlist);
+- ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
+  the hierarchical rule, the same rule written directly on one faiss flat index per
+  room; ``numpy``: one float32 matmul per batch + ``argpartition``;
+- ``one query``: vprbench's path called with one query at a time (a robot's latency);
+- ``per-query float64``: the search before batching (the whole map in float64 for
+  each query), on a few queries only;
+- ``hnsw`` / ``ivf``: faiss approximate indexes, with their Recall@k against exact
+  (build time excluded from ms/query, reported apart).
+
+ms/query is wall time divided by queries (amortised, index build excluded);
+"peak MB" is the largest resident-memory growth above the start of that step (sampled
+every 2 ms), so the map itself is not counted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import threading
+import time
+
+import numpy as np
+
+from vprbench.localize import descriptor_distances, localize_global, localize_hierarchical
+from vprbench.search import FlatIndex, exact_rerank
+
+K = 5
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def measured(fn):
+    """(result, seconds, peak resident growth in MB) of fn()."""
+    base, peak, stop = rss_bytes(), [0], threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            peak[0] = max(peak[0], rss_bytes() - base)
+            time.sleep(0.002)
+
+    thread = threading.Thread(target=sample, daemon=True)
+    thread.start()
+    start = time.perf_counter()
+    out = fn()
+    seconds = time.perf_counter() - start
+    stop.set()
+    thread.join()
+    peak[0] = max(peak[0], rss_bytes() - base)
+    return out, seconds, peak[0] / 2**20
+
+
+def unit(x: np.ndarray) -> np.ndarray:
+    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
+
+
+def numpy_topk(queries: np.ndarray, base: np.ndarray, batch: int) -> np.ndarray:
+    out = []
+    for s in range(0, len(queries), batch):
+        scores = queries[s : s + batch] @ base.T
+        part = np.argpartition(-scores, K, axis=1)[:, :K]
+        order = np.argsort(-np.take_along_axis(scores, part, 1), axis=1, kind="stable")
+        out.append(np.take_along_axis(part, order, 1))
+    return np.concatenate(out)
+
+
+def one_at_a_time(flat: FlatIndex, queries: np.ndarray):
+    """vprbench's exact path called with a single query each time."""
+
+    def run():
+        for q in range(len(queries)):
+            cand = flat.shortlist(queries[q : q + 1], K)[0]
+            exact_rerank(queries[q], flat.rows(cand), K)
+
+    return run
+
+
+def faiss_rooms(qc, qf, reps, rooms, base, n_rooms):
+    """The hierarchical rule written directly on faiss (no shortlist, no re-rank)."""
+    import faiss
+
+    from vprbench.localize import choose_rooms, room_confidences
+
+    members = [np.flatnonzero(rooms == r) for r in range(n_rooms)]
+    indexes = []
+    for m in members:
+        index = faiss.IndexFlatIP(base.shape[1])
+        index.add(base[m])
+        indexes.append(index)
+
+    def run():
+        conf = room_confidences(descriptor_distances(qc, reps))
+        chosen = [choose_rooms(c, 0.5, 0.1)[0] for c in conf]
+        best = np.full((len(qf), 2 * K), -np.inf, np.float32), np.full((len(qf), 2 * K), -1)
+        for r in range(n_rooms):
+            ask = [q for q, c in enumerate(chosen) if r in c]
+            if ask:
+                s, i = indexes[r].search(qf[ask], K)
+                slot = [0 if chosen[q][0] == r else K for q in ask]
+                for row, q in enumerate(ask):
+                    best[0][q, slot[row] : slot[row] + K] = s[row]
+                    best[1][q, slot[row] : slot[row] + K] = members[r][i[row]]
+        order = np.argsort(-best[0], axis=1, kind="stable")[:, :K]
+        return np.take_along_axis(best[1], order, 1)
+
+    return run
+
+
+def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) -> list[tuple]:
+    import faiss
+
+    rows: list[tuple] = []
+    base = unit(rng.standard_normal((size, args.dim), dtype=np.float32))
+    n_q = min(args.queries, size)
+    picks = rng.choice(size, n_q, replace=False)
+    noise = rng.standard_normal((n_q, args.dim), dtype=np.float32) * 0.03
+    qf = unit(base[picks] + noise)
+    # rooms: contiguous blocks of the map; coarse descriptors: one random direction per
+    # room, queries near their true room's (sometimes two rooms go on)
+    rooms = np.minimum(np.arange(size) * args.rooms // size, args.rooms - 1)
+    reps = unit(rng.standard_normal((args.rooms, 64)))
+    qc = unit(reps[rooms[picks]] + rng.standard_normal((n_q, 64)) * 0.1)
+    names = np.array([f"r{r}" for r in range(args.rooms)])
+    xy = np.zeros((size, 2))
+
+    def add(mode, method, fn, n=n_q):
+        out, sec, mb = measured(fn)
+        rows.append((size, mode, method, sec * 1e3 / n, mb, ""))
+        return out
+
+    exact = None
+    for backend in ("faiss", "numpy"):
+        pred = add("global", f"vprbench ({backend})",
+                   lambda b=backend: localize_global(qf, base, xy, k=K, backend=b,
+                                                     batch_size=args.batch))  # fmt: skip
+        exact = pred.topk
+    index = faiss.IndexFlatIP(args.dim)
+    index.add(base)
+    add("global", "faiss flat", lambda: index.search(qf, K))
+    add("global", "numpy matmul", lambda: numpy_topk(qf, base, args.batch))
+    index.reset()  # frees its copy of the map
+    n_one = min(n_q, 50)
+    add("global", "vprbench one query", one_at_a_time(FlatIndex(base, "faiss"), qf[:n_one]),
+        n=n_one)  # fmt: skip
+    if size <= 100_000:
+        n_old = min(n_q, 10 if size > 10_000 else 50)
+
+        def per_query_float64():
+            for q in range(n_old):
+                d = descriptor_distances(qf[q : q + 1], base)[0]
+                np.argsort(d, kind="stable")[:K]
+
+        add("global", "per-query float64 (before)", per_query_float64, n=n_old)
+    for backend in ("faiss", "numpy"):
+        add("hierarchical", f"vprbench ({backend})",
+            lambda b=backend: localize_hierarchical(
+                qc, qf, reps, names, base, names[rooms], xy, k=K, backend=b,
+                batch_size=args.batch))  # fmt: skip
+    add("hierarchical", "faiss flat per room", faiss_rooms(qc, qf, reps, rooms, base, args.rooms))
+    if args.no_approx or size < 10_000:
+        return rows
+    for kind in ("hnsw", "ivf"):
+        if kind == "hnsw":
+            approx = faiss.IndexHNSWFlat(args.dim, 32, faiss.METRIC_INNER_PRODUCT)
+            approx.hnsw.efSearch = 64
+        else:
+            nlist = int(4 * np.sqrt(size))
+            approx = faiss.IndexIVFFlat(
+                faiss.IndexFlatIP(args.dim), args.dim, nlist, faiss.METRIC_INNER_PRODUCT
+            )
+            approx.nprobe = 16
+        start = time.perf_counter()
+        if kind == "ivf":
+            approx.train(base[rng.choice(size, min(size, 64 * nlist), replace=False)])
+        approx.add(base)
+        build = time.perf_counter() - start
+        _, found = add("global", f"{kind} (build {build:.1f} s)",
+                       lambda a=approx: a.search(qf, K))  # fmt: skip
+        hits = np.mean([len(set(f) & set(e)) / K for f, e in zip(found, exact, strict=True)])
+        rows[-1] = (*rows[-1][:5], f"{100 * hits:.1f}")
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", default="1000,10000,100000,1000000")
+    parser.add_argument("--dim", type=int, default=512)
+    parser.add_argument("--queries", type=int, default=1000)
+    parser.add_argument("--rooms", type=int, default=16)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--batch", type=int, default=256)
+    parser.add_argument("--no-approx", action="store_true", help="skip hnsw and ivf")
+    args = parser.parse_args()
+
+    import faiss
+
+    faiss.omp_set_num_threads(args.threads)
+    rng = np.random.default_rng(0)
+    rows = []
+    for size in (int(s) for s in args.sizes.split(",")):
+        rows.extend(bench_size(size, args, rng))
+
+    print(f"D = {args.dim}, k = {K}, queries {args.queries} (fewer where marked in the "
+          f"docstring), {args.rooms} rooms, faiss threads {args.threads}")  # fmt: skip
+    print()
+    print("| map images | mode | method | ms/query | peak MB | Recall@5 vs exact % |")
+    print("|--:|---|---|--:|--:|--:|")
+    for size, mode, method, ms, mb, recall in rows:
+        print(f"| {size:,} | {mode} | {method} | {ms:.3f} | {mb:.0f} | {recall} |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,162 @@
+"""Batched exact search against a brute-force float64 reference, with forced ties."""
+
+import math
+
+import numpy as np
+import pytest
+
+from vprbench.errors import VPRBenchError
+from vprbench.localize import localize_global, localize_hierarchical, room_confidences
+from vprbench.search import FAISS_MIN_BATCH, FlatIndex, float32_margin, search
+
+BACKENDS = ["faiss", "numpy"]
+
+
+def brute_topk(query, rows, k):
+    """k nearest rows by float64 Euclidean distance (exactly rounded dot product),
+    ties to the earlier row; one loop per row, no BLAS."""
+    dist = []
+    for pos, row in enumerate(rows):
+        s = math.fsum(float(a) * float(b) for a, b in zip(query, row, strict=True))
+        dist.append((math.sqrt(max(2.0 - 2.0 * s, 0.0)), pos))
+    ranked = [p for _, p in sorted(dist)[:k]]
+    return ranked + [-1] * (k - len(ranked))
+
+
+def tied_map(rng, n_unique=40, dim=16, copies=4, dtype=np.float32):
+    """Unit rows where every vector appears ``copies`` times, shuffled: forced exact ties."""
+    base = rng.normal(size=(n_unique, dim))
+    base /= np.linalg.norm(base, axis=1, keepdims=True)
+    rows = np.repeat(base, copies, axis=0)[rng.permutation(n_unique * copies)]
+    return rows.astype(dtype)
+
+
+def unit_rows(rng, n, dim, dtype=np.float32):
+    x = rng.normal(size=(n, dim))
+    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(dtype)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+@pytest.mark.parametrize("batch_size", [1, 7, 256])
+def test_search_matches_brute_force_with_ties(backend, batch_size):
+    rng = np.random.default_rng(0)
+    base = tied_map(rng)
+    # queries: some are exactly map rows (a tie at distance 0 among the copies), some are
+    # random, some are halfway between two rows (equal distance to both)
+    queries = np.concatenate(
+        [base[:5], unit_rows(rng, 25, 16), (base[10:13] + base[20:23]).astype(np.float32)]
+    )
+    queries[-3:] /= np.linalg.norm(queries[-3:], axis=1, keepdims=True)
+    got = search(queries, base, 9, backend=backend, batch_size=batch_size)
+    expected = [brute_topk(q, base, 9) for q in queries]
+    assert got.tolist() == expected
+    # the copies of a query's own row come first, in map order
+    own = np.flatnonzero((base == base[0]).all(axis=1))
+    assert got[0, :4].tolist() == own.tolist()
+
+
+def test_backends_and_batch_sizes_give_identical_rankings():
+    rng = np.random.default_rng(1)
+    base = tied_map(rng, n_unique=300, dim=32, copies=3)
+    queries = unit_rows(rng, 50, 32)
+    results = [
+        search(queries, base, 10, backend=b, batch_size=s) for b in BACKENDS for s in (1, 16, 64)
+    ]
+    for r in results[1:]:
+        np.testing.assert_array_equal(r, results[0])
+
+
+def test_near_ties_below_float32_resolution_follow_float64():
+    # two rows whose scores differ by less than float32 can tell apart: the float64
+    # re-rank orders them, whatever the float32 stage did
+    base = np.array([[1.0, 0.0, 0.0], [1.0, 1e-5, 0.0], [0.0, 1.0, 0.0]])
+    base /= np.linalg.norm(base, axis=1, keepdims=True)
+    query = np.array([[1.0, 2e-5, 0.0]]) / np.linalg.norm([1.0, 2e-5, 0.0])
+    for backend in BACKENDS:
+        assert search(query, base, 1, backend=backend).tolist() == [[1]]
+        assert search(query, base, 3, backend=backend).tolist() == [brute_topk(query[0], base, 3)]
+
+
+def test_fewer_rows_than_k_pads_with_minus_one():
+    base = np.eye(3, dtype=np.float32)
+    for backend in BACKENDS:
+        got = search(np.eye(3)[[2]], base, 5, backend=backend)
+        assert got.tolist() == [[2, 0, 1, -1, -1]]
+
+
+def test_margin_covers_the_float32_error():
+    rng = np.random.default_rng(2)
+    a, b = unit_rows(rng, 200, 512), unit_rows(rng, 200, 512)
+    err = np.abs((a @ b.T).astype(np.float64) - a.astype(np.float64) @ b.astype(np.float64).T)
+    assert err.max() < float32_margin(512, 1.0, 1.0) / 2
+
+
+def test_faiss_shortlist_deepens_until_complete():
+    # 200 identical rows: every one ties with the k-th, far beyond the first depth (k + 16);
+    # 30 queries, enough for faiss to search them (fewer go through numpy)
+    base = np.tile(np.array([[1.0, 0.0]], np.float32), (200, 1))
+    queries = np.tile(np.array([[1.0, 0.0]]), (FAISS_MIN_BATCH + 10, 1))
+    for cand in FlatIndex(base, "faiss").shortlist(queries, 3):
+        assert cand.tolist() == list(range(200))
+
+
+def test_bad_backend_and_batch_size_are_refused():
+    with pytest.raises(VPRBenchError, match="search backend"):
+        FlatIndex(np.eye(2), "annoy")
+    with pytest.raises(VPRBenchError, match="batch size"):
+        FlatIndex(np.eye(2), "numpy", batch_size=0)
+
+
+def brute_hierarchical(qc, qf, reps, rep_rooms, fine, rooms, k, temperature, h1=0.5, h2=0.1):
+    """The paper's rule one query at a time, distances by exactly rounded loops."""
+    out = []
+    for a, b in zip(qc, qf, strict=True):
+        sims = [math.fsum(x * y for x, y in zip(a, r, strict=True)) for r in reps]
+        d = [math.sqrt(max(2 - 2 * s, 0)) for s in sims]
+        conf = room_confidences(np.array([d]), "softmax", temperature)[0]
+        order = sorted(range(len(d)), key=lambda i: (-conf[i], i))
+        chosen = order[:2] if conf[order[0]] < h1 and conf[order[1]] > h2 else order[:1]
+        cand = [j for r in chosen for j in np.flatnonzero(rooms == rep_rooms[r])]
+        # ties go to the earlier place in the fine stage's list: first room sent on first
+        ranked = brute_topk(b, fine[cand], k)
+        out.append([int(cand[p]) if p >= 0 else -1 for p in ranked])
+    return out
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_hierarchical_matches_brute_force_with_ties(backend):
+    rng = np.random.default_rng(3)
+    n_rooms, per_room, dim = 4, 30, 8
+    rep_rooms = np.array([f"r{i}" for i in range(n_rooms)])
+    rooms = np.repeat(rep_rooms, per_room)[rng.permutation(n_rooms * per_room)]
+    # fine rows repeat across rooms too, so two-room queries see cross-room ties
+    fine = tied_map(rng, n_unique=n_rooms * per_room // 3, dim=dim, copies=3)
+    reps = unit_rows(rng, n_rooms, 4, np.float64)
+    # coarse queries nearer one representative than another, but not by much, send two
+    # rooms on (with clearly different confidences: no tie in the coarse stage)
+    qc = np.concatenate(
+        [0.6 * reps[[0, 1, 2]] + 0.4 * reps[[1, 2, 3]], unit_rows(rng, 97, 4, np.float64)]
+    )
+    qc /= np.linalg.norm(qc, axis=1, keepdims=True)
+    qf = np.concatenate([fine[:6], unit_rows(rng, 94, dim)])
+    # batches of 1 and 5 go through numpy, 64 through faiss (at 20 queries and more)
+    for batch_size in (1, 5, 64):
+        pred = localize_hierarchical(
+            qc, qf, reps, rep_rooms, fine, rooms, np.zeros((len(fine), 2)),
+            k=6, backend=backend, batch_size=batch_size, temperature=0.3,
+        )  # fmt: skip
+        expected = brute_hierarchical(qc, qf, reps, rep_rooms, fine, rooms, 6, 0.3)
+        assert pred.topk.tolist() == expected
+    assert (pred.table["n_rooms_fine"] == 2).any() and (pred.table["n_rooms_fine"] == 1).any()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_global_matches_brute_force(backend):
+    rng = np.random.default_rng(4)
+    fine = tied_map(rng, n_unique=50, dim=12, copies=2)
+    queries = np.concatenate([fine[:4], unit_rows(rng, 30, 12)])
+    xy = rng.normal(size=(len(fine), 2))
+    pred = localize_global(queries, fine, xy, k=5, backend=backend, batch_size=25)
+    assert pred.topk.tolist() == [brute_topk(q, fine, 5) for q in queries]
+    np.testing.assert_array_equal(pred.table["x_est"], xy[pred.topk[:, 0], 0])
+    assert (pred.table["search_ms"] >= 0).all()

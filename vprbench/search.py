@@ -1,0 +1,189 @@
+"""Exact k-nearest-neighbour search over L2-normalised descriptors, many queries at once.
+
+Two stages keep it fast and exact:
+
+1. Shortlist, in float32 batches: faiss ``IndexFlatIP`` (or a numpy matmul, the
+   ``numpy`` backend) scores every row against a batch of queries. Each query keeps
+   every row whose float32 score is within ``margin`` of its k-th best float32 score.
+   ``margin`` is twice a worst-case bound on the float32 inner-product error (Higham's
+   gamma_D for a D-term dot product, scaled by the norms), so the shortlist provably
+   contains the exact top k whatever order BLAS or faiss summed in.
+2. Re-rank the shortlist in float64: elementwise products (exact for float32 inputs)
+   summed row by row, distance sqrt(2 - 2 s), stable sort on the candidate's position.
+
+Stage 2 computes the same value for equal rows wherever they sit, so ties break by
+position (the lowest map index, or the first room sent to the fine stage) on both
+backends: the two give identical rankings, and rankings do not depend on batch size.
+Memory is bounded by the batch: at most ``batch_size`` x rows float32 scores at a time
+(fewer when that would exceed ``SCORE_BUDGET_BYTES``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vprbench.errors import VPRBenchError
+
+BACKENDS = ("auto", "faiss", "numpy")
+SCORE_BUDGET_BYTES = 64 * 2**20  # numpy backend: score matrix of one batch at most
+FAISS_MIN_BATCH = 20  # faiss's own threshold for switching to BLAS
+_UNIT = 2.0**-24  # float32 unit roundoff
+
+
+def faiss_available() -> bool:
+    try:
+        import faiss  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def resolve_backend(backend: str) -> str:
+    """``auto`` is faiss when it imports, numpy otherwise."""
+    if backend not in BACKENDS:
+        raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
+    if backend == "auto":
+        return "faiss" if faiss_available() else "numpy"
+    if backend == "faiss" and not faiss_available():
+        raise VPRBenchError("search backend faiss requested but faiss is not installed")
+    return backend
+
+
+def float32_margin(dim: int, query_norm: float, row_norm: float) -> float:
+    """Twice the worst-case error of a float32 dot product of two D-vectors (and the
+    float32 cast of float64 inputs), plus the float64 re-rank's own error."""
+    n = dim + 2  # two more roundings: the cast of each operand to float32
+    gamma32 = n * _UNIT / (1.0 - n * _UNIT)
+    gamma64 = n * 2.0**-53 / (1.0 - n * 2.0**-53)
+    return 2.0 * (gamma32 + gamma64) * query_norm * row_norm * (1.0 + 1e-6)
+
+
+class FlatIndex:
+    """Exact search over the rows of ``base`` (N, D) with the chosen backend."""
+
+    def __init__(self, base: np.ndarray, backend: str = "auto", batch_size: int = 256):
+        if batch_size < 1:
+            raise VPRBenchError(f"search batch size must be at least 1, got {batch_size}")
+        self.backend = resolve_backend(backend)
+        self.base = np.asarray(base)  # re-ranked from these values (no float64 copy)
+        self.base32 = np.ascontiguousarray(base, dtype=np.float32)
+        self.n, self.dim = self.base32.shape
+        self.row_norm = _max_norm(self.base)
+        self.batch_size = batch_size
+        self._faiss = None
+        if self.backend == "faiss" and self.n:
+            import faiss
+
+            self._faiss = faiss.IndexFlatIP(self.dim)
+            self._faiss.add(self.base32)
+
+    def rows(self, positions: np.ndarray) -> np.ndarray:
+        """The given rows in float64, for the exact re-rank."""
+        return self.base[positions].astype(np.float64)
+
+    def _batch_rows(self) -> int:
+        if self.backend == "numpy" and self.n:
+            return max(1, min(self.batch_size, SCORE_BUDGET_BYTES // (4 * self.n)))
+        return self.batch_size
+
+    def shortlist(self, queries: np.ndarray, k: int) -> list[np.ndarray]:
+        """Per query, the sorted row positions that may be among its exact top k."""
+        q32 = np.ascontiguousarray(queries, dtype=np.float32)
+        if self.n <= k:
+            return [np.arange(self.n) for _ in range(len(q32))]
+        margin = float32_margin(self.dim, _max_norm(queries), self.row_norm)
+        out: list[np.ndarray] = []
+        step = self._batch_rows()
+        for start in range(0, len(q32), step):
+            batch = q32[start : start + step]
+            # faiss scores a handful of queries one by one (no BLAS below 20 queries,
+            # slower than numpy's matrix-vector product): those go through numpy
+            if self._faiss is not None and len(batch) >= FAISS_MIN_BATCH:
+                out.extend(self._shortlist_faiss(batch, k, margin))
+            else:
+                out.extend(self._shortlist_numpy(batch, k, margin))
+        return out
+
+    def _shortlist_numpy(self, batch: np.ndarray, k: int, margin: float) -> list[np.ndarray]:
+        scores = batch @ self.base32.T
+        kth = np.partition(scores, self.n - k, axis=1)[:, self.n - k]
+        keep = scores >= (kth - margin)[:, None]
+        return [np.flatnonzero(row) for row in keep]
+
+    def _shortlist_faiss(self, batch: np.ndarray, k: int, margin: float) -> list[np.ndarray]:
+        result: list[np.ndarray | None] = [None] * len(batch)
+        todo = np.arange(len(batch))
+        depth = min(self.n, k + 16)
+        while len(todo):
+            scores, labels = self._faiss.search(batch[todo], depth)
+            floor = scores[:, k - 1] - margin
+            # complete when the deepest score returned is already below the floor
+            # (nothing unreturned can reach it) or every row was returned
+            done = (scores[:, -1] < floor) | (depth >= self.n)
+            for i in np.flatnonzero(done):
+                result[todo[i]] = np.sort(labels[i][scores[i] >= floor[i]])
+            todo = todo[~done]
+            depth = min(self.n, depth * 4)
+        return result  # type: ignore[return-value]
+
+
+def _max_norm(x: np.ndarray, chunk: int = 65536) -> float:
+    """Largest row norm, in float64 a chunk at a time (no full float64 copy)."""
+    best = 0.0
+    for start in range(0, len(x), chunk):
+        part = np.asarray(x[start : start + chunk], dtype=np.float64)
+        best = max(best, float(np.sqrt(np.einsum("ij,ij->i", part, part).max())))
+    return best
+
+
+def exact_rerank(query: np.ndarray, rows: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rank ``rows`` (C, D), given in tie-break order, by float64 distance to ``query``.
+
+    Returns (positions into ``rows`` of the k nearest, their distances). The sum runs
+    over each row alone (numpy's pairwise sum of exact float64 products), so equal rows
+    get equal distances wherever they are.
+    """
+    sim = np.sum(np.asarray(rows, np.float64) * np.asarray(query, np.float64), axis=1)
+    dist = np.sqrt(np.clip(2.0 - 2.0 * sim, 0.0, None))
+    order = np.argsort(dist, kind="stable")[:k]
+    return order, dist[order]
+
+
+def rerank_many(
+    queries: np.ndarray, candidates: list[np.ndarray], base: np.ndarray, k: int
+) -> np.ndarray:
+    """``exact_rerank`` of every query's candidate rows of ``base`` (each list in
+    tie-break order), as (Q, k) row indices padded with -1.
+
+    Queries whose lists have the same length are ranked together, a bounded chunk at a
+    time; every row is still summed alone, so the result equals the one-query path.
+    """
+    topk = np.full((len(queries), k), -1, dtype=np.int64)
+    lengths = np.array([len(c) for c in candidates], dtype=np.int64)
+    dim = base.shape[1] if base.ndim == 2 else 0
+    for length in np.unique(lengths):
+        group = np.flatnonzero(lengths == length)
+        if length == 0:
+            continue
+        chunk = max(1, SCORE_BUDGET_BYTES // (8 * int(length) * max(dim, 1)))
+        for start in range(0, len(group), chunk):
+            qs = group[start : start + chunk]
+            cand = np.stack([candidates[q] for q in qs])  # (G, L)
+            rows = base[cand].astype(np.float64)  # (G, L, D)
+            sim = np.sum(rows * np.asarray(queries[qs], np.float64)[:, None, :], axis=2)
+            dist = np.sqrt(np.clip(2.0 - 2.0 * sim, 0.0, None))
+            order = np.argsort(dist, axis=1, kind="stable")[:, :k]
+            topk[qs, : order.shape[1]] = np.take_along_axis(cand, order, axis=1)
+    return topk
+
+
+def search(
+    queries: np.ndarray, base: np.ndarray, k: int, *, backend: str = "auto", batch_size: int = 256
+) -> np.ndarray:
+    """Exact top-k row indices of ``base`` for every query (Q, k), -1 where N < k.
+
+    Equal to ranking each query by float64 Euclidean distance with ties to the lower
+    row index (tests/test_search.py checks it against that brute force).
+    """
+    index = FlatIndex(base, backend, batch_size)
+    return rerank_many(queries, index.shortlist(queries, k), index.base, k)
