@@ -103,6 +103,15 @@ class LocalizationConf(_Strict):
     k: int = Field(default=5, ge=1, description="recall@k is reported for this k")
 
 
+class DescribeExecConf(_Strict):
+    """How describers run (speed only: out of the protocol hash; vprbench/describe/backend.py)."""
+
+    backend: Literal["auto", "torch", "onnxruntime"] = Field(
+        default="auto", description="auto: ONNX Runtime on CPU when the network exports"
+    )
+    threads: int | None = Field(default=None, ge=1, description="torch/ORT threads; None: all")
+
+
 LossSpec = str | dict[str, Any]
 
 
@@ -270,6 +279,7 @@ class Protocol(_Strict):
     training: TrainingConf = Field(default_factory=TrainingConf)
     sweep: SweepConf = Field(default_factory=SweepConf)
     localization: LocalizationConf = Field(default_factory=LocalizationConf)
+    describe: DescribeExecConf = Field(default_factory=DescribeExecConf)
     outputs: OutputsConf = Field(default_factory=OutputsConf)
     gate: GateRules | None = None
     profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
@@ -297,7 +307,7 @@ class Protocol(_Strict):
         """
         exclude: dict[str, Any] = {
             "outputs": True, "description": True, "gate": True, "profiles": True,
-            "sweep": {"workers"},
+            "sweep": {"workers"}, "describe": True,
         }  # fmt: skip
         if all(pair.loss_id == "none" for pair in self.losses):
             exclude["training"] = True

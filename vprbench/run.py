@@ -28,6 +28,7 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
+from vprbench.describe.backend import backend_of, configure, set_threads, tune_allocator
 from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
@@ -241,11 +242,14 @@ class _Describe:
         progress: bool,
         timer: _Timer,
         workers: int = 1,
+        execution: Any = None,
     ) -> None:
         self.cache, self.places, self.store, self.progress = cache, places, store, progress
         self.timer, self.workers = timer, workers
+        self.execution = execution  # protocol.describe: backend and threads
         self.seconds: dict[str, float] = {}
         self.images: dict[str, int] = {}
+        self.backends: dict[str, str] = {}
 
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
@@ -272,10 +276,15 @@ class _Describe:
             with self.timer("render"):
                 self.store.ensure()
             start = time.perf_counter()
+            if self.execution is not None and not hasattr(describer, "_backend"):
+                root = self.cache.root  # the exports live beside the descriptors
+                onnx_dir = None if root is None else root.parent / "onnx"
+                configure(describer, self.execution.backend, onnx_dir, self.execution.threads)
             # The next batch is read and perturbed while this one goes through the model.
             out = describe_stream(
                 describer, len(sub), load, progress=self.progress, desc=describer.name
             )
+            self.backends[describer.name] = backend_of(describer)
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
             )
@@ -386,7 +395,9 @@ def _run_environment(
     models.count([cell for cell, _, _ in pending])
     validation = places.table[places.table["role"] == "validation"]
     store = ImageStore(places, pd.concat([map_all, query_rows, validation]))
-    describe = _Describe(cache, places, store, progress, timer, protocol.sweep.workers)
+    describe = _Describe(
+        cache, places, store, progress, timer, protocol.sweep.workers, protocol.describe
+    )
     bar = tqdm(
         pending,
         desc=f"cells [{setting.environment}]",
@@ -426,6 +437,7 @@ def _run_environment(
         entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
         entry["seconds"] += seconds
         entry["images"] += describe.images[name]
+        entry["backend"] = describe.backends.get(name, "torch")
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
 
@@ -469,6 +481,8 @@ def run_protocol(
     """Run every cell of ``protocol`` and write its results folder; return the summary."""
     started = datetime.now(timezone.utc)
     timer = _Timer()
+    threads = set_threads(protocol.describe.threads)
+    allocator = tune_allocator()  # no mmap/munmap of every large activation
     out_dir = protocol.results_dir(results_root)
     cache_dir = cache_dir or (out_dir.parent / "cache")
     cache = DescriptorCache(cache_dir / "descriptors")
@@ -527,6 +541,7 @@ def run_protocol(
         "started": started.isoformat(),
         "finished": datetime.now(timezone.utc).isoformat(),
         "stage_seconds": timer.stages,
+        "execution": {"threads": threads, "glibc_no_mmap": allocator},
         "peak_memory": _peak_memory_mb(),
     }
     files.append(write_json(out_dir / "manifest.json", manifest))

@@ -19,6 +19,7 @@ import torch
 from efficientnet_lite_pytorch import EfficientNet
 from torch import nn
 
+from vprbench.describe.backend import forward
 from vprbench.describe.base import Describer
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.device import resolve_device
@@ -266,7 +267,7 @@ class EfficientNetLite0(Describer):
         self.model.eval()  # BatchNorm running stats: rows independent of the batch
         try:
             with torch.inference_mode():
-                return self.model(self.preprocess(images)).float().cpu().numpy()
+                return forward(self, self.preprocess(images))  # torch or ONNX Runtime
         finally:
             self.model.train(was_training)
 

@@ -17,7 +17,9 @@ def gem(x: torch.Tensor, p: torch.Tensor | float = 3.0, eps: float = 1e-6) -> to
     """
     if x.ndim != 4:
         raise ValueError(f"gem expects (B, C, H, W), got shape {tuple(x.shape)}")
-    return F.avg_pool2d(x.clamp(min=eps).pow(p), x.shape[-2:]).pow(1.0 / p)
+    # adaptive pooling to 1x1 (not avg_pool2d with the input's size as kernel) exports
+    # to ONNX as GlobalAveragePool, for any input size
+    return F.adaptive_avg_pool2d(x.clamp(min=eps).pow(p), 1).pow(1.0 / p)
 
 
 class GeM(nn.Module):

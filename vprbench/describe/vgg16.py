@@ -38,6 +38,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vprbench.describe.backend import forward
 from vprbench.describe.base import Describer
 from vprbench.describe.efficientnet import _mismatch, state_dict_sha256
 from vprbench.describe.layers import GeM, L2Norm
@@ -281,7 +282,7 @@ class EigenPlacesVGG16(Describer):
         self.model.eval()
         try:
             with torch.inference_mode():
-                return self.model(self.preprocess(images)).float().cpu().numpy()
+                return forward(self, self.preprocess(images))  # torch or ONNX Runtime
         finally:
             self.model.train(was_training)
 

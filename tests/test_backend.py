@@ -1,0 +1,143 @@
+"""Inference backends: ONNX Runtime against torch eager on a tiny network, export cache,
+fallback on mismatch or damage, a fine-tuned model's own export, threads, allocator."""
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+import vprbench.describe.backend as backend
+from vprbench.describe.backend import TOLERANCE, backend_of, configure, forward, resolve
+from vprbench.describe.base import Describer
+from vprbench.describe.efficientnet import state_dict_sha256
+from vprbench.describe.layers import GeM, L2Norm
+from vprbench.errors import VPRBenchError
+from vprbench.protocol import Protocol
+
+
+class TinyNet(Describer):
+    """A conv + GeM + L2 network small enough to export in a fraction of a second."""
+
+    name = "tiny-net"
+    dim = 8
+
+    def __init__(self, conf=None, device="cpu"):
+        super().__init__(conf, device)
+        torch.manual_seed(0)
+        self.model = nn.Sequential(
+            nn.Conv2d(3, 8, 3, stride=2), nn.BatchNorm2d(8), nn.ReLU(), GeM(), nn.Flatten(),
+            L2Norm(),
+        ).eval()  # fmt: skip
+
+    def weights_hash(self):
+        return state_dict_sha256(self.model)
+
+    def _describe(self, images):
+        with torch.inference_mode():
+            x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0
+            return forward(self, x)
+
+
+def images(n=6, seed=0):
+    return np.random.default_rng(seed).integers(0, 256, (n, 16, 24, 3), dtype=np.uint8)
+
+
+def test_onnxruntime_matches_eager_and_caches_the_export(tmp_path, monkeypatch):
+    eager = TinyNet().describe(images())
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    got = d.describe(images())
+    assert backend_of(d) == "onnxruntime"
+    assert np.abs(got - eager).max() <= TOLERANCE
+    assert len(list(tmp_path.glob("*.onnx"))) == 1
+    # a second describer with the same fingerprint loads the file, exporting nothing
+    monkeypatch.setattr(backend, "_export", lambda *a: pytest.fail("exported again"))
+    again = TinyNet()
+    configure(again, "onnxruntime", tmp_path)
+    np.testing.assert_array_equal(again.describe(images()), got)
+    # another batch size reuses the same session (batch axis is dynamic)
+    assert (
+        np.abs(again.describe(images(3, seed=1)) - TinyNet().describe(images(3, seed=1))).max()
+        <= TOLERANCE
+    )
+
+
+def test_mismatch_falls_back_to_eager_and_says_so(tmp_path, monkeypatch):
+    monkeypatch.setattr(backend, "TOLERANCE", -1.0)  # any difference is too large
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    with pytest.warns(RuntimeWarning, match="using torch"):
+        got = d.describe(images())
+    np.testing.assert_array_equal(got, TinyNet().describe(images()))
+    assert backend_of(d) == "torch"
+    assert "differs from torch" in d._backend.notes[0]
+
+
+def test_damaged_export_is_exported_again(tmp_path):
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    d.describe(images())
+    (path,) = tmp_path.glob("*.onnx")
+    path.write_bytes(b"not an onnx file")
+    fresh = TinyNet()
+    configure(fresh, "onnxruntime", tmp_path)
+    got = fresh.describe(images())
+    assert backend_of(fresh) == "onnxruntime"
+    assert np.abs(got - TinyNet().describe(images())).max() <= TOLERANCE
+    assert path.read_bytes() != b"not an onnx file"
+
+
+def test_changed_weights_get_their_own_export(tmp_path):
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    before = d.describe(images())
+    with torch.no_grad():  # as an optimizer step would
+        d.model[0].weight.mul_(-1.0)
+    after = d.describe(images())
+    assert len(list(tmp_path.glob("*.onnx"))) == 2
+    with torch.inference_mode():
+        x = torch.from_numpy(images()).permute(0, 3, 1, 2).float() / 255.0
+        want = d.model(x).numpy()
+    assert np.abs(after - want / np.linalg.norm(want, axis=1, keepdims=True)).max() <= TOLERANCE
+    assert np.abs(after - before).max() > 1e-3
+
+
+def test_torch_backend_and_training_mode_stay_eager(tmp_path):
+    d = TinyNet()
+    configure(d, "torch", tmp_path)
+    np.testing.assert_array_equal(d.describe(images()), TinyNet().describe(images()))
+    assert backend_of(d) == "torch" and not list(tmp_path.iterdir())
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    d.model.train()
+    x = torch.zeros((2, 3, 16, 24))
+    forward(d, x)
+    assert not list(tmp_path.iterdir())
+
+
+def test_resolve_backend():
+    assert resolve("auto", "cpu") == "onnxruntime"
+    assert resolve("auto", torch.device("cuda", 0)) == "torch"
+    assert resolve("torch", "cpu") == "torch"
+    with pytest.raises(VPRBenchError, match=r"describe\.backend"):
+        resolve("tensorrt", "cpu")
+
+
+def test_threads_and_allocator():
+    before = torch.get_num_threads()
+    try:
+        assert backend.set_threads(1) == 1 and torch.get_num_threads() == 1
+        assert backend.set_threads(None) == backend.cpu_threads()
+    finally:
+        torch.set_num_threads(before)
+    with pytest.raises(VPRBenchError, match="threads"):
+        backend.set_threads(0)
+    assert backend.tune_allocator() is True  # glibc (Linux)
+
+
+def test_backend_and_threads_stay_out_of_the_protocol_hash():
+    base = {"name": "p", "describers": ["raw"]}
+    other = {**base, "describe": {"backend": "torch", "threads": 1}}
+    assert Protocol(**base).hash() == Protocol(**other).hash()
+    with pytest.raises(ValueError):
+        Protocol(**{**base, "describe": {"backend": "tensorrt"}})

@@ -1,0 +1,197 @@
+"""Inference backends for torch describers: eager torch or ONNX Runtime; threads, allocator.
+
+A describer whose ``_describe`` calls :func:`forward` (EfficientNet-Lite0, EigenPlaces
+VGG16) runs its network
+
+- in torch eager: always while training, on CUDA under ``auto``, and with ``torch``;
+- through ONNX Runtime (CPU) under ``auto`` and ``onnxruntime``: the network is
+  exported once per (describer fingerprint, input shape), the fingerprint carrying the
+  weights' hash so a fine-tuned model gets its own export, to ``<cache>/onnx/`` beside
+  the descriptors, and checked against eager on the first batch it sees. A difference
+  above ``TOLERANCE`` (or an export ORT cannot load) falls back to eager for that
+  network, with one warning that says so.
+
+The backend and thread count are not part of the protocol hash: both only change speed
+(and descriptors by at most ``TOLERANCE``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import hashlib
+import io
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vprbench.errors import VPRBenchError
+from vprbench.results import write_atomic
+
+BACKENDS = ("auto", "torch", "onnxruntime")
+#: Largest |eager - ONNX Runtime| accepted on any element of a unit-norm descriptor.
+TOLERANCE = 1e-4
+_OPSET = 17
+
+
+def cpu_threads() -> int:
+    """Cores this process may run on (affinity, so a container's limit counts)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def set_threads(threads: int | None) -> int:
+    """Give torch (intra-op) ``threads`` threads, all usable cores when None; returns it."""
+    n = cpu_threads() if threads is None else int(threads)
+    if n < 1:
+        raise VPRBenchError(f"describe.threads must be at least 1, got {threads}")
+    import torch
+
+    if torch.get_num_threads() != n:
+        torch.set_num_threads(n)
+    return n
+
+
+def tune_allocator() -> bool:
+    """Stop glibc from mapping and unmapping every large activation (one per layer and
+    batch): no mmap for big blocks, no trimming of the heap top. Returns whether it
+    applied (glibc only). Same effect as MALLOC_MMAP_MAX_=0 MALLOC_TRIM_THRESHOLD_=<huge>.
+    """
+    name = ctypes.util.find_library("c")
+    if not name:
+        return False
+    try:
+        libc = ctypes.CDLL(name)
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4  # glibc malloc.h
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 2**31 - 1))
+
+
+def resolve(backend: str, device: Any) -> str:
+    """The backend ``backend`` means on ``device`` (a torch.device or its string)."""
+    if backend not in BACKENDS:
+        raise VPRBenchError(f"describe.backend must be one of {BACKENDS}, got {backend!r}")
+    if backend != "auto":
+        return backend
+    if str(device).startswith("cuda"):
+        return "torch"
+    try:
+        import onnxruntime  # noqa: F401
+    except ImportError:
+        return "torch"
+    return "onnxruntime"
+
+
+def configure(
+    describer: Any, backend: str = "auto", cache_dir: Path | None = None, threads: int | None = None
+) -> None:
+    """Choose how ``describer``'s network runs from now on (see the module docstring)."""
+    device = getattr(describer, "torch_device", "cpu")
+    describer._backend = _Backend(resolve(backend, device), cache_dir, threads)
+
+
+class _Backend:
+    def __init__(self, kind: str, cache_dir: Path | None, threads: int | None) -> None:
+        self.kind, self.cache_dir, self.threads = kind, cache_dir, threads
+        self.sessions: dict[str, Any] = {}  # key -> ort session, or None: use eager
+        self.notes: list[str] = []
+
+
+def backend_of(describer: Any) -> str:
+    """The backend the describer's last batches actually ran on."""
+    state = getattr(describer, "_backend", None)
+    if state is None or state.kind == "torch":
+        return "torch"
+    used = {"torch" if s is None else "onnxruntime" for s in state.sessions.values()}
+    return "+".join(sorted(used)) if used else state.kind
+
+
+def forward(describer: Any, x: Any) -> np.ndarray:
+    """``describer.model(x)`` as float32 numpy, on the backend chosen by :func:`configure`."""
+    import torch
+
+    state: _Backend | None = getattr(describer, "_backend", None)
+    model = describer.model
+    if state is None or state.kind == "torch" or model.training or x.device.type != "cpu":
+        return model(x).detach().float().cpu().numpy()
+    key = hashlib.sha256(
+        f"{describer.fingerprint()}|{tuple(x.shape[1:])}|{torch.__version__}".encode()
+    ).hexdigest()[:32]
+    if key not in state.sessions:
+        state.sessions[key] = _session(describer, model, x, key, state)
+    session = state.sessions[key]
+    if session is None:
+        return model(x).detach().float().cpu().numpy()
+    return session.run(None, {"images": x.contiguous().numpy()})[0]
+
+
+def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> Any:
+    """Load the cached export (or export), and verify it against eager on ``x``.
+
+    A cached file that fails to load or to match is exported again, once; only a fresh
+    export that fails falls back to eager.
+    """
+    name = getattr(describer, "name", type(describer).__name__)
+    path = None if state.cache_dir is None else Path(state.cache_dir) / f"{key}.onnx"
+    want = model(x).detach().float().cpu().numpy()
+    problem = ""
+    for cached in (True, False):
+        if cached and (path is None or not path.is_file()):
+            continue
+        try:
+            if cached:
+                data = path.read_bytes()
+            else:
+                data = _export(model, x)
+                if path is not None:
+                    write_atomic(path, lambda tmp, data=data: tmp.write_bytes(data))
+            session = _load(data, state.threads)
+            got = session.run(None, {"images": x.contiguous().numpy()})[0]
+        except Exception as exc:  # any exporter or ORT failure: eager still works
+            problem = f"ONNX export/load failed ({type(exc).__name__}: {exc})"
+            continue
+        diff = float(np.max(np.abs(got - want))) if got.shape == want.shape else np.inf
+        if np.isfinite(diff) and diff <= TOLERANCE:
+            return session
+        problem = f"ONNX Runtime differs from torch by {diff:.2e} (> {TOLERANCE:g})"
+    _fallback(state, f"describer {name!r}: {problem} on {len(x)} images; using torch")
+    return None
+
+
+def _load(data: bytes, threads: int | None) -> Any:
+    import onnxruntime as ort
+
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = cpu_threads() if threads is None else threads
+    options.inter_op_num_threads = 1
+    return ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
+
+
+def _fallback(state: _Backend, message: str) -> None:
+    state.notes.append(message)
+    warnings.warn(message, RuntimeWarning, stacklevel=3)
+
+
+def _export(model: Any, x: Any) -> bytes:
+    """The network as ONNX bytes, batch dimension dynamic (the TorchScript exporter, which
+    needs the ``onnx`` package but not ``onnxscript``)."""
+    import torch
+
+    buf = io.BytesIO()
+    # the tracer cannot record inference tensors: a plain copy, outside inference mode
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        x = x.clone()
+        warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
+        torch.onnx.export(
+            model, (x,), buf, dynamo=False, input_names=["images"], output_names=["descriptors"],
+            dynamic_axes={"images": {0: "batch"}, "descriptors": {0: "batch"}},
+            opset_version=_OPSET,
+        )  # fmt: skip
+    return buf.getvalue()
