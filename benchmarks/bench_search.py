@@ -2,6 +2,7 @@
 
     python benchmarks/bench_search.py [--sizes 1000,10000,100000,1000000] [--dim 512]
                                       [--queries 1000] [--rooms 16] [--threads 2]
+                                      [--no-approx] [--hnsw-max 100000]
 
 Random unit descriptors (D = ``--dim``), queries are noisy copies of map rows (so each
 has near neighbours, like a real query), k = 5. Per map size it times, for all queries
@@ -172,7 +173,7 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
     add("hierarchical", "faiss flat per room", faiss_rooms(qc, qf, reps, rooms, base, args.rooms))
     if args.no_approx or size < 10_000:
         return rows
-    for kind in ("hnsw", "ivf"):
+    for kind in ("hnsw", "ivf") if size <= args.hnsw_max else ("ivf",):
         if kind == "hnsw":
             approx = faiss.IndexHNSWFlat(args.dim, 32, faiss.METRIC_INNER_PRODUCT)
             approx.hnsw.efSearch = 64
@@ -203,6 +204,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--no-approx", action="store_true", help="skip hnsw and ivf")
+    parser.add_argument("--hnsw-max", type=int, default=100_000, help="largest map for hnsw")
     args = parser.parse_args()
 
     import faiss

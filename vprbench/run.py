@@ -44,6 +44,7 @@ from vprbench.results import (
     write_table,
     write_text,
 )
+from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
 
@@ -56,23 +57,6 @@ class RunResult:
     files: list[Path] = field(default_factory=list)
     skipped_cells: list[str] = field(default_factory=list)
     manifest: dict[str, Any] = field(default_factory=dict)
-
-
-class _Timer:
-    def __init__(self) -> None:
-        self.stages: dict[str, float] = {}
-
-    def __call__(self, name: str) -> Any:
-        timer = self
-
-        class _Stage:
-            def __enter__(self) -> None:
-                self.start = time.perf_counter()
-
-            def __exit__(self, *exc: object) -> None:
-                timer.stages[name] = timer.stages.get(name, 0.0) + time.perf_counter() - self.start
-
-        return _Stage()
 
 
 def _peak_memory_mb() -> dict[str, float]:
@@ -540,7 +524,7 @@ def run_protocol(
         "git": git_commit(),
         "started": started.isoformat(),
         "finished": datetime.now(timezone.utc).isoformat(),
-        "stage_seconds": timer.stages,
+        "stage_seconds": timer.totals(),  # exclusive; with "other" they add up to the wall
         "execution": {"threads": threads, "glibc_no_mmap": allocator},
         "peak_memory": _peak_memory_mb(),
     }
