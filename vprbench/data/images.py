@@ -62,7 +62,13 @@ IMAGE_EXTENSIONS = frozenset(
     {".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff", ".webp", ".ppm", ".pgm", ".pnm"}
 )
 #: Bumped whenever the way pixels are produced changes (part of cache keys and fingerprints).
-LOADER_VERSION = 1
+LOADER_VERSION = 2  # 2: large JPEGs decoded at reduced scale (ImageReader._decode)
+#: (factor, OpenCV flag), largest reduction first.
+REDUCED_DECODES = (
+    (8, cv2.IMREAD_REDUCED_COLOR_8),
+    (4, cv2.IMREAD_REDUCED_COLOR_4),
+    (2, cv2.IMREAD_REDUCED_COLOR_2),
+)
 
 
 def is_image_file(path: Path) -> bool:
@@ -296,7 +302,7 @@ class ImageReader:
             data = np.fromfile(path, np.uint8)
         except OSError as exc:
             raise BadImageError(path, f"cannot read it ({exc.strerror})", where) from None
-        image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+        image = self._decode(data) if data.size else None
         if image is None:
             raise BadImageError(path, "OpenCV could not decode it (broken or truncated)", where)
         image = cv2.cvtColor(image, cv2.COLOR_BGR2RGB)  # (h, w, 3)
@@ -312,6 +318,27 @@ class ImageReader:
         if cached is not None:
             _save_npy(cached, image)
         return image
+
+    def _decode(self, data: np.ndarray) -> np.ndarray | None:
+        """Decode a file's bytes (BGR), at 1/2, 1/4 or 1/8 scale when that still leaves
+        at least the working size: a JPEG's DCT scaling skips most of the work and memory
+        of a full decode (a 6144x3072 panorama for a 128x512 working size decodes at
+        768x384). Only JPEGs without a transform (an unwrap needs the full geometry): for
+        other formats OpenCV would decode in full and then shrink."""
+        if self.transform is not None or bytes(data[:3]) != b"\xff\xd8\xff":
+            return cv2.imdecode(data, cv2.IMREAD_COLOR)
+        # the 1/8 decode costs about 1/64 of a full one and gives the file's size
+        small = cv2.imdecode(data, cv2.IMREAD_REDUCED_COLOR_8)
+        if small is None:
+            return None
+        # the 1/8 image is ceil(size / 8): the smallest full size that gives it, and so
+        # the smallest size each reduced decode (ceil(size / factor)) can have
+        low_h, low_w = 8 * (small.shape[0] - 1) + 1, 8 * (small.shape[1] - 1) + 1
+        h, w = self.size
+        for factor, flag in REDUCED_DECODES:
+            if -(-low_h // factor) >= h and -(-low_w // factor) >= w:
+                return small if factor == 8 else cv2.imdecode(data, flag)
+        return cv2.imdecode(data, cv2.IMREAD_COLOR)
 
     def read_many(
         self,
