@@ -86,27 +86,40 @@ def subsample_map(
 
 
 class ImageStore:
-    """The pixels of an environment's images, loaded once on first use and kept."""
+    """The pixels of an environment's images: up to ``KEEP_MAX`` images are loaded once
+    on first use and kept; a larger environment streams, each request loading (from the
+    adapter's render or pixel cache) only the rows asked for, so memory does not grow
+    with the number of images."""
+
+    #: Above this many images (about 800 MB at 128x512) nothing is held.
+    KEEP_MAX = 4096
 
     def __init__(self, places: PlaceSet, rows: pd.DataFrame) -> None:
         self.places, self.rows = places, rows.drop_duplicates("id").reset_index(drop=True)
+        self.streaming = len(self.rows) > self.KEEP_MAX
         self._images: np.ndarray | None = None
         self._index: dict[str, int] = {}
+        self._width: int | None = None
 
     def ensure(self) -> None:
-        """Load (render) every image, the first time any is needed."""
-        if self._images is None:
+        """Load (render) every image, the first time any is needed (unless streaming)."""
+        if self._images is None and not self.streaming:
             self._images = self.places.load(self.rows)
             self._index = {image_id: i for i, image_id in enumerate(self.rows["id"])}
+            self._width = int(self._images.shape[2])
 
     def __call__(self, rows: pd.DataFrame) -> np.ndarray:
+        if self.streaming:
+            images = self.places.load(rows)
+            self._width = int(images.shape[2])
+            return images
         self.ensure()
         assert self._images is not None
         return self._images[[self._index[i] for i in rows["id"]]]
 
     @property
     def width(self) -> int | None:
-        return None if self._images is None else int(self._images.shape[2])
+        return self._width
 
 
 class Models:
