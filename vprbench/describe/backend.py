@@ -105,7 +105,9 @@ class _Backend:
 
 
 def backend_of(describer: Any) -> str:
-    """The backend the describer's last batches actually ran on."""
+    """The backend the describer's batches ran on ("none" for handcrafted describers)."""
+    if not hasattr(describer, "model"):
+        return "none"  # handcrafted: no network to run
     state = getattr(describer, "_backend", None)
     if state is None or state.kind == "torch":
         return "torch"
