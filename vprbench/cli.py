@@ -53,7 +53,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from vprbench.run import run_protocol
 
     protocol = _load(args)
-    result = run_protocol(
+    run: Any = run_protocol
+    if args.scheduler or args.cluster:
+        from functools import partial
+
+        from vprbench.distributed import run_distributed
+
+        run = partial(run_distributed, scheduler=args.scheduler, cluster=args.cluster)
+    result = run(
         protocol,
         overrides=args.set,
         results_root=Path(args.results) if args.results else None,
@@ -208,6 +215,9 @@ def build_parser() -> argparse.ArgumentParser:
     overrides(p)
     folders(p)
     p.add_argument("--no-progress", action="store_true", help="hide progress bars")
+    where = p.add_mutually_exclusive_group()  # vprbench/distributed.py; default: this process
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run cells on this Dask scheduler")
+    where.add_argument("--cluster", metavar="local:N", help="run cells on N local Dask workers")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("validate", help="check a protocol without running it")

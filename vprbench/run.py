@@ -474,8 +474,13 @@ def run_protocol(
     progress: bool = True,
     source: str = "",
     profile: str | None = None,
+    cells_only: set[str] | None = None,
 ) -> RunResult:
-    """Run every cell of ``protocol`` and write its results folder; return the summary."""
+    """Run every cell of ``protocol`` and write its results folder; return the summary.
+
+    ``cells_only`` (a worker's task, vprbench.distributed): run just those cells, storing
+    their records under ``cells/``, and write no report (the summary is left empty).
+    """
     started = datetime.now(timezone.utc)
     timer = _Timer()
     threads = set_threads(protocol.describe.threads)
@@ -491,12 +496,16 @@ def run_protocol(
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == environment]
+        if cells_only is not None:
+            cells = [c for c in cells if c.cell_id in cells_only]
         if cells:
             done.update(
                 _run_environment(
                     protocol, setting, cells, out_dir, cache_dir, cache, timer, progress, state
                 )
             )
+    if cells_only is not None:
+        return RunResult(out_dir, pd.DataFrame(), pd.concat(done.values()), [], [], {})
     with timer("report"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
         summary, files = write_outputs(protocol, matrix, out_dir, records, state)
