@@ -1,6 +1,8 @@
 """Cells as Dask tasks on a LocalCluster of 2 worker processes: the same tables as a local
 run, also when a worker is killed mid-run."""
 
+import os
+import signal
 import threading
 import time
 
@@ -60,34 +62,36 @@ def test_killed_worker_still_finishes_with_the_same_tables(local, tmp_path):
         n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
     )
     cells = tmp_path / "r" / "dask-sweep" / "cells"
+    outcome, killed = {}, []
 
-    def kill_one_worker():
-        # as soon as a worker is busy with a cell (or after a while), kill its process
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            with distributed.Client(cluster.scheduler_address, timeout=30) as client:
-                busy = [w for w, tasks in client.processing().items() if tasks]
-                if busy:
-                    for nanny in cluster.workers.values():
-                        if nanny.worker_address in busy:
-                            nanny.process.process.kill()
-                            killed.append(nanny.worker_address)
-                            return
-            time.sleep(0.2)
+    def run():
+        try:
+            outcome["result"] = run_distributed(
+                protocol, scheduler=cluster.scheduler_address, results_root=tmp_path / "r",
+                cache_dir=tmp_path / "c", progress=False,
+            )  # fmt: skip
+        except Exception as exc:  # reported by the assertion below
+            outcome["error"] = exc
 
-    killed = []
-    killer = threading.Thread(target=kill_one_worker, daemon=True)
     try:
-        killer.start()
-        result = run_distributed(
-            protocol, scheduler=cluster.scheduler_address, results_root=tmp_path / "r",
-            cache_dir=tmp_path / "c", progress=False,
-        )  # fmt: skip
-        killer.join(timeout=5)
+        with distributed.Client(cluster.scheduler_address) as client:
+            pids = client.run(os.getpid)  # worker address -> process id
+            runner = threading.Thread(target=run, daemon=True)
+            runner.start()
+            # as soon as a worker is busy with a cell, kill its process (SIGKILL)
+            deadline = time.monotonic() + 300
+            while not killed and runner.is_alive() and time.monotonic() < deadline:
+                busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
+                if busy:
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.append(busy[0])
+                time.sleep(0.1)
+            runner.join(timeout=600)  # never hang the suite
     finally:
         cluster.close()
     assert killed, "no worker was killed: the test did not test anything"
-    assert tables(result.out_dir) == expected
+    assert "error" not in outcome and "result" in outcome, outcome
+    assert tables(outcome["result"].out_dir) == expected
     assert len(list(cells.glob("*.csv"))) == 3
 
 
