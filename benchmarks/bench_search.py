@@ -9,7 +9,9 @@ has near neighbours, like a real query), k = 5. Per map size it times, for all q
 at once:
 
 - ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
-  the numpy backend (float32 batches, float64 re-rank of the shortlist);
+  the numpy backend (float32 batches, float64 re-rank of the shortlist), index build
+  included; ``index prebuilt``: the same search on a built index (what a run's
+  ``search_ms`` times);
 - ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
   the hierarchical rule, the same rule written directly on one faiss flat index per
   room; ``numpy``: one float32 matmul per batch + ``argpartition``;
@@ -34,7 +36,7 @@ import time
 import numpy as np
 
 from vprbench.localize import descriptor_distances, localize_global, localize_hierarchical
-from vprbench.search import FlatIndex, exact_rerank
+from vprbench.search import FlatIndex, exact_rerank, rerank_many
 
 K = 5
 
@@ -148,6 +150,11 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
                    lambda b=backend: localize_global(qf, base, xy, k=K, backend=b,
                                                      batch_size=args.batch))  # fmt: skip
         exact = pred.topk
+    for backend in ("faiss", "numpy"):  # the part a run times as search_ms
+        built = FlatIndex(base, backend, args.batch)
+        add("global", f"vprbench ({backend}), index prebuilt",
+            lambda i=built: rerank_many(qf, i.shortlist(qf, K), i.base, K))  # fmt: skip
+        del built
     index = faiss.IndexFlatIP(args.dim)
     index.add(base)
     add("global", "faiss flat", lambda: index.search(qf, K))
