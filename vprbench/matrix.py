@@ -2,12 +2,21 @@
 
     describers x losses x (perturbation, level) x train_size x environments x seeds
 
+A losses entry with its own ``seeds`` runs with those instead of the seeds axis.
 Axes named together in ``sweep.zip`` advance together (equal lengths) instead of
 multiplying. A cell pairing a fine-tuning loss with a describer that cannot be trained
 (``raw``, ``hog``, ...) is not run; :func:`expand` lists it among the skipped cells with
 the reason, and ``vprbench plan`` shows them; so is a cell whose describer takes its
 weights from an unset environment variable (``weights: ${VAR}``, see
 :mod:`vprbench.describe.weights`).
+
+The paper's baseline is single-step localization without fine-tuning (Sec. 4.2, Table
+5). Whenever the losses axis compares fine-tuned losses with the untrained ``none`` in an
+environment localized hierarchically, :func:`expand` adds, in front of each untrained
+cell, its single-step twin: the same untrained describer with global localization, loss
+label ``single-step`` (model ``<describer> single-step``). It reuses the untrained
+descriptors, so it costs only the search. Reports call it "baseline (single-step)";
+the hierarchical untrained cell stays as a second, labelled row.
 
 A cell id names only the axes the protocol varies, so a protocol without sweeps keeps
 the short ids of the foundation (``hog``, ``efficientnet-lite0``), and a swept cell
@@ -20,7 +29,7 @@ import hashlib
 import itertools
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from vprbench.data import ADAPTERS, EnvironmentInfo
@@ -28,6 +37,7 @@ from vprbench.errors import ProtocolError
 from vprbench.protocol import CellConf, LossPair, Protocol
 
 __all__ = [
+    "SINGLE_STEP",
     "Cell",
     "Matrix",
     "PerturbationLevel",
@@ -39,6 +49,8 @@ __all__ = [
 
 #: The clean "perturbation" of a protocol that sweeps none.
 CLEAN = "none"
+#: The loss label of the paper's baseline: untrained, single-step (global) localization.
+SINGLE_STEP = "single-step"
 
 
 @dataclass(frozen=True)
@@ -127,6 +139,7 @@ class Cell:
             "train_size": str(self.train_size),
             "environment": self.setting.environment,
             "seed": self.seed,
+            "mode": self.setting.mode,
         }
 
     def config(self) -> dict[str, Any]:
@@ -211,8 +224,18 @@ def _axes(protocol: Protocol) -> dict[str, list[Any]]:
         "perturbations": _perturbation_levels(protocol),
         "train_size": list(sweep.train_size),
         "environments": list(sweep.environments or [protocol.dataset.environment]),
-        "seeds": list(sweep.seeds if sweep.seeds is not None else [protocol.seed]),
+        # the union with every losses entry's own seeds; expand keeps each entry's
+        "seeds": list(dict.fromkeys([*_base_seeds(protocol), *_entry_seeds(protocol)])),
     }
+
+
+def _base_seeds(protocol: Protocol) -> list[int]:
+    sweep = protocol.sweep
+    return list(sweep.seeds if sweep.seeds is not None else [protocol.seed])
+
+
+def _entry_seeds(protocol: Protocol) -> list[int]:
+    return [s for pair in protocol.losses for s in (pair.seeds or [])]
 
 
 def _combinations(axes: dict[str, list[Any]], zipped: list[list[str]]) -> list[dict[str, Any]]:
@@ -259,27 +282,42 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
         "perturbations": bool(protocol.sweep.perturbations),
         "train_size": axes["train_size"] != ["all"],
         "environments": len(axes["environments"]) > 1,
-        "seeds": protocol.sweep.seeds is not None,
+        "seeds": protocol.sweep.seeds is not None or bool(_entry_seeds(protocol)),
     }
+    if _entry_seeds(protocol) and any({"losses", "seeds"} & set(z) for z in protocol.sweep.zip):
+        raise ProtocolError(
+            f"{source}: losses: per-entry seeds cannot be combined with sweep.zip over "
+            "losses or seeds; use one or the other"
+        )
+    base_seeds = set(_base_seeds(protocol))
     settings = {env: resolve_setting(protocol, env, source) for env in axes["environments"]}
     matrix = Matrix([], settings=settings)
     seen: set[str] = set()
+    compares = any(p.loss_id != "none" for p in axes["losses"])
     for parts in _combinations(axes, protocol.sweep.zip):
-        cell = Cell(
-            describers=parts["describers"],
-            losses=parts["losses"],
-            perturbation=parts["perturbations"],
-            train_size=parts["train_size"],
-            setting=settings[parts["environments"]],
-            seed=parts["seeds"],
-            cell_id=_cell_id(parts, varies),
-        )
-        why = _unrunnable(cell)
-        if why:
-            matrix.skipped.append((cell.cell_id, why))
-        elif cell.cell_id not in seen:
-            seen.add(cell.cell_id)
-            matrix.cells.append(cell)
+        if parts["seeds"] not in set(parts["losses"].seeds or base_seeds):
+            continue  # a losses entry runs only with its own seeds
+        setting = settings[parts["environments"]]
+        variants = [(parts, setting)]
+        if compares and parts["losses"].loss_id == "none" and setting.mode == "hierarchical":
+            twin = {**parts, "losses": LossPair(label=SINGLE_STEP, seeds=parts["losses"].seeds)}
+            variants.insert(0, (twin, replace(setting, mode="global")))
+        for part, where in variants:
+            cell = Cell(
+                describers=part["describers"],
+                losses=part["losses"],
+                perturbation=part["perturbations"],
+                train_size=part["train_size"],
+                setting=where,
+                seed=part["seeds"],
+                cell_id=_cell_id(part, varies),
+            )
+            why = _unrunnable(cell)
+            if why:
+                matrix.skipped.append((cell.cell_id, why))
+            elif cell.cell_id not in seen:
+                seen.add(cell.cell_id)
+                matrix.cells.append(cell)
     if not matrix.cells:
         why = matrix.skipped[0][1]
         raise ProtocolError(f"{source}: the run matrix has no runnable cell ({why})")

@@ -32,7 +32,7 @@ from vprbench.describe.backend import backend_of, configure, set_threads, tune_a
 from vprbench.finetune import finetune
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
-from vprbench.metrics import CELL_KEYS, restore_strings, score_queries
+from vprbench.metrics import CELL_KEYS, SCORING_VERSION, restore_strings, score_queries
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
@@ -224,6 +224,7 @@ def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[s
             "validation": protocol.training.validation.model_dump(mode="json"),
             "train_sampling": protocol.sweep.train_sampling,
             "describers": {s: base_fps[getattr(cell.describers, s).label] for s in stages},
+            "scoring": [SCORING_VERSION, CELL_KEYS],
         }
     )
 
@@ -251,7 +252,11 @@ class _Describe:
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
     ) -> np.ndarray:
-        perturbation = cell.perturbation.build() if cell.perturbation.touches(which) else None
+        perturbation = (
+            cell.perturbation.build().bind(self.places.meta)  # a view needs the camera model
+            if cell.perturbation.touches(which)
+            else None
+        )
         identity = perturbation is None or perturbation.is_identity(self.store.width)
         key = self.cache.key(
             describer.fingerprint(),  # the weights' hash: a fine-tuned model is a new one
@@ -392,7 +397,9 @@ def _run_environment(
     _seed_everything(protocol.seed)
     models.count([cell for cell, _, _ in pending])
     validation = places.table[places.table["role"] == "validation"]
-    store = ImageStore(places, pd.concat([map_all, query_rows, validation]))
+    trains = any(c.stage_loss(s) != "none" for c, _, _ in pending for s in Models.stages(c))
+    # validation images are rendered only when a model is fine-tuned (checkpoint selection)
+    store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
     describe = _Describe(
         cache, places, store, progress, timer, protocol.sweep.workers, protocol.describe
     )
@@ -455,7 +462,8 @@ def _examples(
         if (p.name, p.level, p.params_json) in seen:
             continue
         seen.add((p.name, p.level, p.params_json))
-        out = p.build().apply_batch(image, first["id"].tolist(), cell.seed)[0]
+        built = p.build().bind(store.places.meta)
+        out = built.apply_batch(image, first["id"].tolist(), cell.seed)[0]
         examples.setdefault(p.name, []).append((float(p.level), out))
     return examples
 
