@@ -1,6 +1,8 @@
 """Inference backends: ONNX Runtime against torch eager on a tiny network, export cache,
 fallback on mismatch or damage, a fine-tuned model's own export, threads, allocator."""
 
+import hashlib
+
 import numpy as np
 import pytest
 import torch
@@ -9,7 +11,6 @@ from torch import nn
 import vprbench.describe.backend as backend
 from vprbench.describe.backend import TOLERANCE, backend_of, configure, forward, resolve
 from vprbench.describe.base import Describer
-from vprbench.describe.efficientnet import state_dict_sha256
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.errors import VPRBenchError
 from vprbench.protocol import Protocol
@@ -30,7 +31,10 @@ class TinyNet(Describer):
         ).eval()  # fmt: skip
 
     def weights_hash(self):
-        return state_dict_sha256(self.model)
+        digest = hashlib.sha256()
+        for key, tensor in sorted(self.model.state_dict().items()):
+            digest.update(key.encode() + tensor.detach().numpy().tobytes())
+        return digest.hexdigest()
 
     def _describe(self, images):
         with torch.inference_mode():
