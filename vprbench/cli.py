@@ -72,7 +72,14 @@ def _cmd_run(args: argparse.Namespace) -> int:
     from vprbench.runlog import show_progress
 
     protocol = _load(args)
-    result = run_protocol(
+    run: Any = run_protocol
+    if args.scheduler or args.cluster:
+        from functools import partial
+
+        from vprbench.distributed import run_distributed
+
+        run = partial(run_distributed, scheduler=args.scheduler, cluster=args.cluster)
+    result = run(
         protocol,
         overrides=args.set,
         results_root=Path(args.results) if args.results else None,
@@ -336,6 +343,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="when another run holds the results folder or cache, give up (exit 2) after "
         "this long instead of waiting",
     )
+    where = p.add_mutually_exclusive_group()  # vprbench/distributed.py; default: this process
+    where.add_argument("--scheduler", metavar="ADDRESS", help="run cells on this Dask scheduler")
+    where.add_argument("--cluster", metavar="local:N", help="run cells on N local Dask workers")
     p.set_defaults(func=_cmd_run)
 
     p = command(

@@ -32,6 +32,7 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
+from vprbench.describe.backend import backend_of, configure, set_threads, tune_allocator
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
@@ -58,6 +59,7 @@ from vprbench.results import (
 )
 from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
+from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
 
 __all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
 
@@ -80,23 +82,6 @@ class RunResult:
     def queries(self) -> pd.DataFrame:
         """The per-query records (``queries.csv``)."""
         return self.records
-
-
-class _Timer:
-    def __init__(self) -> None:
-        self.stages: dict[str, float] = {}
-
-    def __call__(self, name: str) -> Any:
-        timer = self
-
-        class _Stage:
-            def __enter__(self) -> None:
-                self.start = time.perf_counter()
-
-            def __exit__(self, *exc: object) -> None:
-                timer.stages[name] = timer.stages.get(name, 0.0) + time.perf_counter() - self.start
-
-        return _Stage()
 
 
 def _peak_memory_mb() -> dict[str, float]:
@@ -126,27 +111,40 @@ def subsample_map(
 
 
 class ImageStore:
-    """The pixels of an environment's images, loaded once on first use and kept."""
+    """The pixels of an environment's images: up to ``KEEP_MAX`` images are loaded once
+    on first use and kept; a larger environment streams, each request loading (from the
+    adapter's render or pixel cache) only the rows asked for, so memory does not grow
+    with the number of images."""
+
+    #: Above this many images (about 800 MB at 128x512) nothing is held.
+    KEEP_MAX = 4096
 
     def __init__(self, places: PlaceSet, rows: pd.DataFrame) -> None:
         self.places, self.rows = places, rows.drop_duplicates("id").reset_index(drop=True)
+        self.streaming = len(self.rows) > self.KEEP_MAX
         self._images: np.ndarray | None = None
         self._index: dict[str, int] = {}
+        self._width: int | None = None
 
     def ensure(self) -> None:
-        """Load (render) every image, the first time any is needed."""
-        if self._images is None:
+        """Load (render) every image, the first time any is needed (unless streaming)."""
+        if self._images is None and not self.streaming:
             self._images = self.places.load(self.rows)
             self._index = {image_id: i for i, image_id in enumerate(self.rows["id"])}
+            self._width = int(self._images.shape[2])
 
     def __call__(self, rows: pd.DataFrame) -> np.ndarray:
+        if self.streaming:
+            images = self.places.load(rows)
+            self._width = int(images.shape[2])
+            return images
         self.ensure()
         assert self._images is not None
         return self._images[[self._index[i] for i in rows["id"]]]
 
     @property
     def width(self) -> int | None:
-        return None if self._images is None else int(self._images.shape[2])
+        return self._width
 
 
 class Models:
@@ -315,11 +313,14 @@ class _Describe:
         progress: bool,
         timer: _Timer,
         workers: int = 1,
+        execution: Any = None,
     ) -> None:
         self.cache, self.places, self.store, self.progress = cache, places, store, progress
         self.timer, self.workers = timer, workers
+        self.execution = execution  # protocol.describe: backend and threads
         self.seconds: dict[str, float] = {}
         self.images: dict[str, int] = {}
+        self.backends: dict[str, str] = {}
 
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
@@ -350,11 +351,16 @@ class _Describe:
             with self.timer("render"):
                 self.store.ensure()
             start = time.perf_counter()
+            if self.execution is not None and not hasattr(describer, "_backend"):
+                root = self.cache.root  # the exports live beside the descriptors
+                onnx_dir = None if root is None else root.parent / "onnx"
+                configure(describer, self.execution.backend, onnx_dir, self.execution.threads)
             # The next batch is read and perturbed while this one goes through the model.
             out = describe_stream(
                 describer, len(sub), load, progress=self.progress, desc=describer.name
             )
             check_descriptors(out, describer, sub["id"].tolist())
+            self.backends[describer.name] = backend_of(describer)
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
             )
@@ -482,7 +488,9 @@ def _run_environment(
     trains = any(c.stage_loss(s) != "none" for c, _, _ in pending for s in Models.stages(c))
     # validation images are rendered only when a model is fine-tuned (checkpoint selection)
     store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
-    describe = _Describe(cache, places, store, progress, timer, protocol.sweep.workers)
+    describe = _Describe(
+        cache, places, store, progress, timer, protocol.sweep.workers, protocol.describe
+    )
     bar = tqdm(
         pending,
         desc=f"cells [{setting.environment}]",
@@ -538,6 +546,9 @@ def _run_environment(
     for name, info in models.info.items():
         for why in info.get("recomputed", []):
             state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
+    for name, backend in describe.backends.items():
+        entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
+        entry["backend"] = backend
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
 
@@ -591,6 +602,7 @@ def run_protocol(
     profile: str | None = None,
     overwrite: bool = False,
     lock_timeout: float | None = None,
+    cells_only: set[str] | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary.
 
@@ -600,9 +612,16 @@ def run_protocol(
     belongs to the protocol's hash: another protocol's folder is refused
     (:class:`~vprbench.folder.FolderInUse`, exit 2) unless ``overwrite`` clears its old
     outputs first. ``run.log`` records the run; the report is rewritten at the end.
+
+    ``cells_only`` (a worker's task, vprbench.distributed): run just those cells, storing
+    their records under ``cells/``, and write no log or report (the summary is left
+    empty). Such tasks are idempotent and every file is written atomically, so the tasks
+    of one run share the folders without the run lock (the client holds none meanwhile).
     """
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
+    if cells_only is not None:
+        return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile, cells_only)
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
     new_cache = not cache_dir.exists()
     try:
@@ -658,9 +677,12 @@ def _run(
     progress: bool,
     source: str,
     profile: str | None,
+    cells_only: set[str] | None = None,
 ) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
+    threads = set_threads(protocol.describe.threads)
+    allocator = tune_allocator()  # no mmap/munmap of every large activation
     cache = DescriptorCache(cache_dir / "descriptors")
     matrix: Matrix = expand(protocol, source)
     state: dict[str, Any] = {
@@ -670,12 +692,16 @@ def _run(
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == environment]
+        if cells_only is not None:
+            cells = [c for c in cells if c.cell_id in cells_only]
         if cells:
             done.update(
                 _run_environment(
                     protocol, setting, cells, out_dir, cache_dir, cache, timer, progress, state
                 )
             )
+    if cells_only is not None:
+        return RunResult(out_dir, pd.DataFrame(), pd.concat(done.values()), [], [], {})
     with timer("report"), log_stage("summary and figures"):
         records = pd.concat([done[c.cell_id] for c in matrix.cells], ignore_index=True)
         _check_counts(records, state["datasets"])
@@ -719,7 +745,8 @@ def _run(
         "git": git_commit(),
         "started": started.isoformat(),
         "finished": datetime.now(timezone.utc).isoformat(),
-        "stage_seconds": timer.stages,
+        "stage_seconds": timer.totals(),  # exclusive; with "other" they add up to the wall
+        "execution": {"threads": threads, "glibc_no_mmap": allocator},
         "peak_memory": _peak_memory_mb(),
     }
     # The manifest vouches for the per-query tables the gate and the reports read.

@@ -293,7 +293,9 @@ class TrainableDescriber(Describer):
         self.model.eval()  # BatchNorm running stats: rows independent of the batch
         try:
             with torch.inference_mode():
-                return self.model(self.preprocess(images)).float().cpu().numpy()
+                from vprbench.describe.backend import forward  # torch or ONNX Runtime
+
+                return forward(self, self.preprocess(images))
         finally:
             self.model.train(was_training)
 

@@ -37,6 +37,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from vprbench.describe.backend import forward
 from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.efficientnet import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
@@ -251,7 +252,7 @@ class EigenPlacesVGG16(TrainableDescriber):
         self.model.eval()
         try:
             with torch.inference_mode():
-                return self.model(self.preprocess(images)).float().cpu().numpy()
+                return forward(self, self.preprocess(images))  # torch or ONNX Runtime
         finally:
             self.model.train(was_training)
 
