@@ -350,11 +350,13 @@ class Protocol(_Strict):
 
         Without a fine-tuned loss the training block cannot change a result, so it stays
         out too: a protocol that trains nothing keeps its hash when training options are
-        added to the schema.
+        added to the schema. Likewise an unset ``sweep.suite``. ``describe`` (backend,
+        threads) changes descriptors only within the backend's stated tolerance.
         """
+        sweep_out = {"workers"} if self.sweep.suite is not None else {"workers", "suite"}
         exclude: dict[str, Any] = {
             "outputs": True, "description": True, "gate": True, "profiles": True,
-            "sweep": {"workers"}, "describe": True,
+            "sweep": sweep_out, "describe": True,
         }  # fmt: skip
         if all(pair.loss_id == "none" for pair in self.losses):
             exclude["training"] = True
