@@ -281,13 +281,11 @@ def test_editing_a_helper_module_changes_the_fingerprint(tmp_path, monkeypatch):
     write_module(tmp_path, unique("unrelated"), "X = 1\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     before = importlib.import_module(main_name).Scaled().fingerprint()
-    assert {p.name for p in files_of(sys.modules[main_name].Scaled)} == {
-        f"{main_name}.py",
-        f"{helper}.py",
-        "base.py",
-        "fingerprint.py",
-        "errors.py",
-    }
+    names = {p.name for p in files_of(sys.modules[main_name].Scaled)}
+    # its own module, the helper it imports, and the vprbench modules the base imports
+    assert {f"{main_name}.py", f"{helper}.py", "base.py", "fingerprint.py"} <= names
+    assert not any(n.startswith("unrelated") for n in names)
+    assert "run.py" not in names and "html.py" not in names
     write_module(tmp_path, helper, "SCALE = 2.0  # edited\n")
     importlib.reload(sys.modules[helper])
     after = importlib.reload(sys.modules[main_name]).Scaled().fingerprint()

@@ -55,9 +55,14 @@ def test_untrained_and_fine_tuned_cells_of_the_sweep(runs):
     assert codes == (0, 0)
     summary = pd.read_csv(out / "summary.csv")
     assert set(summary["loss_fine"]) == {"none", "tiny_loss:SoftMarginTriplet[scale=4.0]"}
-    assert set(summary["model"]) == {"tiny_model:TinyCNN", "tiny_model:TinyCNN SMT"}
+    # the paper's baseline (single-step, untrained) comes with the compared losses
+    assert set(summary["model"]) == {
+        "tiny_model:TinyCNN",
+        "tiny_model:TinyCNN single-step",
+        "tiny_model:TinyCNN SMT",
+    }
     assert sorted(set(summary["level"])) == [0, 40]  # the perturbation axis
-    assert len(summary) == 4  # 2 losses x 2 levels x 1 condition
+    assert len(summary) == 6  # 3 models x 2 levels x 1 condition
 
 
 def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
@@ -75,7 +80,8 @@ def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
     images = env["n_map"] + sum(env["n_queries"].values())
     assert manifest["cache"]["described"] >= 3 * 2 * images  # 3 models x 2 noise levels
     records = pd.read_csv(out / "queries.csv")
-    none = records[records["loss_fine"] == "none"].reset_index(drop=True)
+    hierarchical = records["mode"] == "hierarchical"
+    none = records[hierarchical & (records["loss_fine"] == "none")].reset_index(drop=True)
     smt = records[records["loss_fine"] != "none"].reset_index(drop=True)
     assert len(none) == len(smt) > 0
     differs = (none["error_m"] - smt["error_m"]).abs() > 1e-9
@@ -84,7 +90,7 @@ def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
 
 def test_a_rerun_resumes_every_cell_without_training(runs):
     _, _, _, (first, second) = runs
-    assert len(second["cells_resumed"]) == 4
+    assert len(second["cells_resumed"]) == 6
     assert second["cache"]["described"] == 0
     assert first["dataset"]["fingerprint"] == second["dataset"]["fingerprint"]
 

@@ -73,6 +73,10 @@ def write_cell_records(
     write_json(Path(path).with_suffix(".json"), seal(meta))  # the sidecar vouches for itself too
 
 
+#: Per-query outcome columns of cell records (True/False, empty where not measured).
+OUTCOME_COLUMNS = ("room_correct", "room_in_fine", "correct")
+
+
 def read_cell_records(
     path: Path, tag: str, cell: str
 ) -> tuple[pd.DataFrame | None, dict[str, Any], str | None]:
@@ -116,7 +120,14 @@ def read_cell_records(
         return None, meta, f"records unparsable ({type(exc).__name__})"
     if len(records) != meta.get("rows"):
         return None, meta, f"{len(records)} rows, the sidecar says {meta.get('rows')}"
-    return restore_strings(records), meta, None
+    records = restore_strings(records)
+    # Outcomes stay True/False/empty objects: an all-empty column (room outcomes of a
+    # single-step cell) read as float would turn every cell's outcomes into 1.0/0.0 when
+    # the cells are concatenated.
+    for column in OUTCOME_COLUMNS:
+        if column in records:
+            records[column] = records[column].astype(object)
+    return records, meta, None
 
 
 def check_records(records: pd.DataFrame, expected_ids: dict[str, list[str]]) -> str | None:
