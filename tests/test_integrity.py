@@ -477,6 +477,10 @@ def test_resumed_run_keeps_describe_timing(workspace):
     assert unseal(manifest) is None
 
 
+#: Console lines of a run without a terminal (one per stage and cell), not errors.
+PROGRESS_LINES = ("vprbench: load ", "vprbench: synth-", "vprbench: summary ", "vprbench: cell ")
+
+
 def test_nan_describer_is_refused_with_one_line(workspace, tmp_path, capsys):
     root, _, _ = workspace
     data = {**TINY, "name": "tiny-nan", "describers": [{"name": "tests.plugins:NaNRaw"}]}
@@ -486,7 +490,8 @@ def test_nan_describer_is_refused_with_one_line(workspace, tmp_path, capsys):
     code = main(["run", str(path), "--no-progress", "--results", str(tmp_path / "r"),
                  "--cache", str(root / "cache")])  # fmt: skip
     err = capsys.readouterr().err
-    assert code == 2 and err.count("\n") == 1
+    errors = [line for line in err.splitlines() if not line.startswith(PROGRESS_LINES)]
+    assert code == 2 and len(errors) == 1
     assert "describer 'nan-raw' returned non-finite (NaN or inf) descriptors" in err
     assert not (tmp_path / "r" / "tiny-nan" / "summary.csv").exists()
 
@@ -547,6 +552,7 @@ def test_full_results_disk_gives_one_line(workspace, monkeypatch, capsys):
     capsys.readouterr()
     assert main([*args, "--results", str(results)]) == 2
     err = capsys.readouterr().err
+    err = "".join(line for line in err.splitlines(True) if not line.startswith(PROGRESS_LINES))
     cause = "no space left on the device (ENOSPC)"
     assert err == f"vprbench: error: cannot write {out_dir / 'summary.csv'}: {cause}\n"
     assert not list(out_dir.glob(".summary.csv.*"))

@@ -236,7 +236,17 @@ def image_folder(root: Path) -> list[Path]:
 
 
 def opencv_reference(path: Path) -> np.ndarray:
+    """Decode as the loader defines it: a JPEG at the largest reduction (1/8, 1/4, 1/2)
+    that keeps it at least the working size, anything else in full; then resize."""
     bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if path.suffix == ".jpg":
+        flags = {8: cv2.IMREAD_REDUCED_COLOR_8, 4: cv2.IMREAD_REDUCED_COLOR_4,
+                 2: cv2.IMREAD_REDUCED_COLOR_2}  # fmt: skip
+        full_h, full_w = bgr.shape[:2]
+        for factor in (8, 4, 2):
+            if -(-full_h // factor) >= SIZE[0] and -(-full_w // factor) >= SIZE[1]:
+                bgr = cv2.imread(str(path), flags[factor])
+                break
     rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     return cv2.resize(rgb, SIZE[::-1], interpolation=cv2.INTER_AREA)
 

@@ -279,6 +279,8 @@ def _add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None
     total = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
     total["seconds"] += float(entry.get("seconds", 0.0))
     total["images"] += int(entry.get("images", 0))
+    if "backend" in entry:  # stored with the cell, so a resumed run reports it too
+        total["backend"] = entry["backend"]
 
 
 def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
@@ -529,6 +531,7 @@ def _run_environment(
             n: {
                 "seconds": describe.seconds[n] - before.get(n, (0.0, 0))[0],
                 "images": describe.images[n] - before.get(n, (0.0, 0))[1],
+                **({"backend": describe.backends[n]} if n in describe.backends else {}),
             }
             for n in describe.seconds
         }
@@ -546,9 +549,6 @@ def _run_environment(
     for name, info in models.info.items():
         for why in info.get("recomputed", []):
             state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
-    for name, backend in describe.backends.items():
-        entry = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
-        entry["backend"] = backend
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
 
@@ -640,7 +640,8 @@ def run_protocol(
         # half-written stays
         if created and isinstance(exc, VPRBenchError):
             for name in (MARKER, LOG_FILE):
-                (out_dir / name).unlink(missing_ok=True)
+                with contextlib.suppress(OSError):  # e.g. the folder could not be made
+                    (out_dir / name).unlink(missing_ok=True)
         if new_cache:
             remove_if_only_lock(cache_dir)
         for folder in created:
