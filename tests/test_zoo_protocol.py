@@ -34,7 +34,9 @@ def no_weights(monkeypatch):
 
 def test_zoo_without_weights_skips_every_zoo_model(no_weights):
     matrix = expand(load_protocol(ZOO))
+    # the paper's baseline (single-step, untrained) comes with the compared losses
     assert [c.cell_id for c in matrix.cells] == [
+        "efficientnet-lite0 | loss=single-step",
         "efficientnet-lite0 | loss=none",
         "curriculum CV_TL->LT | loss=CV_TL->LT",
     ]
@@ -64,6 +66,10 @@ def test_zoo_runs_what_has_weights(no_weights, tmp_path):
         load_protocol(tiny), results_root=tmp_path / "r", cache_dir=tmp_path / "c", progress=False
     )
     summary = pd.read_csv(result.out_dir / "summary.csv")
-    assert set(summary["cell"]) == {"hog | loss=none", "cosplace | loss=none:cosplace"}
+    assert set(summary["cell"]) == {
+        "hog | loss=single-step",
+        "hog | loss=none",
+        "cosplace | loss=none:cosplace",
+    }
     rows = summary[summary["cell"] == "cosplace | loss=none:cosplace"]
     assert rows["recall_at_1"].between(0, 100).all() and len(rows) == 3  # three conditions
