@@ -121,11 +121,11 @@ def read_cell_records(
     if len(records) != meta.get("rows"):
         return None, meta, f"{len(records)} rows, the sidecar says {meta.get('rows')}"
     records = restore_strings(records)
-    # Outcomes stay True/False/empty objects: an all-empty column (room outcomes of a
-    # single-step cell) read as float would turn every cell's outcomes into 1.0/0.0 when
-    # the cells are concatenated.
+    # An all-empty outcome column (room outcomes of a single-step cell) is read as float;
+    # concatenated with other cells' True/False it would turn them into 1.0/0.0, so it
+    # stays an (empty) object column.
     for column in OUTCOME_COLUMNS:
-        if column in records:
+        if column in records and records[column].isna().all():
             records[column] = records[column].astype(object)
     return records, meta, None
 
