@@ -21,6 +21,7 @@ from torch import nn
 from vprbench.describe.backend import forward
 from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.layers import GeM, L2Norm
+from vprbench.describe.torchnet import read_state_dict
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError, excerpt
 
@@ -122,21 +123,6 @@ def build_model(layer: str | int = "head", p: float = 3.0, dim: int | None = Non
     return VPRNet(Backbone(net, n_blocks=int(layer) + 1, head=False), p=p, dim=dim)
 
 
-def _read_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for bad or pickled files
-        raise VPRBenchError(
-            f"cannot read weights file '{path}' as a torch state dict: {exc}"
-        ) from None
-    for wrapper in ("state_dict", "model_state_dict", "model"):
-        if isinstance(obj, dict) and isinstance(obj.get(wrapper), dict):
-            obj = obj[wrapper]
-    if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
-        raise VPRBenchError(f"weights file '{path}' does not hold a state dict of tensors")
-    return {k.removeprefix("module."): v for k, v in obj.items()}
-
-
 def _mismatch(
     path: Path, got: dict[str, torch.Tensor], want: dict[str, tuple[int, ...]], what: str
 ) -> None:
@@ -163,7 +149,7 @@ def load_weights(model: VPRNet, path: Path, layer: str | int, dim: int | None) -
     absent; blocks past the cut are ignored) or a saved ``VPRNet.state_dict()``
     (``backbone...``, ``aggregation...``), e.g. after fine-tuning.
     """
-    state = _read_state_dict(path)
+    state = read_state_dict(path)
     if any(k.startswith(("backbone.", "aggregation.")) for k in state):
         want = {k: tuple(v.shape) for k, v in model.state_dict().items()}
         _mismatch(path, state, want, f"this describer's network (layer={layer!r}, dim={dim!r})")

@@ -66,7 +66,7 @@ def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
             f"cannot read weights file '{path}' as a torch state dict: {_load_error(exc)}"
         ) from None
     # Lightning and training checkpoints hold the weights one level down.
-    for wrapper in ("model_state_dict", "state_dict"):
+    for wrapper in ("model_state_dict", "state_dict", "model"):
         if isinstance(obj, dict) and isinstance(obj.get(wrapper), dict):
             obj = obj[wrapper]
     if not isinstance(obj, dict) or not all(isinstance(v, torch.Tensor) for v in obj.values()):
