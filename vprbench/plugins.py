@@ -13,6 +13,11 @@
   run) must satisfy the trainable contract (:mod:`vprbench.describe.contract`); a
   class that declares ``model`` and ``torch_device`` is checked without building it.
 
+- every perturbation level is bound to each environment's camera model
+  (``EnvironmentInfo.camera``) and must be ready to run there (``check_ready``: a ``view``
+  needs the panoramas' projection, and a pinhole or fisheye view of a cylinder their
+  vertical FOV; :func:`check_perturbations`).
+
 Losses and perturbations are built by :mod:`vprbench.protocol` itself (cheap). Each
 check costs one import and one conf merge per distinct describer, so validation stays
 linear in the size of the protocol.
@@ -20,7 +25,7 @@ linear in the size of the protocol.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from vprbench.errors import RegistryError, VPRBenchError, excerpt
@@ -64,6 +69,27 @@ def check_describers(protocol: Any, fail: Fail) -> None:
                 fail(f"{path}.conf", str(exc))
             except Exception as exc:  # a plug-in's own bug: still one line
                 fail(f"{path}.conf", _crash(conf.name, exc))
+
+
+def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> None:
+    """Each perturbation level, bound to each environment's camera, can run there.
+
+    ``infos``: environment -> :class:`~vprbench.data.places.EnvironmentInfo`. A run binds
+    to ``PlaceSet.meta["camera"]``, which the adapters fill from the same camera model.
+    """
+    from vprbench.perturb import build_perturbation
+
+    for i, axis in enumerate(protocol.sweep.perturbations):
+        for level in axis.levels:
+            try:
+                perturbation = build_perturbation(axis.name, level, **axis.params)
+            except VPRBenchError:
+                continue  # reported by vprbench.protocol's own check, with its context
+            for env, info in infos.items():
+                try:
+                    perturbation.bind({"camera": info.camera}).check_ready()
+                except VPRBenchError as exc:
+                    fail(f"sweep.perturbations.{i}", f"level {level} on '{env}': {exc}")
 
 
 def check_trainable_cells(protocol: Any, matrix: Any, fail: Fail) -> None:

@@ -27,7 +27,7 @@ from pydantic import (
 
 from vprbench.errors import ProtocolError, RegistryError, excerpt
 from vprbench.gate import GateRules
-from vprbench.plugins import check_describers, check_trainable_cells
+from vprbench.plugins import check_describers, check_perturbations, check_trainable_cells
 
 #: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
 SEED_MAX = 2**32 - 1
@@ -519,9 +519,10 @@ def check_names(protocol: Protocol, source: str) -> None:
     _check_losses(protocol, fail)
     _check_perturbations(protocol, fail, VPRBenchError)
     environments = protocol.sweep.environments or [protocol.dataset.environment]
+    infos = {}
     for env in environments:
         try:
-            info = adapter.describe_environment(env, protocol.dataset.params)
+            info = infos[env] = adapter.describe_environment(env, protocol.dataset.params)
         except RegistryError as exc:
             key = "sweep.environments" if protocol.sweep.environments else "dataset.environment"
             fail(key, str(exc))
@@ -537,6 +538,7 @@ def check_names(protocol: Protocol, source: str) -> None:
                         f"environment '{info.name}' has no condition '{condition}'{hint} "
                         f"(it has: {', '.join(info.conditions)})",
                     )
+    check_perturbations(protocol, infos, fail)
     from vprbench.matrix import expand
 
     matrix = expand(protocol, source)

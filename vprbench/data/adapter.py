@@ -18,7 +18,11 @@ class Adapter:
         raise NotImplementedError
 
     def describe_environment(self, environment: str, params: dict[str, Any]) -> EnvironmentInfo:
-        """Validate ``environment`` and ``params`` without loading images."""
+        """Validate ``environment`` and ``params`` without loading images.
+
+        Its ``camera`` (vprbench/data/camera.py) must be the ``meta["camera"]`` that
+        ``load`` gives: validation checks a ``view`` against the one, a run binds the other.
+        """
         raise NotImplementedError
 
     def load(

@@ -52,6 +52,10 @@ logs) were not available to test against, so this adapter does not read them: so
 raw images into ``<Set>/<room>/`` folders under names carrying ``_x``, ``_y``, ``_a``
 (as the authors' preparation does) and let ``unwrap`` do the rest.
 
+Camera model. Unwrapped panoramas are cylindrical with column 0 along the heading; their
+vertical field of view depends on the unwrap radii and the mirror, so a pinhole or
+fisheye ``view`` needs ``vfov`` (degrees) in the params (validation says so otherwise).
+
 Bad input is a VPRBenchError naming the file: an image name without coordinates, a room
 folder in Train without map images, an image in a set twice (the same name in two rooms,
 or with two extensions), an image directly in a set folder, a RepImages room with no or
@@ -66,8 +70,10 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+from pydantic import Field
 
 from vprbench.data.adapter import Adapter
+from vprbench.data.camera import camera_model
 from vprbench.data.images import (
     ImageParams,
     ImageRecord,
@@ -111,6 +117,14 @@ class ColdParams(ImageParams):
     #: unit of the ``_a`` field: radians in COLD (its odometry) and the authors' code
     yaw_unit: Literal["deg", "rad"] = "rad"
     unwrap: UnwrapParams | None = None
+    #: vertical field of view (degrees) of the unwrapped panoramas: it depends on the
+    #: unwrap radii and the mirror, so COLD cannot know it; a ``view`` needs it
+    vfov: float | None = Field(None, gt=0, lt=180)
+
+
+def _camera(params: ColdParams) -> dict[str, Any]:
+    """Unwrapped COLD panoramas are cylindrical, column 0 along the heading."""
+    return camera_model("cylindrical", params.vfov, "column0", "dataset.params.vfov")
 
 
 def parse_name(path: Path) -> tuple[float, float, float] | None:
@@ -209,7 +223,9 @@ class ColdAdapter(Adapter):
         env_dir = self._locate(environment, p)
         sets, _ = _set_folders(env_dir, p.map_condition)
         has_rooms = any(room.name != NO_ROOM for room in _rooms(sets["train"][0]))
-        return EnvironmentInfo(environment, _conditions(sets), has_rooms, (p.map_condition,))
+        return EnvironmentInfo(
+            environment, _conditions(sets), has_rooms, (p.map_condition,), camera=_camera(p)
+        )
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -235,15 +251,14 @@ class ColdAdapter(Adapter):
                     f"{room_dir}: room folder has no map images; expected files named "
                     f"{EXPECTED_NAME}"
                 )
-        meta: dict[str, Any] = {"ignored": sorted(ignored)}
-        # unwrapped COLD panoramas are cylindrical; their vertical FOV depends on the unwrap
-        # radii, so a ``view`` needs params.vfov (the camera model names none)
-        meta["camera"] = {"projection": "cylindrical", "vfov": None, "forward": "column0"}
+        meta: dict[str, Any] = {"ignored": sorted(ignored), "camera": _camera(p)}
         if "repimages" in sets:
             meta["representatives"], extra = _representatives(sets["repimages"][0], reps, records)
             records.extend(extra)
         has_rooms = any(r.room for r in map_records)
-        info = EnvironmentInfo(environment, _conditions(sets), has_rooms, (p.map_condition,))
+        info = EnvironmentInfo(
+            environment, _conditions(sets), has_rooms, (p.map_condition,), camera=_camera(p)
+        )
         transform, key = None, ""
         if p.unwrap is not None:
             transform, key = p.unwrap.transform(p.size), p.unwrap.key()

@@ -18,6 +18,11 @@ The environment's name is the root folder's name, or ``dataset.params.environmen
 the protocol's ``dataset.environment`` must name it. Its conditions are those in the
 manifest; it has rooms when every map image has one (a mix is an error).
 
+``camera: {projection: cylindrical | equirectangular, vfov: <deg>, forward: column0 |
+centre}`` declares the panoramas' camera model (vprbench/data/camera.py), which a
+``view`` query transform (and the suite's ``partial_fov``) needs; without it such a
+protocol is rejected at validation.
+
 The manifest is read and checked when the protocol is validated (it is small): a missing
 column, a non-numeric coordinate, an unknown role, a path listed twice are a
 ProtocolError naming the manifest and line. Missing image files are found when the set
@@ -35,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.data.adapter import Adapter
+from vprbench.data.camera import CameraParams, from_params
 from vprbench.data.images import (
     ImageParams,
     ImageRecord,
@@ -48,12 +54,15 @@ from vprbench.errors import ProtocolError, RegistryError
 REQUIRED = ("path", "x", "y")
 OPTIONAL = ("room", "condition", "role", "sequence", "yaw")
 ROLES = ("map", "query", "validation")
+CAMERA_FIELD = "dataset.params.camera"
 DEFAULT_CONDITION = "default"
 
 
 class FolderParams(ImageParams):
     manifest: str = "manifest.csv"
     environment: str | None = None
+    #: the panoramas' camera model (vprbench/data/camera.py); a ``view`` needs it
+    camera: CameraParams | None = None
 
 
 @dataclass(frozen=True)
@@ -63,10 +72,13 @@ class Manifest:
     records: list[ImageRecord]
     ignored_columns: list[str]
 
+    camera: dict[str, Any]
+
     def info(self) -> EnvironmentInfo:
         conditions = tuple(dict.fromkeys(r.condition for r in self.records))
         on_map = tuple(dict.fromkeys(r.condition for r in self.records if r.role == "map"))
-        return EnvironmentInfo(self.name, conditions, any(r.room for r in self.records), on_map)
+        has_rooms = any(r.room for r in self.records)
+        return EnvironmentInfo(self.name, conditions, has_rooms, on_map, camera=self.camera)
 
 
 def read_manifest(params: FolderParams) -> Manifest:
@@ -167,7 +179,7 @@ def read_manifest(params: FolderParams) -> Manifest:
             "some map images have a room and some do not; give every map image a room or none",
             first_line[str(lacking.path)],
         )
-    return Manifest(path, name, records, ignored)
+    return Manifest(path, name, records, ignored, from_params(params.camera, CAMERA_FIELD))
 
 
 class FolderAdapter(Adapter):
@@ -195,7 +207,11 @@ class FolderAdapter(Adapter):
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
     ) -> PlaceSet:
         p, manifest = self._manifest(environment, params)
-        meta = {"manifest": str(manifest.path), "ignored_columns": manifest.ignored_columns}
+        meta = {
+            "manifest": str(manifest.path),
+            "ignored_columns": manifest.ignored_columns,
+            "camera": manifest.camera,
+        }
         return build_placeset(
             "folder", manifest.records, manifest.info(), p, cache_dir, progress, meta
         )

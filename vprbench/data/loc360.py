@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.data.adapter import Adapter
+from vprbench.data.camera import camera_model
 from vprbench.data.images import (
     ImageParams,
     ImageRecord,
@@ -59,6 +60,8 @@ ENV_VAR = "VPRBENCH_360LOC_ROOT"
 SCENES = ("atrium", "concourse", "hall", "piatrium")
 DEFAULT_D = {"concourse": 5.0}
 DEFAULT_D_OTHER = 10.0
+#: 360Loc panoramas are equirectangular, the centre column along the camera's +z
+CAMERA = camera_model("equirectangular", None, "centre")
 MAP_POSES = "pose/360_mapping_gt.txt"
 QUERY_POSES = re.compile(r"^query_gt_360_(?P<condition>[A-Za-z0-9-]+)\.txt$")
 POSE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -215,7 +218,7 @@ class Loc360Adapter(Adapter):
         conditions |= device_conditions(scene)  # pinhole-day, fisheye1-night, ...
         ordered = sorted(conditions, key=lambda c: (c != "day", c != "night", c))
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d)
+        return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d, CAMERA)
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -269,11 +272,8 @@ class Loc360Adapter(Adapter):
             {r.condition for r in records}, key=lambda c: (c != "day", c != "night", c)
         )
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d)
-        meta = {
-            "default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER),
-            "camera": {"projection": "equirectangular", "forward": "centre"},
-        }
+        info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d, CAMERA)
+        meta = {"default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER), "camera": CAMERA}
         return build_placeset("360Loc", records, info, p, cache_dir, progress, meta)
 
 

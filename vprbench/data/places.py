@@ -26,6 +26,8 @@ class EnvironmentInfo:
     map_conditions: tuple[str, ...] = ()
     #: The success radius the literature uses for this environment, when it is not 0.5 m.
     default_d: float | None = None
+    #: The panoramas' camera model (vprbench/data/camera.py); None: unknown.
+    camera: dict[str, Any] | None = field(default=None, hash=False)
 
     @property
     def map_default(self) -> tuple[str, ...]:

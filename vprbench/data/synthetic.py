@@ -9,6 +9,7 @@ import pandas as pd
 from pydantic import ValidationError
 
 from vprbench.data.adapter import Adapter
+from vprbench.data.camera import camera_model
 from vprbench.data.places import EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError
 from vprbench.world import ENVIRONMENTS, WorldParams, get_world
@@ -24,6 +25,11 @@ def world_params(params: dict[str, Any]) -> WorldParams:
         raise ProtocolError(f"{loc}: {msg}") from None
 
 
+def _camera(params: WorldParams) -> dict[str, Any]:
+    """The renderer's camera (world/render.py): cylindrical, column 0 looks ahead."""
+    return camera_model("cylindrical", params.vfov, "column0")
+
+
 class SyntheticAdapter(Adapter):
     name = "synthetic"
 
@@ -32,8 +38,8 @@ class SyntheticAdapter(Adapter):
 
     def describe_environment(self, environment: str, params: dict[str, Any]) -> EnvironmentInfo:
         spec = ENVIRONMENTS.get(environment)
-        world_params(params)
-        return EnvironmentInfo(spec.name, tuple(spec.conditions), spec.has_rooms)
+        camera = _camera(world_params(params))
+        return EnvironmentInfo(spec.name, tuple(spec.conditions), spec.has_rooms, camera=camera)
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -45,7 +51,10 @@ class SyntheticAdapter(Adapter):
         def load(rows: pd.DataFrame) -> Any:
             return world.render_many(list(rows["source"]), render_cache, progress=progress)
 
-        info = EnvironmentInfo(world.spec.name, tuple(world.spec.conditions), world.spec.has_rooms)
+        camera = _camera(world.params)
+        info = EnvironmentInfo(
+            world.spec.name, tuple(world.spec.conditions), world.spec.has_rooms, camera=camera
+        )
         return PlaceSet(
             table=table,
             load=load,
@@ -55,12 +64,7 @@ class SyntheticAdapter(Adapter):
             draw_plan=world.draw_plan,
             meta={
                 "world_params": world.params.model_dump(),
-                # the renderer's camera (world/render.py), for the ``view`` transform
-                "camera": {
-                    "projection": "cylindrical",
-                    "vfov": world.params.vfov,
-                    "forward": "column0",
-                },
+                "camera": camera,
             },
         )
 

@@ -113,6 +113,10 @@ class Perturbation:
         """This perturbation with what it needs from the environment (``PlaceSet.meta``)."""
         return self
 
+    def check_ready(self) -> None:
+        """Raise a VPRBenchError when this (bound) perturbation cannot run; validation calls
+        it on ``bind({"camera": EnvironmentInfo.camera})`` so a run cannot fail on it later."""
+
     def apply(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """Perturb one uint8 ``(H, W, 3)`` image; at the identity, return ``image`` itself."""
         image = check_image(image)

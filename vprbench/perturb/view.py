@@ -30,6 +30,13 @@ camera x right, y down, z forward):
 (degrees, positive right) about the vertical; yaw is therefore an exact rotation of the
 view. Rays that leave the panorama's vertical field are black. Sampling is bilinear with
 ``cv2.remap``; the panorama is padded with one wrapped column so the seam interpolates.
+
+Checks. The parameters (model, FOV range, yaw in [-360, 360], pitch in [-90, 90], size)
+are checked when the view is built; the camera model it needs from the environment
+(``EnvironmentInfo.camera``, vprbench/data/camera.py) when the protocol is validated
+(:func:`vprbench.plugins.check_perturbations`, the path ``validate``, ``plan`` and ``run``
+share): an unknown projection, or the unknown vertical FOV of a cylindrical panorama
+under a pinhole or fisheye view, is an error naming the field to set.
 """
 
 from __future__ import annotations
@@ -47,6 +54,18 @@ from vprbench.perturb.base import PERTURBATIONS, Perturbation, as_number
 MODELS = ("pinhole", "fisheye", "cylindrical")
 PROJECTIONS = ("cylindrical", "equirectangular")
 FORWARD = ("column0", "centre")
+#: what a view takes from the environment's camera model (vprbench/data/camera.py)
+CAMERA_KEYS = ("projection", "vfov", "forward")
+MAX_SIZE = (8192, 16384)  # the largest image an adapter accepts (data/images.py)
+
+
+def _good_size(size: Any) -> bool:
+    return (
+        isinstance(size, list | tuple)
+        and len(size) == 2
+        and all(isinstance(s, int) and not isinstance(s, bool) for s in size)
+        and all(1 <= s <= m for s, m in zip(size, MAX_SIZE, strict=True))
+    )
 
 
 def _source_coords(
@@ -94,10 +113,15 @@ class View(Perturbation):
             raise VPRBenchError(f"view fov of a {model} camera must be > 0 and {bound}, got {fov}")
         if model == "cylindrical" and pitch != 0:
             raise VPRBenchError("view pitch must be 0 for a cylindrical strip")
-        if size is not None and (
-            len(size) != 2 or not all(isinstance(s, int) and s > 0 for s in size)
-        ):
-            raise VPRBenchError(f"view size must be [height, width] > 0, got {size!r}")
+        if not isinstance(yaw, int | float) or isinstance(yaw, bool) or not -360 <= yaw <= 360:
+            raise VPRBenchError(f"view yaw must be degrees in [-360, 360], got {yaw!r}")
+        if not isinstance(pitch, int | float) or isinstance(pitch, bool) or not -90 <= pitch <= 90:
+            raise VPRBenchError(f"view pitch must be degrees in [-90, 90], got {pitch!r}")
+        if size is not None and not _good_size(size):
+            raise VPRBenchError(
+                f"view size must be [height, width], integers in [1, {MAX_SIZE[0]}] and "
+                f"[1, {MAX_SIZE[1]}], got {size!r}"
+            )
         if projection is not None and projection not in PROJECTIONS:
             raise VPRBenchError(
                 f"view projection must be one of {', '.join(PROJECTIONS)}, got {projection!r}"
@@ -116,25 +140,41 @@ class View(Perturbation):
             params["forward"] = forward
         super().__init__(fov, **params)
 
+    #: where the environment's camera model is declared (``camera["set_with"]``), for errors
+    _set_with: str | None = None
+
     def bind(self, meta: Mapping[str, Any]) -> View:
         """This view with the camera model the params leave open taken from ``meta``."""
         camera = dict(meta.get("camera") or {})
         params = {k: v for k, v in self.params.items()}
-        for key in ("projection", "vfov", "forward"):
+        for key in CAMERA_KEYS:
             if key not in params and camera.get(key) is not None:
                 params[key] = camera[key]
-        return View(self.level, **params)
+        bound = View(self.level, **params)
+        bound._set_with = camera.get("set_with")
+        return bound
+
+    def check_ready(self) -> None:
+        self.camera()
 
     def camera(self) -> dict[str, Any]:
+        """The panorama's camera model; a VPRBenchError says what is missing and where."""
         projection = self.params.get("projection")
+        where = f"{self._set_with} or " if self._set_with else ""
         if projection is None:
             raise VPRBenchError(
-                "view: the panorama's projection is unknown; the environment names no camera "
-                "model, so give params.projection (cylindrical or equirectangular)"
+                "view: the panoramas' camera model is unknown (the environment declares none); "
+                f"expected {where}the view's params.projection (cylindrical or equirectangular)"
             )
-        if projection == "cylindrical" and self.params.get("vfov") is None:
+        # only a pinhole or fisheye view of a cylinder needs its elevations; a strip
+        # resamples the rows as they are
+        needs_vfov = projection == "cylindrical" and self.params["model"] != "cylindrical"
+        if needs_vfov and self.params.get("vfov") is None:
+            key = self._set_with or "a vfov in the environment's camera model"
             raise VPRBenchError(
-                "view: a cylindrical panorama needs its vertical field of view: give params.vfov"
+                f"view: a {self.params['model']} view of a cylindrical panorama needs its "
+                f"vertical field of view, which the environment does not know; expected {key} "
+                "or the view's params.vfov (degrees, between 0 and 180)"
             )
         default_forward = "column0" if projection == "cylindrical" else "centre"
         return {

@@ -27,10 +27,14 @@ import numpy as np
 
 from vprbench.errors import VPRBenchError
 from vprbench.perturb.base import PERTURBATIONS, Perturbation, as_int_level, build_perturbation
+from vprbench.perturb.view import CAMERA_KEYS
 
 SUITE = "vprc-1"
 SEVERITIES = (1, 2, 3, 4, 5)
 PREFIX = "vprc."
+#: (rows, columns) at which the values that are pixel sizes are given ("px at 32 rows");
+#: at any other image size they scale with it (see each type's builder)
+REFERENCE_SHAPE = (32, 128)
 
 Builder = Callable[[Any, tuple[int, int]], Perturbation]
 
@@ -270,20 +274,30 @@ class SuiteCorruption(Perturbation):
             raise VPRBenchError(f"{self.name} severity must be 0-5, got {level!r}")
         super().__init__(severity, **({} if camera is None else {"camera": dict(camera)}))
         self._inner: dict[tuple[int, int], Perturbation] = {}
+        self._meta: Mapping[str, Any] = self.params  # what the inner perturbation binds to
 
     def inner(self, shape: tuple[int, int]) -> Perturbation:
         """The underlying perturbation for images of ``shape`` (bound to the camera)."""
         key = tuple(shape[:2])
         if key not in self._inner:
             built = self.corruption.at(self.level, key)
-            self._inner[key] = built.bind(self.params)
+            self._inner[key] = built.bind(self._meta)
         return self._inner[key]
 
     def bind(self, meta: Mapping[str, Any]) -> Perturbation:
-        camera = meta.get("camera")
-        if not camera or self.corruption.name != "partial_fov":
+        if self.corruption.name != "partial_fov":
             return self
-        return type(self)(self.level, camera=dict(camera))
+        given = meta.get("camera") or {}
+        # the camera's known values only (they are part of the fingerprint); its
+        # ``set_with`` hint still reaches the inner view's error messages
+        camera = {k: given[k] for k in CAMERA_KEYS if given.get(k) is not None}
+        bound = type(self)(self.level, camera=camera or None)
+        bound._meta = {"camera": dict(given)}
+        return bound
+
+    def check_ready(self) -> None:
+        if self.corruption.name == "partial_fov" and not self.is_identity():
+            self.inner(REFERENCE_SHAPE).check_ready()
 
     def _apply(self, image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return self.inner(image.shape[:2]).apply(image, rng)
