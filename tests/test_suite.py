@@ -16,8 +16,9 @@ from vprbench.describe import build_describer
 from vprbench.errors import ProtocolError
 from vprbench.perturb import PERTURBATIONS, build_perturbation
 from vprbench.protocol import load_protocol, parse_protocol
-from vprbench.suite import CORRUPTIONS, SEVERITIES, SUITE, suite_axes, suite_table
+from vprbench.suite import CORRUPTIONS, SEVERITIES, SUITE, SUITE_WORLD, suite_axes, suite_table
 from vprbench.suite.export import export_corruptions, read_png, verify_export
+from vprbench.suite.reference import is_suite_world, suite_world
 from vprbench.suite.report import REFERENCE_MODEL, suite_tables
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,22 +153,150 @@ def test_no_ce_on_another_world():
     assert (per_type["model"] != REFERENCE_MODEL).all()
 
 
-def test_shipped_reference_is_the_suite_world(tmp_path):
-    from vprbench.suite.reference import REFERENCE
-
-    assert REFERENCE is not None and REFERENCE["suite"] == SUITE
+def test_suite_protocol_is_the_suite_world():
     protocol = load_protocol(ROOT / "protocols" / "vprc.yaml")
-    assert REFERENCE["dataset_params"] == protocol.dataset.params
+    dataset = protocol.dataset
+    assert (dataset.adapter, dataset.environment) == (
+        SUITE_WORLD["adapter"],
+        SUITE_WORLD["environment"],
+    )
+    assert dataset.params == SUITE_WORLD["params"]
+    assert is_suite_world(dataset.adapter, dataset.environment, dataset.params)
+    # the same world with a default spelt out is still it; another size is not
+    assert is_suite_world(dataset.adapter, dataset.environment, {**dataset.params, "vfov": 90})
+    assert not is_suite_world(
+        dataset.adapter, dataset.environment, {**dataset.params, "height": 32}
+    )
+    assert not is_suite_world("synthetic", "synth-office-b", dataset.params)
+
+
+def test_shipped_reference_matches_the_suite_world(tmp_path):
+    """The guard: fails after a renderer change until `python -m vprbench.suite.reference`
+    regenerates the pinned reference (every suite run meanwhile reports no CE)."""
+    from vprbench.suite.reference import REFERENCE, reference_problem
+
+    assert reference_problem() is None
+    assert (
+        REFERENCE["suite"] == SUITE and REFERENCE["world_params"] == suite_world()["world_params"]
+    )
     kinds = {r["perturbation"] for r in REFERENCE["rows"]}
     assert kinds == {f"vprc.{n}" for n in CORRUPTIONS}
-    conditions = {r["condition"] for r in REFERENCE["rows"]}
-    assert conditions == set(protocol.queries.conditions)
+    protocol = load_protocol(ROOT / "protocols" / "vprc.yaml")
+    assert {r["condition"] for r in REFERENCE["rows"]} == set(protocol.queries.conditions)
     assert len(REFERENCE["rows"]) == 18 * 6 * 3
     assert all(0 <= r["recall_at_1"] <= 100 for r in REFERENCE["rows"])
-    # the pinned world still renders as it did: a renderer change needs a new reference
-    # (python -m vprbench.suite.reference), else every CE of the suite is NaN
     places = SYNTHETIC.load(REFERENCE["environment"], protocol.dataset.params, tmp_path)
     assert places.fingerprint == REFERENCE["fingerprint"]
+
+
+def _stale() -> dict:
+    now = suite_world()
+    return {**now, "renderer_version": "0", "fingerprint": "0123456789ab" + "0" * 52, "rows": []}
+
+
+def test_a_stale_reference_is_said_loudly(capsys, tmp_path, monkeypatch):
+    import vprbench.suite.reference as ref
+
+    stale = _stale()
+    problem = ref.reference_problem(stale)
+    assert "renderer version 0" in problem and "fingerprint 0123456789ab" in problem
+    assert f"renderer version {suite_world()['renderer_version']}" in problem
+    assert "python -m vprbench.suite.reference" in problem
+    assert ref.reference_problem(suite_world()) is None
+    monkeypatch.setattr(ref, "REFERENCE", stale)
+    # the shared check path: validate (and so plan and run) warns; exit 0, CE only absent
+    assert main(["validate", str(ROOT / "protocols" / "vprc.yaml")]) == 0
+    err = capsys.readouterr().err
+    assert "warning: no CE" not in err  # (it is said as "suite runs report no CE")
+    assert "suite runs report no CE" in err and "renderer version 0" in err
+    # another world is no reason to warn: its run simply has no CE
+    other = ["--set", "dataset.params.height=32"]
+    assert main(["validate", str(ROOT / "protocols" / "vprc.yaml"), *other]) == 0
+    assert "report no CE" not in capsys.readouterr().err
+    # the run's suite.md says why first, and the manifest's warnings carry it
+    from vprbench.suite.report import no_ce_note, write_suite
+
+    note, is_stale = no_ce_note({"synth-office-a": suite_world()["fingerprint"]})
+    assert is_stale and "renderer version 0" in note
+    note, is_stale = no_ce_note({"env": "another"})
+    assert not is_stale and "is the pinned reference's world" in note
+    warnings: list[str] = []
+    summary = _summary({("fog", "day"): [90, 80, 70, 60, 50, 40]}, "me")
+    summary["environment"] = "synth-office-a"
+    write_suite(summary, tmp_path, {"synth-office-a": suite_world()["fingerprint"]}, warnings)
+    assert len(warnings) == 1 and "renderer version 0" in warnings[0]
+    assert (tmp_path / "suite.md").read_text().splitlines()[2].startswith("**no CE:")
+
+
+def _fake_run(order: np.ndarray) -> tuple[pd.DataFrame, dict]:
+    rows = [
+        {
+            "model": "efficientnet-lite0",
+            "environment": "synth-office-a",
+            "perturbation": f"vprc.{kind}",
+            "level": level,
+            "condition": condition,
+            "n_queries": 85,
+            "room_accuracy": 50.0 + level,
+            "recall_at_1": 40.0 - level / 3,
+            "seed": 0,
+        }
+        for kind in CORRUPTIONS
+        for level in range(6)
+        for condition in ("cloudy", "night", "sunny")
+    ]
+    summary = pd.DataFrame(rows).iloc[order].reset_index(drop=True)
+    now = suite_world()
+    manifest = {
+        "dataset": {
+            "adapter": "synthetic",
+            "params": SUITE_WORLD["params"],
+            "environments": {"synth-office-a": {"fingerprint": now["fingerprint"]}},
+        }
+    }
+    return summary, manifest
+
+
+def test_the_reference_module_is_written_deterministically(tmp_path):
+    from vprbench.suite.reference import reference_from_run, reference_problem, write_module
+
+    n = 18 * 6 * 3
+    a = write_module(reference_from_run(*_fake_run(np.arange(n))), tmp_path / "a.py")
+    shuffled = np.random.default_rng(0).permutation(n)  # cells finish in another order
+    b = write_module(reference_from_run(*_fake_run(shuffled)), tmp_path / "b.py")
+    assert a.read_bytes() == b.read_bytes()
+    scope: dict = {}
+    exec(a.read_text(), scope)
+    made = scope["REFERENCE"]
+    assert made["renderer_version"] == suite_world()["renderer_version"]
+    assert made["world_params"] == suite_world()["world_params"]
+    assert made["describe"] == {"backend": "onnxruntime", "threads": 1}
+    assert reference_problem(made) is None  # made on the suite world as it renders now
+    assert len(made["rows"]) == n and made["rows"][0]["perturbation"] == "vprc.brightness"
+
+
+def test_the_reference_run_is_the_suite_protocol_with_the_model_alone(tmp_path, capsys):
+    from vprbench.suite.reference import main as make_reference
+    from vprbench.suite.reference import reference_protocol
+
+    protocol = reference_protocol()
+    assert [c.fine.name for c in protocol.describers] == ["efficientnet-lite0"]
+    assert protocol.sweep.suite is None
+    assert [a.name for a in protocol.sweep.perturbations] == [f"vprc.{n}" for n in CORRUPTIONS]
+    assert protocol.describe.backend == "onnxruntime" and protocol.describe.threads == 1
+    assert protocol.dataset.params == SUITE_WORLD["params"]
+    raw = yaml.safe_load((ROOT / "protocols" / "vprc.yaml").read_text())
+    raw["dataset"]["params"] = WORLD
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "ref.py"
+    assert (
+        make_reference(["--protocol", str(other), "--results", str(tmp_path), "--out", str(out)])
+        == 2
+    )
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "suite world" in err and str(other) in err
+    assert not out.exists()
 
 
 @pytest.fixture(scope="module")

@@ -164,7 +164,7 @@ def _sweep_outputs(
             from vprbench.suite.report import write_suite
 
             prints = {env: d["fingerprint"] for env, d in state.get("datasets", {}).items()}
-            files += write_suite(summary, out_dir, prints)
+            files += write_suite(summary, out_dir, prints, state.setdefault("warnings", []))
         if plots:
             from vprbench.report.degradation import plot_degradation, plot_examples
 

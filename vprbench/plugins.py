@@ -16,7 +16,10 @@
 - every perturbation level is bound to each environment's camera model
   (``EnvironmentInfo.camera``) and must be ready to run there (``check_ready``: a ``view``
   needs the panoramas' projection, and a pinhole or fisheye view of a cylinder their
-  vertical FOV; :func:`check_perturbations`).
+  vertical FOV; :func:`check_perturbations`);
+- a ``sweep.suite`` protocol on the suite world whose pinned reference was made on
+  another world (a renderer change) gets a loud warning: its run reports no CE until
+  the reference is regenerated (:mod:`vprbench.suite.reference`).
 
 Losses and perturbations are built by :mod:`vprbench.protocol` itself (cheap). Each
 check costs one import and one conf merge per distinct describer, so validation stays
@@ -90,6 +93,10 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
                     perturbation.bind({"camera": info.camera}).check_ready()
                 except VPRBenchError as exc:
                     fail(f"sweep.perturbations.{i}", f"level {level} on '{env}': {exc}")
+    if protocol.sweep.suite:
+        from vprbench.suite.reference import warn_if_stale
+
+        warn_if_stale(protocol)
 
 
 def check_trainable_cells(protocol: Any, matrix: Any, fail: Fail) -> None:

@@ -8,9 +8,19 @@ has the transform (applied with p = 1 and reseeded per image by the harness, see
 perturbation ``vprc.<type>`` (level = severity 1-5, 0 the clean image, queries only by
 default: the map is the clean database a robot has already built).
 
-Values that are sizes are fractions of the image (``rel.`` in :data:`CORRUPTIONS`), so
-the suite means the same at any working resolution; the pinned reference is computed at
-the suite protocol's 32x128 (the reference sizes of the values).
+Values that are sizes are fractions of the image (``rel.`` in :data:`CORRUPTIONS`, given
+in pixels at :data:`REFERENCE_SHAPE`, 32x128), so the suite means the same at any working
+resolution.
+
+What the version pins. ``vprc-1`` pins the types and their values. The reference errors
+that normalise CE are pinned by the world they were computed on, :data:`SUITE_WORLD`
+(``protocols/vprc.yaml``'s dataset): its fingerprint (environment spec, world parameters,
+renderer version) is stored with the numbers in ``_reference_vprc1.py``. When the
+renderer changes, the reference is regenerated (``python -m vprbench.suite.reference``):
+the suite version stays, the fingerprint changes, so CE numbers are quoted with both
+(``vprc-1``, reference world ``<first 12 hex digits>``). A run on another world reports
+mRR but no CE; a suite run on the suite world whose reference is stale says so loudly
+(:func:`vprbench.suite.reference.reference_problem`).
 
     >>> from vprbench.suite import CORRUPTIONS
     >>> CORRUPTIONS["jpeg"].values
@@ -35,6 +45,15 @@ PREFIX = "vprc."
 #: (rows, columns) at which the values that are pixel sizes are given ("px at 32 rows");
 #: at any other image size they scale with it (see each type's builder)
 REFERENCE_SHAPE = (32, 128)
+#: The world of the pinned reference (and of protocols/vprc.yaml, which must match it):
+#: synth-office-a at 64x256, map every 0.5 m (170 images), queries every 1 m along the
+#: query sequences (85 per condition, so one query is 1.2 points). Sized so the
+#: reference run is about 9 CPU-minutes here (benchmarks/bench_suite.py).
+SUITE_WORLD: dict[str, Any] = {
+    "adapter": "synthetic",
+    "environment": "synth-office-a",
+    "params": {"height": 64, "width": 256, "map_spacing": 0.5, "query_spacing": 1.0},
+}
 
 Builder = Callable[[Any, tuple[int, int]], Perturbation]
 

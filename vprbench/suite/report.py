@@ -160,15 +160,52 @@ def suite_markdown(per_type: pd.DataFrame, overall: pd.DataFrame) -> str:
     return "\n".join(lines) + "\n"
 
 
+def no_ce_note(
+    fingerprints: Mapping[str, str] | None, reference: Mapping[str, Any] | None = None
+) -> tuple[str | None, bool]:
+    """(why the run has no CE, whether that is a stale reference) — (None, False) if it has.
+
+    Stale: an environment of the run is the suite world as it renders now, but the pinned
+    reference was made on another rendering of it.
+    """
+    from vprbench.suite.reference import REFERENCE, reference_problem, suite_world
+
+    reference = REFERENCE if reference is None else reference
+    prints = set((fingerprints or {}).values())
+    if reference and reference.get("fingerprint") in prints:
+        return None, False
+    if suite_world()["fingerprint"] in prints:
+        return f"no CE: {reference_problem(reference)}", True
+    return (
+        f"no CE: no environment of this run is the pinned reference's world "
+        f"({SUITE} reference: vprbench.suite.SUITE_WORLD, protocols/vprc.yaml); mRR only",
+        False,
+    )
+
+
 def write_suite(
-    summary: pd.DataFrame, out_dir: Path, fingerprints: Mapping[str, str] | None = None
+    summary: pd.DataFrame,
+    out_dir: Path,
+    fingerprints: Mapping[str, str] | None = None,
+    warnings: list[str] | None = None,
 ) -> list[Path]:
-    """``suite_types.csv``, ``suite.csv`` and ``suite.md`` of a run with suite cells."""
+    """``suite_types.csv``, ``suite.csv`` and ``suite.md`` of a run with suite cells.
+
+    Without CE, ``suite.md`` says why first; a stale reference is also appended to
+    ``warnings`` (the run's manifest, printed at the end of ``vprbench run``).
+    """
     per_type, overall = suite_tables(summary, fingerprints)
     if per_type.empty:
         return []
+    note, stale = no_ce_note(fingerprints)
+    if stale and warnings is not None:
+        warnings.append(note)
+    markdown = suite_markdown(per_type, overall)
+    if note:
+        title, rest = markdown.split("\n", 1)
+        markdown = f"{title}\n\n**{note}**\n{rest}"
     return [
         write_table(Path(out_dir) / "suite_types.csv", per_type),
         write_table(Path(out_dir) / "suite.csv", overall),
-        write_text(Path(out_dir) / "suite.md", suite_markdown(per_type, overall)),
+        write_text(Path(out_dir) / "suite.md", markdown),
     ]
