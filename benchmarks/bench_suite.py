@@ -13,7 +13,10 @@ cost is estimated from two small runs instead of running it:
 Estimate = A + sum over the 17 other types of (B - perturb(B's type) + perturb(type)).
 CPU seconds are this process's (all threads); wall seconds depend on the load.
 
-    python benchmarks/bench_suite.py [--height 64 --width 256 --query-spacing 0.5]
+    python benchmarks/bench_suite.py [--height H --width W --query-spacing Q --threads T]
+
+(defaults: the suite world, vprbench.suite.SUITE_WORLD, and the reference run's one
+ONNX Runtime thread).
 """
 
 from __future__ import annotations
@@ -29,7 +32,8 @@ import numpy as np
 import yaml
 
 from vprbench.protocol import parse_protocol
-from vprbench.suite import CORRUPTIONS, PREFIX, SEVERITIES
+from vprbench.suite import CORRUPTIONS, PREFIX, SEVERITIES, SUITE_WORLD
+from vprbench.suite.reference import BACKEND
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -39,7 +43,7 @@ def _cpu() -> float:
     return usage.ru_utime + usage.ru_stime
 
 
-def _protocol(params: dict, kind: str, threads: int | None) -> dict:
+def _protocol(params: dict, kind: str, threads: int) -> dict:
     raw = yaml.safe_load((ROOT / "protocols" / "vprc.yaml").read_text())
     raw["dataset"]["params"] = params
     raw["describers"] = ["efficientnet-lite0"]
@@ -48,8 +52,7 @@ def _protocol(params: dict, kind: str, threads: int | None) -> dict:
         "workers": raw["sweep"].get("workers", 1),
     }
     raw["outputs"] = {"plots": False}
-    if threads is not None:
-        raw["describe"] = {**raw.get("describe", {}), "threads": threads}
+    raw["describe"] = {"backend": BACKEND["backend"], "threads": threads}  # as the reference
     raw["name"] = f"bench-suite-{kind}"
     return raw
 
@@ -87,14 +90,20 @@ def _perturb_cost(params: dict, cache: Path, n_sample: int) -> tuple[dict[str, f
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--height", type=int, default=64)
-    parser.add_argument("--width", type=int, default=256)
-    parser.add_argument("--map-spacing", type=float, default=0.5)
-    parser.add_argument("--query-spacing", type=float, default=0.5)
+    world = SUITE_WORLD["params"]  # defaults: the suite world
+    parser.add_argument("--height", type=int, default=world["height"])
+    parser.add_argument("--width", type=int, default=world["width"])
+    parser.add_argument("--map-spacing", type=float, default=world["map_spacing"])
+    parser.add_argument("--query-spacing", type=float, default=world["query_spacing"])
     parser.add_argument("--first", default="gaussian_noise")
     parser.add_argument("--second", default="fog")
     parser.add_argument("--sample", type=int, default=24, help="query images per type")
-    parser.add_argument("--threads", type=int, help="describe.threads (default: the protocol's)")
+    parser.add_argument(
+        "--threads",
+        type=int,
+        default=BACKEND["threads"],
+        help="describe.threads (default: the reference run's)",
+    )
     parser.add_argument("--work", help="scratch folder (default: a temporary one)")
     args = parser.parse_args()
     params = {
@@ -116,7 +125,7 @@ def main() -> None:
     print(
         f"world {args.height}x{args.width}, map every {args.map_spacing} m, queries every "
         f"{args.query_spacing} m: {n_queries} queries ({per_sev} perturbed images a type); "
-        f"load {os.getloadavg()[0]:.2f}; describe.threads {args.threads or 'protocol'}"
+        f"load {os.getloadavg()[0]:.2f}; describe.threads {args.threads}"
     )
     print(f"{'step':<44} {'wall s':>8} {'CPU s':>8}")
     print(f"{'A: fixed + ' + args.first + ' (cold cache)':<44} {wall_a:>8.1f} {cpu_a:>8.1f}")

@@ -4,13 +4,14 @@
 # here a cylindrical strip (what a robot whose camera sees only part of the circle gets);
 # --profile fisheye: an equidistant fisheye; --profile pinhole: a perspective camera
 # (FOV < 180 only). FOV 360 of the strip is the panorama itself (the clean queries).
-# The world is the corruption suite's (protocols/vprc.yaml), so their caches are shared.
+# The world is the corruption suite's (protocols/vprc.yaml, vprbench.suite.SUITE_WORLD:
+# 85 queries per condition), so their render and map-descriptor caches are shared.
 name: views
 seed: 0
 dataset:
   adapter: synthetic
   environment: synth-office-a
-  params: {height: 32, width: 128, map_spacing: 0.5, query_spacing: 5.0}
+  params: {height: 64, width: 256, map_spacing: 0.5, query_spacing: 1.0}
 map: {conditions: [cloudy]}
 queries: {conditions: [cloudy, night, sunny]}
 describers: [efficientnet-lite0, fourier]
