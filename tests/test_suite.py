@@ -275,6 +275,36 @@ def test_the_reference_module_is_written_deterministically(tmp_path):
     assert len(made["rows"]) == n and made["rows"][0]["perturbation"] == "vprc.brightness"
 
 
+def test_the_reference_is_reproduced_byte_for_byte_by_a_fresh_run(tmp_path):
+    """Two reference runs from empty caches write the same module (a tiny world and two
+    types here; the real one is the suite world and all 18)."""
+    from vprbench.suite.reference import BACKEND, make_reference, write_module
+
+    raw = {
+        "name": "tiny-reference",
+        "dataset": {
+            "adapter": "synthetic",
+            "environment": "synth-office-a",
+            # the CNN's smallest input; few images: two fresh runs
+            "params": {"height": 32, "width": 64, "map_spacing": 4.0, "query_spacing": 5.0},
+        },
+        "queries": {"conditions": ["night"]},
+        "describers": ["efficientnet-lite0"],
+        "describe": BACKEND,
+        "sweep": {"perturbations": [{"name": f"vprc.{k}", "levels": [0, 5]} for k in TINY_TYPES]},
+        "outputs": {"plots": False},
+    }
+    files = []
+    for k in range(2):
+        made = make_reference(parse_protocol(raw), tmp_path / f"r{k}", tmp_path / f"c{k}")
+        files.append(write_module(made, tmp_path / f"ref{k}.py").read_bytes())
+    assert files[0] == files[1]
+    assert b"vprc.partial_fov" in files[0] and b"renderer_version" in files[0]
+
+
+TINY_TYPES = ("gaussian_noise", "partial_fov")
+
+
 def test_the_reference_run_is_the_suite_protocol_with_the_model_alone(tmp_path, capsys):
     from vprbench.suite.reference import main as make_reference
     from vprbench.suite.reference import reference_protocol

@@ -217,9 +217,20 @@ def reference_protocol(path: Path | str = PROTOCOL) -> Any:
     return parse_protocol(raw, source)
 
 
+def make_reference(
+    protocol: Any, results_root: Path, cache_dir: Path | None = None, source: str = ""
+) -> dict[str, Any]:
+    """Run ``protocol`` (see :func:`reference_protocol`) and return its reference record."""
+    from vprbench.run import run_protocol
+
+    result = run_protocol(
+        protocol, results_root=results_root, cache_dir=cache_dir, progress=False, source=source
+    )
+    return reference_from_run(result.summary, result.manifest)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from vprbench.errors import VPRBenchError
-    from vprbench.run import run_protocol
     from vprbench.runlog import configure_console
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -231,17 +242,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     configure_console()  # warnings and progress on stderr, as from the vprbench command
     try:
         protocol = reference_protocol(args.protocol)
-        result = run_protocol(
-            protocol,
-            results_root=Path(args.results),
-            cache_dir=Path(args.cache) if args.cache else None,
-            progress=False,
-            source=args.protocol,
-        )
+        cache = Path(args.cache) if args.cache else None
+        reference = make_reference(protocol, Path(args.results), cache, args.protocol)
     except VPRBenchError as exc:  # bad input: one line, exit 2, nothing written
         print(f"vprbench.suite.reference: error: {exc}", file=sys.stderr)
         return 2
-    path = write_module(reference_from_run(result.summary, result.manifest), Path(args.out))
+    path = write_module(reference, Path(args.out))
     print(f"wrote {path}")
     return 0
 
