@@ -213,3 +213,14 @@ def test_synthetic_camera_is_the_renderers(tmp_path):
     info = SYNTHETIC.describe_environment("synth-office-a", params)
     assert info.camera == {"projection": "cylindrical", "vfov": 75.0, "forward": "column0"}
     assert SYNTHETIC.load("synth-office-a", params, tmp_path).meta["camera"] == info.camera
+
+
+def test_a_view_smaller_than_a_describer_accepts(tmp_path, capsys):
+    axis = {"name": "view", "levels": [90], "params": {"size": [16, 64]}}
+    path = _synthetic(tmp_path, axis)
+    raw = yaml.safe_load(path.read_text())
+    raw["describers"] = ["raw", "efficientnet-lite0"]
+    path.write_text(yaml.safe_dump(raw))
+    _rejected_by_all(
+        path, tmp_path, capsys, "sweep.perturbations.0.params.size", "16x64", "at least 32x32"
+    )

@@ -93,10 +93,30 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
                     perturbation.bind({"camera": info.camera}).check_ready()
                 except VPRBenchError as exc:
                     fail(f"sweep.perturbations.{i}", f"level {level} on '{env}': {exc}")
+            _check_output_size(protocol, perturbation, f"sweep.perturbations.{i}", fail)
     if protocol.sweep.suite:
         from vprbench.suite.reference import warn_if_stale
 
         warn_if_stale(protocol)
+
+
+def _check_output_size(protocol: Any, perturbation: Any, path: str, fail: Fail) -> None:
+    """A perturbation with a fixed output size (a view's ``size``) gives every describer
+    images it accepts (``Describer.min_size``), else the run would fail mid-sweep."""
+    fixed = perturbation.output_shape((0, 0, 3))[:2]
+    if fixed == (0, 0):
+        return  # keeps the input's size
+    for cell in protocol.describers:
+        for stage in ("coarse", "fine"):
+            conf = getattr(cell, stage)
+            minimum = getattr(describer_class(conf.name), "min_size", 1)
+            if min(fixed) < minimum:
+                fail(
+                    f"{path}.params.size",
+                    f"{perturbation.name} output {fixed[0]}x{fixed[1]} is smaller than "
+                    f"describer '{excerpt(conf.label)}' accepts; expected at least "
+                    f"{minimum}x{minimum}",
+                )
 
 
 def check_trainable_cells(protocol: Any, matrix: Any, fail: Fail) -> None:
