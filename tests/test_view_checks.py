@@ -224,3 +224,30 @@ def test_a_view_smaller_than_a_describer_accepts(tmp_path, capsys):
     _rejected_by_all(
         path, tmp_path, capsys, "sweep.perturbations.0.params.size", "16x64", "at least 32x32"
     )
+
+
+def test_no_view_of_360loc_pinhole_or_fisheye_queries(tmp_path, capsys):
+    from tests.test_adapters import loc360_tree, pose_line, write_image
+
+    root = loc360_tree(tmp_path / "360Loc")
+    scene = root / "atrium"
+    write_image(scene / "query_pinhole" / "daytime_pinhole_1" / "0000_0.jpg", seed=20)
+    (scene / "pose" / "query_gt_pinhole_day.txt").write_text(pose_line("0000.jpg", 1, 2, 45))
+    dataset = {"adapter": "360loc", "environment": "atrium", "params": {"root": str(root)}}
+    dataset["params"]["size"] = SIZE
+    strip = {"name": "view", "levels": [120], "params": {"model": "cylindrical"}}
+    path = _protocol(tmp_path, dataset, strip, ["day", "day", "pinhole-day"])
+    _rejected_by_all(
+        path, tmp_path, capsys, "queries.conditions", "pinhole-day", "not 360-degree panoramas"
+    )
+    # the 360 queries alone are fine, and a view of the map only does not touch the crops
+    assert main(["validate", str(_protocol(tmp_path, dataset, strip, ["day", "day"]))]) == 0
+    on_map = {**strip, "apply_to": "map"}
+    ok = _protocol(tmp_path, dataset, on_map, ["day", "day", "pinhole-day"])
+    assert main(["validate", str(ok)]) == 0
+    # the suite's partial FOV is a view; its other types apply to any image
+    fov = {"name": "vprc.partial_fov", "levels": [0, 2]}
+    bad = _protocol(tmp_path, dataset, fov, ["day", "day", "pinhole-day"])
+    _rejected_by_all(bad, tmp_path, capsys, "queries.conditions", "vprc.partial_fov")
+    fog = {"name": "vprc.fog", "levels": [0, 2]}
+    assert main(["validate", str(_protocol(tmp_path, dataset, fog, ["day", "pinhole-day"]))]) == 0

@@ -83,9 +83,10 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
     from vprbench.perturb import build_perturbation
 
     for i, axis in enumerate(protocol.sweep.perturbations):
+        level_built = None
         for level in axis.levels:
             try:
-                perturbation = build_perturbation(axis.name, level, **axis.params)
+                perturbation = level_built = build_perturbation(axis.name, level, **axis.params)
             except VPRBenchError:
                 continue  # reported by vprbench.protocol's own check, with its context
             for env, info in infos.items():
@@ -94,10 +95,34 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
                 except VPRBenchError as exc:
                     fail(f"sweep.perturbations.{i}", f"level {level} on '{env}': {exc}")
             _check_output_size(protocol, perturbation, f"sweep.perturbations.{i}", fail)
+        if level_built and level_built.needs_panorama:
+            _check_panoramic_queries(protocol, axis, level_built, i, infos, fail)
     if protocol.sweep.suite:
         from vprbench.suite.reference import warn_if_stale
 
         warn_if_stale(protocol)
+
+
+def _check_panoramic_queries(
+    protocol: Any, axis: Any, perturbation: Any, i: int, infos: Mapping[str, Any], fail: Fail
+) -> None:
+    """A camera view is rendered from panoramas: not from the queries of conditions whose
+    images are crops already (360Loc's pinhole and fisheye queries)."""
+    apply_to = axis.apply_to or perturbation.default_apply_to
+    if apply_to not in ("queries", "both"):
+        return
+    for env, info in infos.items():
+        flat = set((info.camera or {}).get("not_panoramic") or ())
+        chosen = list(protocol.queries.conditions or info.conditions)
+        bad = [c for c in chosen if c in flat]
+        if bad:
+            ok = [c for c in chosen if c not in flat] or ["(none)"]
+            fail(
+                "queries.conditions",
+                f"the '{env}' queries of {', '.join(bad)} are not 360-degree panoramas, but "
+                f"sweep.perturbations.{i} ({axis.name}) renders a camera view from one; "
+                f"expected only panoramic query conditions with that axis ({', '.join(ok)})",
+            )
 
 
 def _check_output_size(protocol: Any, perturbation: Any, path: str, fail: Fail) -> None:

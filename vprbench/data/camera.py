@@ -11,7 +11,9 @@ An adapter declares it in ``EnvironmentInfo.camera`` (known without loading any 
   environment does not know it (COLD: it depends on the unwrap radii);
 - ``forward``: which column looks along the heading, ``column0`` or ``centre``;
 - ``set_with`` (optional): the protocol field a user sets to declare what is unknown,
-  e.g. ``dataset.params.vfov``; used only in error messages, never in a fingerprint.
+  e.g. ``dataset.params.vfov``; used only in error messages, never in a fingerprint;
+- ``not_panoramic`` (optional): conditions whose images are not such panoramas
+  (360Loc's pinhole and fisheye crops), which a ``view`` cannot be rendered from.
 
 The folder adapter reads the model from ``dataset.params.camera`` (:class:`CameraParams`).
 """

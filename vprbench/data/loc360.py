@@ -61,7 +61,15 @@ SCENES = ("atrium", "concourse", "hall", "piatrium")
 DEFAULT_D = {"concourse": 5.0}
 DEFAULT_D_OTHER = 10.0
 #: 360Loc panoramas are equirectangular, the centre column along the camera's +z
-CAMERA = camera_model("equirectangular", None, "centre")
+
+
+def _camera(scene: Path) -> dict[str, Any]:
+    """The scene's camera model; its pinhole and fisheye crops are not panoramas."""
+    camera = camera_model("equirectangular", None, "centre")
+    camera["not_panoramic"] = sorted(device_conditions(scene))
+    return camera
+
+
 MAP_POSES = "pose/360_mapping_gt.txt"
 QUERY_POSES = re.compile(r"^query_gt_360_(?P<condition>[A-Za-z0-9-]+)\.txt$")
 POSE_FIELDS = ("x", "y", "z", "qw", "qx", "qy", "qz")
@@ -218,7 +226,7 @@ class Loc360Adapter(Adapter):
         conditions |= device_conditions(scene)  # pinhole-day, fisheye1-night, ...
         ordered = sorted(conditions, key=lambda c: (c != "day", c != "night", c))
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d, CAMERA)
+        return EnvironmentInfo(environment, tuple(ordered), False, ("day",), d, _camera(scene))
 
     def load(
         self, environment: str, params: dict[str, Any], cache_dir: Path, progress: bool = False
@@ -272,8 +280,9 @@ class Loc360Adapter(Adapter):
             {r.condition for r in records}, key=lambda c: (c != "day", c != "night", c)
         )
         d = DEFAULT_D.get(environment, DEFAULT_D_OTHER)
-        info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d, CAMERA)
-        meta = {"default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER), "camera": CAMERA}
+        camera = _camera(scene)
+        info = EnvironmentInfo(environment, tuple(conditions), False, ("day",), d, camera)
+        meta = {"default_d": DEFAULT_D.get(environment, DEFAULT_D_OTHER), "camera": camera}
         return build_placeset("360Loc", records, info, p, cache_dir, progress, meta)
 
 

@@ -89,6 +89,9 @@ class Perturbation:
     #: What ``level`` measures and its unit, named on figure axes ("noise σ", "grey levels").
     parameter: ClassVar[str] = "level"
     unit: ClassVar[str] = ""
+    #: Renders from a 360-degree panorama (a camera view): validation refuses it on
+    #: conditions whose images are not panoramas (``camera["not_panoramic"]``).
+    needs_panorama: ClassVar[bool] = False
 
     @classmethod
     def axis_label(cls) -> str:

@@ -92,6 +92,7 @@ class View(Perturbation):
     name = "view"
     version = 1
     default_apply_to = "queries"
+    needs_panorama = True
 
     def __init__(
         self,

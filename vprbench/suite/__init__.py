@@ -337,7 +337,12 @@ def _register(corruption: Corruption) -> type[SuiteCorruption]:
     cls = type(
         f"VPRC_{corruption.name}",
         (SuiteCorruption,),
-        {"name": PREFIX + corruption.name, "corruption": corruption, "__doc__": corruption.source},
+        {
+            "name": PREFIX + corruption.name,
+            "corruption": corruption,
+            "__doc__": corruption.source,
+            "needs_panorama": corruption.name == "partial_fov",  # a view
+        },
     )
     PERTURBATIONS.register(cls.name, cls)
     return cls
