@@ -16,7 +16,9 @@
 - every perturbation level is bound to each environment's camera model
   (``EnvironmentInfo.camera``) and must be ready to run there (``check_ready``: a ``view``
   needs the panoramas' projection, and a pinhole or fisheye view of a cylinder their
-  vertical FOV; :func:`check_perturbations`);
+  vertical FOV; :func:`check_perturbations`); one with a fixed output ``size`` must
+  give every describer at least its ``min_size``; one that ``needs_panorama`` must not
+  apply to queries of conditions the camera model lists as ``not_panoramic``;
 - a ``sweep.suite`` protocol on the suite world whose pinned reference was made on
   another world (a renderer change) gets a loud warning: its run reports no CE until
   the reference is regenerated (:mod:`vprbench.suite.reference`).

@@ -36,7 +36,8 @@ are checked when the view is built; the camera model it needs from the environme
 (``EnvironmentInfo.camera``, vprbench/data/camera.py) when the protocol is validated
 (:func:`vprbench.plugins.check_perturbations`, the path ``validate``, ``plan`` and ``run``
 share): an unknown projection, or the unknown vertical FOV of a cylindrical panorama
-under a pinhole or fisheye view, is an error naming the field to set.
+under a pinhole or fisheye view, is an error naming the field to set; so are a ``size``
+below a describer's ``min_size`` and queries that are not panoramas (360Loc's crops).
 """
 
 from __future__ import annotations
