@@ -169,9 +169,12 @@ def test_conditions_look_different(office):
             diffs[cond].append(np.abs(other - base).mean())
             if cond == "night":
                 means["night"].append(other.mean())
-    assert np.mean(diffs["night"]) > 25
-    assert np.mean(diffs["sunny"]) > 12
-    assert np.mean(means["night"]) < 0.85 * np.mean(means["cloudy"])
+    # mean absolute difference per pixel (0-255) from the same pose by cloudy day: dark
+    # windows and lamp light at night, sun patches, glare and exposure shifts by sun
+    assert np.mean(diffs["night"]) > 15
+    assert np.mean(diffs["sunny"]) > 25
+    # the lamps and the adapted camera keep night interiors about as bright as by day
+    assert abs(np.mean(means["night"]) / np.mean(means["cloudy"]) - 1) < 0.2
 
 
 def test_yaw_turns_the_panorama(office):
@@ -254,3 +257,88 @@ def test_other_environments_render(name):
     assert len(world.rooms) >= 7
     images = world.render_many(list(table["key"].iloc[[0, -1]]))
     assert images.shape == (2, 32, 128, 3) and images.std() > 5
+
+
+# --- lighting definitions (the calibration against COLD, issue 11) -------------------
+
+LUMA = np.float32([0.3, 0.59, 0.11])
+
+
+def _face_display(world: World, condition: str, k: int) -> np.ndarray:
+    """Display luminance (nz, nu) of static face ``k`` as baked under ``condition``."""
+    baked = world._bake(condition)
+    nu, nz = int(baked.face_nu[k]), int(baked.face_nz[k])
+    start = int(baked.face_off[k])
+    rgb = baked.atlas[start : start + nu * nz].reshape(nu, nz, 3).transpose(1, 0, 2)
+    return rgb.astype(np.float32) @ LUMA
+
+
+def _floor_display(world: World, condition: str) -> np.ndarray:
+    """Display luminance (ny, nx) of the floor raster baked under ``condition``."""
+    baked = world._bake(condition)
+    raster = world._static()[1]
+    n = raster.nx * raster.ny
+    rgb = baked.atlas[baked.floor_off : baked.floor_off + n].reshape(raster.ny, raster.nx, 3)
+    return rgb.astype(np.float32) @ LUMA
+
+
+def test_night_windows_are_dark_and_lamps_light_the_rooms(office):
+    refs, raster = office._static()
+    blinds = office._bake("night").baker.blinds | office._bake("cloudy").baker.blinds
+    glass = {"cloudy": [], "night": []}
+    wall = {"cloudy": [], "night": []}
+    for k, ref in enumerate(refs):
+        if ref.tex.window is None or ref.room < 0 or ref.room in blinds:
+            continue
+        for cond in glass:
+            lum = _face_display(office, cond, k)
+            glass[cond].append(lum[ref.tex.window > 0.5])
+            wall[cond].append(lum[ref.tex.window == 0])
+    cloudy, night = np.concatenate(glass["cloudy"]), np.concatenate(glass["night"])
+    assert len(night) > 100
+    # overcast windows glow brighter than the walls around them; at night they are dark
+    assert cloudy.mean() > 150 and cloudy.mean() > np.median(np.concatenate(wall["cloudy"]))
+    assert night.mean() < 0.5 * np.median(np.concatenate(wall["night"]))
+    assert night.mean() < 0.4 * cloudy.mean()
+    # every room is lit by its ceiling lamps: its floor is about as bright as by day
+    floor = {c: _floor_display(office, c) for c in ("cloudy", "night")}
+    for i, room in enumerate(office.plan.rooms):
+        inside = raster.room == i
+        day, lamp = np.median(floor["cloudy"][inside]), np.median(floor["night"][inside])
+        assert lamp > 0.6 * day, room.name
+    # and the lamp fixtures on the ceiling glow
+    baked = office._bake("night")
+    n = raster.nx * raster.ny
+    ceiling = baked.atlas[baked.ceiling_off : baked.ceiling_off + n].reshape(
+        raster.ny, raster.nx, 3
+    )
+    assert np.median(ceiling[raster.lamp >= 0].astype(np.float32) @ LUMA) > 240
+
+
+def test_sunny_casts_sun_patches_brighter_than_the_cloudy_floor(office):
+    raster = office._static()[1]
+    baker = office._bake("sunny").baker
+    xs, ys = raster.centers()
+    gx, gy = np.meshgrid(xs, ys)
+    patch = np.zeros((raster.ny, raster.nx), bool)
+    for i in range(len(office.plan.rooms)):
+        inside = raster.room == i
+        p = np.stack([gx[inside], gy[inside], np.zeros(inside.sum())], 1)
+        patch[inside] = baker._sun_transmittance(p, i) > 0.5
+    assert patch.sum() > 50  # the sun reaches the floor of some rooms
+    sunny, cloudy = _floor_display(office, "sunny"), _floor_display(office, "cloudy")
+    in_rooms = raster.room >= 0
+    assert np.median(sunny[patch]) > np.percentile(cloudy[in_rooms], 95)
+    assert np.median(sunny[patch]) > 1.5 * np.median(cloudy[patch])
+    # outside the patches the sunny exposure leaves the room darker: strong contrast
+    shade = in_rooms & ~patch
+    assert np.median(sunny[patch]) > 2.0 * np.median(sunny[shade])
+
+
+def test_lighting_is_deterministic_under_the_seed(office):
+    fresh = get_world("synth-office-a", SMALL)
+    other = get_world("synth-office-a", {**SMALL, "seed": 1})
+    for cond in ("night", "sunny"):
+        assert np.array_equal(office._bake(cond).atlas, fresh._bake(cond).atlas)
+        assert office._bake(cond).baker.blinds == fresh._bake(cond).baker.blinds
+    assert other.fingerprint() != office.fingerprint()

@@ -30,18 +30,25 @@ class Condition:
     screen: float  # self-lit displays
     night: bool = False  # facade windows and lamp posts lit
     bloom: float = 0.0  # lens glare around blown-out highlights (sunny)
+    veil: float = 0.0  # wide veiling glare around blown-out highlights, relative to bloom
     blinds: float = 0.0  # share of rooms whose venetian blinds are lowered
     view: float = 1.0  # brightness of the view through windows relative to ``sky``
+    # camera auto-exposure: the share (exponent) of a frame's brightness difference it
+    # compensates, and the random frame-to-frame gain wobble (std, relative)
+    auto_exposure: float = 0.25
+    exposure_jitter: float = 0.03
 
 
 CONDITIONS: dict[str, Condition] = {
-    # overcast daylight: bright diffuse windows, lamps only where no window is
+    # overcast daylight: dull diffuse windows, so the lamps of windowless rooms and every
+    # other corridor lamp (daylight sensors) and the ambient term weigh about as much as
+    # they do at night; calibrated with benchmarks/bench_world_profile.py (README)
     "cloudy": Condition(
         "cloudy",
-        sky=2.2,
+        sky=1.3,
         sky_color=(0.92, 0.97, 1.05),
         ambient=0.12,
-        lamps="windowless",
+        lamps="rooms",
         lamp_power=0.9,
         lamp_color=(1.0, 0.96, 0.9),
         sun=0.0,
@@ -51,26 +58,32 @@ CONDITIONS: dict[str, Condition] = {
         white_balance=(1.0, 1.0, 1.0),
         screen=0.5,
         view=0.3,
+        exposure_jitter=0.06,
     ),
-    # windows black, every lamp on (warm), a darker exposure and more sensor noise
+    # COLD's night: windows black, every ceiling lamp on and the camera's auto-exposure and
+    # white balance adapted to them, so interiors are about as bright as by day; moderate
+    # sensor noise. Calibrated (benchmarks/bench_world_profile.py) so the untrained CNN
+    # loses little here, as the paper's baseline on FR-A does (93.02 vs 92.22 cloudy).
     "night": Condition(
         "night",
         sky=0.02,
         sky_color=(0.35, 0.45, 0.8),
-        ambient=0.01,
+        ambient=0.12,
         lamps="all",
-        lamp_power=1.0,
-        lamp_color=(1.0, 0.74, 0.45),
+        lamp_power=0.9,
+        lamp_color=(1.0, 0.96, 0.9),
         sun=0.0,
         sun_color=(1, 1, 1),
-        target=0.12,
-        noise=0.035,
-        white_balance=(1.0, 0.93, 0.8),
-        screen=0.9,
+        target=0.26,
+        noise=0.015,
+        white_balance=(1.0, 1.0, 1.0),
+        screen=0.5,
         night=True,
-        blinds=0.25,
     ),
-    # low sun: hard bright patches, blown windows and glare, half the blinds lowered
+    # COLD's hardest condition: low sun through the windows, hard patches on floors and
+    # walls that blow out, saturated windows with glare and a wide veiling flare, half the
+    # blinds lowered, an over-exposed camera whose gain wobbles from frame to frame
+    # (FR-A baseline 81.41, 11 points under cloudy)
     "sunny": Condition(
         "sunny",
         sky=5.0,
@@ -79,14 +92,16 @@ CONDITIONS: dict[str, Condition] = {
         lamps="rooms",
         lamp_power=0.9,
         lamp_color=(1.0, 0.96, 0.9),
-        sun=14.0,
+        sun=30.0,
         sun_color=(1.0, 0.92, 0.75),
-        target=0.1,
+        target=0.2,
         noise=0.01,
         white_balance=(1.0, 0.97, 0.9),
         screen=0.5,
-        bloom=0.6,
+        bloom=1.0,
+        veil=1.5,
         blinds=0.5,
+        exposure_jitter=0.1,
     ),
     # outdoors by day: blue sky, sun with facade and tree shadows
     "day": Condition(

@@ -8,19 +8,28 @@ import numpy as np
 from vprbench.world.conditions import Condition
 
 
-def bloom(img: np.ndarray, strength: float) -> np.ndarray:
+def bloom(img: np.ndarray, strength: float, veil: float = 0.0) -> np.ndarray:
     """Glare: blown-out regions bleed light into their surroundings (computed at 1/4 size).
 
-    The panorama wraps around horizontally, so the blur does too.
+    ``veil`` adds veiling glare, light scattered in the lens over a wide angle, which
+    washes out the contrast of everything around a sunlit window. The panorama wraps
+    around horizontally, so the blur does too.
     """
     h, w = img.shape[:2]
     small = cv2.resize(img, (max(1, w // 4), max(1, h // 4)), interpolation=cv2.INTER_AREA)
     hot = np.maximum(small - np.float32(220), 0) * np.float32(strength * 255 / 35)
-    sigma = max(1.0, w / 170)
-    pad = min(int(3 * sigma) + 1, hot.shape[1])
-    wrapped = np.concatenate([hot[:, -pad:], hot, hot[:, :pad]], axis=1)
+    glow = _wrapped_blur(hot, max(1.0, w / 170))
+    if veil > 0:
+        glow += _wrapped_blur(hot, max(1.0, w / 40)) * np.float32(veil)
+    return cv2.resize(glow, (w, h), interpolation=cv2.INTER_LINEAR)
+
+
+def _wrapped_blur(img: np.ndarray, sigma: float) -> np.ndarray:
+    """Gaussian blur that wraps around the panorama's seam (columns)."""
+    pad = min(int(3 * sigma) + 1, img.shape[1])
+    wrapped = np.concatenate([img[:, -pad:], img, img[:, :pad]], axis=1)
     glow = cv2.GaussianBlur(wrapped, (0, 0), sigmaX=sigma, borderType=cv2.BORDER_REFLECT)
-    return cv2.resize(glow[:, pad:-pad], (w, h), interpolation=cv2.INTER_LINEAR)
+    return glow[:, pad:-pad]
 
 
 class Sensor:
@@ -45,14 +54,17 @@ class Sensor:
             self._bank = bank_rng.standard_normal(3 * clean.size + 4096, np.float32)
         if cond.bloom > 0:
             img = clean.astype(np.float32)
-            img += bloom(img, cond.bloom)
+            img += bloom(img, cond.bloom, cond.veil)
             mean = float(img[::4, ::4].mean()) / 255
         else:
             img = None
             mean = float(clean[::4, ::4].mean()) / 255
-        # auto-exposure compensates a quarter of the brightness difference, plus jitter
-        gain = float(np.clip((0.42 / max(mean, 1e-3)) ** 0.25, 0.85, 1.25))
-        gain *= float(1.0 + 0.03 * rng.standard_normal())
+        # auto-exposure compensates part of the brightness difference, plus jitter; a
+        # glaring view (bloom counted in the mean) makes the whole frame darker
+        ae = cond.auto_exposure
+        lo, hi = 0.85 ** (ae / 0.25), 1.25 ** (ae / 0.25)
+        gain = float(np.clip((0.42 / max(mean, 1e-3)) ** ae, lo, hi))
+        gain *= float(1.0 + cond.exposure_jitter * rng.standard_normal())
         start = int(rng.integers(len(self._bank) - clean.size))
         noise = self._bank[start : start + clean.size].reshape(clean.shape)
         sigma = np.float32(cond.noise * noise_scale * 255)

@@ -32,7 +32,7 @@ from vprbench.world.trajectories import Path as CameraPath
 from vprbench.world.trajectories import sample_path
 
 #: bump whenever a change alters rendered pixels, so caches of older renders are not reused
-RENDERER_VERSION = "1"
+RENDERER_VERSION = "2"  # 2: lighting calibrated against COLD (issue 11)
 
 #: columns of ``World.records()``
 RECORD_COLUMNS = [
