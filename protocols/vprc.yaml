@@ -3,7 +3,7 @@
 # The world is pinned (vprbench.suite.SUITE_WORLD: synth-office-a at 64x256, map every
 # 0.5 m, queries every 1 m: 85 per condition) because the reference errors that normalise
 # CE were computed on exactly this world (python -m vprbench.suite.reference, about
-# 9 CPU-minutes); change it and the run reports no CE, only mRR. If the renderer changes,
+# 10 CPU-minutes); change it and the run reports no CE, only mRR. If the renderer changes,
 # the stored reference no longer matches and validate/plan/run say so (regenerate it).
 # Add your describer to `describers` (or --set describers=[...]) and cite `suite: vprc-1`
 # with the reference world's fingerprint (vprbench/suite/_reference_vprc1.py).

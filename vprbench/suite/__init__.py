@@ -48,7 +48,7 @@ REFERENCE_SHAPE = (32, 128)
 #: The world of the pinned reference (and of protocols/vprc.yaml, which must match it):
 #: synth-office-a at 64x256, map every 0.5 m (170 images), queries every 1 m along the
 #: query sequences (85 per condition, so one query is 1.2 points). Sized so the
-#: reference run is about 9 CPU-minutes here (benchmarks/bench_suite.py).
+#: reference run is about 10 CPU-minutes here (benchmarks/bench_suite.py).
 SUITE_WORLD: dict[str, Any] = {
     "adapter": "synthetic",
     "environment": "synth-office-a",

@@ -10,7 +10,7 @@ which runs ``protocols/vprc.yaml`` (its world must be :data:`vprbench.suite.SUIT
 with ``describers: [efficientnet-lite0]``, ONNX Runtime on one thread (pinned, so the
 numbers do not depend on the machine's core count), and rewrites that module atomically.
 The same code, world and package versions give the same file byte for byte (rows sorted,
-keys sorted; nothing time- or machine-dependent is written). About 9 CPU-minutes on the
+keys sorted; nothing time- or machine-dependent is written). About 10 CPU-minutes on the
 2-core machine here (``benchmarks/bench_suite.py``; README, VPR-C).
 
 The module records the world it was made on: adapter, environment, world parameters,
