@@ -32,6 +32,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.data import PlaceSet, representatives
+from vprbench.data.lazy import LazyImages
 from vprbench.describe import Describer, build_describer, describe_images
 from vprbench.errors import ProtocolError
 from vprbench.integrity import checkpoint_damage, file_sha256, remove_checkpoint, seal, unseal
@@ -142,7 +143,9 @@ class _Embedder:
     function the describer computes (eval mode) at a fraction of the cost.
     """
 
-    def __init__(self, describer: Describer, images: np.ndarray, conf: StageTraining) -> None:
+    def __init__(
+        self, describer: Describer, images: np.ndarray | LazyImages, conf: StageTraining
+    ) -> None:
         self.describer, self.images = describer, images
         self.rest = None
         if conf.cache_frozen and conf.freeze > 0:
@@ -162,6 +165,8 @@ class _Embedder:
 
     def __call__(self) -> np.ndarray:
         if self.rest is None:
+            if isinstance(self.images, LazyImages):  # the batches, read as they are described
+                return describe_images(self.describer, self.images.__getitem__, len(self.images))
             return describe_images(self.describer, self.images)
         import torch
 
@@ -285,7 +290,8 @@ def finetune(
     every = max(1, -(-steps // conf.checkpoints))
 
     recomputed = _check_stored(directory)
-    train_images = images(train_rows)
+    # read a batch at a time through the run's image path, never all at once
+    train_images = LazyImages(images, train_rows)
     result = train(
         model,
         train_images,
@@ -318,7 +324,7 @@ def finetune(
         scores: dict[str, float] = {}
         margins: dict[str, float] = {}
         if len(val_rows) and len(saved) > 1:
-            embed = _Embedder(describer, np.concatenate([train_images, images(val_rows)]), conf)
+            embed = _Embedder(describer, train_images.concat(LazyImages(images, val_rows)), conf)
             for path in saved:
                 load_checkpoint(path, model)
                 scores[path.name], margins[path.name] = _score(

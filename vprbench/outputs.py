@@ -13,6 +13,7 @@ Which tables and figures a run writes follows from the axes its protocol sweeps:
 from __future__ import annotations
 
 import hashlib
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +22,7 @@ import pandas as pd
 
 from vprbench.matrix import Matrix, cell_slug
 from vprbench.metrics import CELL_KEYS, summarize
+from vprbench.output_index import OutputIndex
 from vprbench.protocol import Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
 from vprbench.results import write_table, write_text
@@ -120,7 +122,7 @@ def _markdown(protocol: Protocol, matrix: Matrix, summary: pd.DataFrame) -> str:
 
 def _foundation_plots(
     protocol: Protocol, matrix: Matrix, out_dir: Path, summary: pd.DataFrame,
-    records: pd.DataFrame, state: dict[str, Any],
+    records: pd.DataFrame, state: dict[str, Any], index: OutputIndex,
 ) -> list[Path]:  # fmt: skip
     files: list[Path] = []
     for env, setting in matrix.settings.items():
@@ -133,18 +135,33 @@ def _foundation_plots(
             metrics.insert(0, ("room_accuracy", "room retrieval accuracy (%)"))
         rows = summary[summary["environment"] == env]
         path = out_dir / "plots" / f"bars{suffix}.png"
-        files.append(plot_condition_bars(rows, metrics, setting.query_conditions, path))
+        conditions = list(setting.query_conditions)
+        files += index.produce(
+            path.name,
+            (rows, metrics, conditions),
+            partial(plot_condition_bars, rows, metrics, conditions, path),
+        )
         plan = state.get("plans", {}).get(env)
         map_rows = state.get("map_rows", {}).get(env)
         if map_rows is None:
             continue
+        # the floor plan is drawn from the world, which the dataset fingerprint names
+        world = (state.get("datasets", {}).get(env) or {}).get("fingerprint") if plan else None
         for cell in cells:
             cell_records = records[records["cell"] == cell.cell_id]
             path = out_dir / "plots" / f"map_{cell_slug(cell.cell_id)}.png"
-            files.append(
-                plot_qualitative_maps(
-                    cell_records, map_rows, setting.query_conditions, path, cell.cell_id, plan
-                )
+            files += index.produce(
+                path.name,
+                (cell_records, map_rows, conditions, cell.cell_id, world),
+                partial(
+                    plot_qualitative_maps,
+                    cell_records,
+                    map_rows,
+                    conditions,
+                    path,
+                    cell.cell_id,
+                    plan,
+                ),
             )
     return files
 
@@ -152,7 +169,9 @@ def _foundation_plots(
 def _sweep_outputs(
     protocol: Protocol, matrix: Matrix, out_dir: Path, summary: pd.DataFrame,
     state: dict[str, Any], records: pd.DataFrame | None = None,
+    index: OutputIndex | None = None,
 ) -> list[Path]:  # fmt: skip
+    index = index or OutputIndex(out_dir)
     files: list[Path] = []
     plots = protocol.outputs.plots
     if protocol.sweep.perturbations:
@@ -168,21 +187,28 @@ def _sweep_outputs(
         if plots:
             from vprbench.report.degradation import plot_degradation, plot_examples
 
-            files += plot_degradation(summary, out_dir / "plots")
+            files += index.produce(
+                "degradation", summary, lambda: plot_degradation(summary, out_dir / "plots")
+            )
             for env, examples in state.get("examples", {}).items():
                 if examples:
                     suffix = f"_{env}" if len(matrix.settings) > 1 else ""
-                    files.append(
-                        plot_examples(examples, out_dir / "plots" / f"examples{suffix}.png")
+                    path = out_dir / "plots" / f"examples{suffix}.png"
+                    files += index.produce(
+                        path.name,
+                        examples,
+                        partial(plot_examples, examples, path),
                     )
     if plots and protocol.sweep.train_size != ["all"]:
         from vprbench.report.degradation import plot_train_size
 
         sizes = [d.get("n_map") for d in state.get("datasets", {}).values()]
         map_size = max((n for n in sizes if n), default=None)  # where "all" sits
-        path = plot_train_size(summary, out_dir / "plots" / "train_size.png", map_size)
-        if path is not None:
-            files.append(path)
+        files += index.produce(
+            "train_size.png",
+            (summary, map_size),
+            lambda: plot_train_size(summary, out_dir / "plots" / "train_size.png", map_size),
+        )
     losses_vary = len(protocol.losses) > 1
     # Loss tables compare losses on one model; a zoo protocol zips losses with describers.
     one_model = summary["describer_coarse"].nunique() == 1 == summary["describer_fine"].nunique()
@@ -192,13 +218,20 @@ def _sweep_outputs(
         setting = next(iter(matrix.settings.values()))
         clean = summary[summary["train_size"] == "all"]
         if not clean.empty:
-            files += write_loss_tables(
-                clean, list(setting.query_conditions), out_dir / "tables", records=records
+            conditions = list(setting.query_conditions)
+            files += index.produce(
+                "loss tables",
+                (clean, conditions, records),
+                lambda: write_loss_tables(clean, conditions, out_dir / "tables", records=records),
             )
     if len(matrix.settings) > 1 and protocol.outputs.plots:
         from vprbench.report.experiments import write_environment_report
 
-        files += write_environment_report(summary, out_dir, records=records)
+        files += index.produce(
+            "environment report",
+            (summary, records),
+            lambda: write_environment_report(summary, out_dir, records=records),
+        )
     return files
 
 
@@ -211,7 +244,8 @@ def write_outputs(
         write_table(out_dir / f"queries.{protocol.outputs.per_query}", records),
         write_text(out_dir / "summary.md", _markdown(protocol, matrix, summary)),
     ]
+    index = OutputIndex(out_dir)  # a figure is redrawn only when what it shows changed
     if protocol.outputs.plots and not protocol.sweep.perturbations:
-        files += _foundation_plots(protocol, matrix, out_dir, summary, records, state)
-    files += _sweep_outputs(protocol, matrix, out_dir, summary, state, records)
+        files += _foundation_plots(protocol, matrix, out_dir, summary, records, state, index)
+    files += _sweep_outputs(protocol, matrix, out_dir, summary, state, records, index)
     return summary, files

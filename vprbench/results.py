@@ -37,7 +37,9 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it into place.
 
     A reader never sees a half-written file, and an interrupted run leaves the old
-    file (or none) behind.
+    file (or none) behind. An existing file that already holds exactly the new bytes is
+    kept as it is (its modification time too), so a rerun that changes nothing rewrites
+    nothing.
     An OSError (disk full, read-only, a path through a file, a name too long) becomes a
     :class:`~vprbench.errors.ResourceError`: one line naming ``path`` and the cause.
     """
@@ -48,6 +50,9 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
         fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
         os.close(fd)
         write(Path(tmp))
+        if _same_bytes(Path(tmp), path):
+            Path(tmp).unlink()
+            return path
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would hide results from others
         os.replace(tmp, path)
     except BaseException as exc:
@@ -62,6 +67,22 @@ def write_atomic(path: Path, write: Callable[[Path], None]) -> Path:
             raise error from None
         raise
     return path
+
+
+def _same_bytes(new: Path, old: Path) -> bool:
+    """``old`` is a regular file holding exactly the bytes of ``new`` (compared in chunks)."""
+    try:
+        if old.is_symlink() or not old.is_file() or old.stat().st_size != new.stat().st_size:
+            return False
+        with open(new, "rb") as a, open(old, "rb") as b:
+            while True:
+                chunk = a.read(1 << 20)
+                if chunk != b.read(1 << 20):
+                    return False
+                if not chunk:
+                    return True
+    except OSError:
+        return False  # unreadable: replace it
 
 
 def _umask() -> int:

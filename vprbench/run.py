@@ -48,6 +48,7 @@ from vprbench.integrity import (
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
+from vprbench.output_index import unchanged_manifest
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
@@ -756,7 +757,16 @@ def _run(
         for name in ("queries.csv", "summary.csv")
         if (out_dir / name).exists()
     }
-    files.append(write_json(out_dir / "manifest.json", seal(manifest)))
+    kept = None if state["ran"] else unchanged_manifest(out_dir / "manifest.json", manifest)
+    if kept is None:
+        files.append(write_json(out_dir / "manifest.json", seal(manifest)))
+    else:  # nothing computed, nothing changed: the manifest of the run that made the outputs
+        log.info(
+            "nothing computed, no input changed: manifest of the run finished %s kept, "
+            "outputs kept as they were", kept["finished"],
+        )  # fmt: skip
+        manifest = kept
+        files.append(out_dir / "manifest.json")
     files.append(write_results_json(out_dir / "results.json", summary, manifest))
     with log_stage("report"):
         from vprbench.report.html import write_report

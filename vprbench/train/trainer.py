@@ -81,6 +81,7 @@ import torch
 from torch import nn
 from tqdm import tqdm
 
+from vprbench.data.lazy import LazyImages
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 from vprbench.integrity import (
@@ -320,12 +321,9 @@ def load_checkpoint(path: Path, model: nn.Module | None = None) -> dict[str, Any
 def _check_inputs(
     images: np.ndarray, triplets: np.ndarray, batch_size: int, lr: float, optimizer: str
 ) -> np.ndarray:
-    if not isinstance(images, np.ndarray) or images.dtype != np.uint8 or images.ndim != 4:
-        got = (
-            f"{images.dtype} {images.shape}"
-            if isinstance(images, np.ndarray)
-            else type(images).__name__
-        )
+    array_like = isinstance(images, np.ndarray | LazyImages)
+    if not array_like or images.dtype != np.uint8 or images.ndim != 4:
+        got = f"{images.dtype} {images.shape}" if array_like else type(images).__name__
         raise VPRBenchError(f"train: images must be a uint8 array (N, H, W, 3), got {got}")
     triplets = np.asarray(triplets)
     shape_ok = triplets.ndim == 2 and triplets.shape[1] == 3
@@ -383,7 +381,7 @@ def _set_rng_state(state: dict[str, torch.Tensor], device: torch.device) -> None
 
 def train(
     model: nn.Module,
-    images: np.ndarray,
+    images: np.ndarray | LazyImages,
     triplets: np.ndarray,
     loss: Callable[[torch.Tensor, torch.Tensor, torch.Tensor], torch.Tensor],
     *,
@@ -405,7 +403,8 @@ def train(
 ) -> TrainResult:
     """Fine-tune ``model`` in place on ``triplets`` of ``images``; see the module docstring.
 
-    ``images`` uint8 ``(N, H, W, 3)``; ``triplets`` ``(T, 3)`` rows of ``[anchor,
+    ``images`` uint8 ``(N, H, W, 3)``, an array or :class:`~vprbench.data.lazy.LazyImages`
+    (read a batch at a time, the same training); ``triplets`` ``(T, 3)`` rows of ``[anchor,
     positive, negative]`` indices into ``images``, trained in order in
     ``ceil(T / batch_size)`` steps. ``preprocess`` turns a uint8 batch into the model's
     float input (e.g. the describer's ``preprocess``). ``loss`` is a loss module such as
@@ -492,7 +491,7 @@ def train(
 
 def _run(
     model: nn.Module,
-    images: np.ndarray,
+    images: np.ndarray | LazyImages,
     triplets: np.ndarray,
     loss: Callable[..., torch.Tensor],
     opt: torch.optim.Optimizer,
@@ -619,7 +618,7 @@ def _run(
 def _fill_cache(
     model: nn.Module,
     split: tuple[Stage, Stage],
-    images: np.ndarray,
+    images: np.ndarray | LazyImages,
     triplets: np.ndarray,
     preprocess: Callable[[np.ndarray], torch.Tensor],
     device: torch.device,
