@@ -1,16 +1,22 @@
-"""Stage timings of the quickstart protocol (cold render cache, then warm).
+"""Stage timings of the quickstart protocol: cold, warm render cache, and a warm rerun.
 
     python benchmarks/bench_quickstart.py [--protocol protocols/quickstart.yaml]
+                                          [--set KEY=VALUE ...]
 
-Runs the protocol twice into a temporary results root (the first run renders the world
-and fills the render cache; the second reuses it) and prints the manifest's stage
-timings, per-describer extraction speed, localization time per query and peak memory.
+Runs the protocol three times into a temporary results root: cold (the first run renders
+the world and fills the render cache); again with the results folder and the descriptor
+cache removed (the render cache kept: everything but rendering is done again); and a
+rerun that changes nothing (every cell finished: nothing is computed, and no output is
+rewritten, figures and report included). Prints each run's
+stage timings (this invocation's, ``RunResult.invocation``), its wall time in this
+process, its share of the cold run, how many output files it rewrote, per-describer
+extraction speed, localization time per query and peak memory.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
+import hashlib
 import shutil
 import tempfile
 import time
@@ -19,36 +25,66 @@ from pathlib import Path
 from vprbench.protocol import load_protocol
 from vprbench.run import run_protocol
 
+#: Rewritten by every invocation by design (the run's own log and the folder lock).
+PER_INVOCATION = {"run.log", ".vprbench.lock", ".vprbench.lock.holder"}
+
+
+def snapshot(folder: Path) -> dict[str, tuple[int, str]]:
+    """{file: (mtime_ns, sha256)} of the results folder's outputs."""
+    if not folder.is_dir():
+        return {}
+    return {
+        str(f.relative_to(folder)): (
+            f.stat().st_mtime_ns,
+            hashlib.sha256(f.read_bytes()).hexdigest(),
+        )
+        for f in folder.rglob("*")
+        if f.is_file() and f.name not in PER_INVOCATION
+    }
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--protocol", default="protocols/quickstart.yaml")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = parser.parse_args()
-    protocol = load_protocol(args.protocol)
+    protocol = load_protocol(args.protocol, args.set)
     root = Path(tempfile.mkdtemp(prefix="vprbench-bench-"))
     try:
         rows = []
-        for label in ("cold", "warm render cache"):
-            shutil.rmtree(root / protocol.name, ignore_errors=True)  # keep only the cache
+        for label in ("cold", "warm render cache", "warm rerun, nothing changed"):
+            if label != "warm rerun, nothing changed":
+                shutil.rmtree(root / protocol.name, ignore_errors=True)  # keep the cache
+                shutil.rmtree(root / "cache" / "descriptors", ignore_errors=True)
+            before = snapshot(root / protocol.name)
             start = time.perf_counter()
             result = run_protocol(protocol, results_root=root, progress=False)
             total = time.perf_counter() - start
-            manifest = json.loads((result.out_dir / "manifest.json").read_text())
-            rows.append((label, total, manifest))
-        print(f"protocol {args.protocol}\n")
-        stages = list(rows[0][2]["stage_seconds"])
-        print(f"{'run':<20}" + "".join(f"{s:>11}" for s in stages) + f"{'total s':>11}")
-        for label, total, manifest in rows:
-            times = manifest["stage_seconds"]
-            cells = "".join(f"{times.get(s, 0):>11.1f}" for s in stages)
-            print(f"{label:<20}{cells}{total:>11.1f}")
-        manifest = rows[0][2]
+            after = snapshot(result.out_dir)
+            rewritten = sum(1 for f, v in after.items() if before.get(f) != v)
+            rows.append((label, total, result, rewritten, len(after)))
+        print(f"protocol {args.protocol} {' '.join(args.set)}\n")
+        stages = list(rows[0][2].invocation["stage_seconds"])
+        print("| run | " + " | ".join(stages) + " | total s | % of cold | files rewritten |")
+        print("|:--|" + "--:|" * (len(stages) + 3))
+        cold = rows[0][1]
+        for label, total, result, rewritten, n_files in rows:
+            times = result.invocation["stage_seconds"]
+            cells = " | ".join(f"{times.get(s, 0):.1f}" for s in stages)
+            print(f"| {label} | {cells} | {total:.1f} | {100 * total / cold:.1f} "
+                  f"| {rewritten} of {n_files} |")  # fmt: skip
+        manifest = rows[0][2].manifest
         print(f"\n{'describer':<22}{'images':>8}{'ms/image':>10}{'dim':>7}")
         for name, info in manifest["describers"].items():
-            print(f"{name:<22}{info['images']:>8}{info['ms_per_image']:>10.2f}{info['dim']:>7}")
-        summary = result.summary.groupby("cell", sort=False)[
-            ["search_ms_per_query", "localization_ms_per_query"]
-        ].mean()
+            dim = info.get("dim", "")
+            print(f"{name:<22}{info['images']:>8}{info['ms_per_image']:>10.2f}{dim:>7}")
+        summary = (
+            rows[0][2]
+            .summary.groupby("cell", sort=False)[
+                ["search_ms_per_query", "localization_ms_per_query"]
+            ]
+            .mean()
+        )
         print("\nper query (ms), mean over conditions")
         print(summary.round(3).to_string())
         print(f"\npeak memory: {manifest['peak_memory']}")

@@ -31,7 +31,8 @@ from vprbench.run import run_protocol
 def timed_run(protocol, root: Path) -> tuple[float, dict]:
     start = time.perf_counter()
     result = run_protocol(protocol, results_root=root, progress=False)
-    return time.perf_counter() - start, result.manifest
+    # this run's own counters (a rerun that changed nothing keeps the older manifest)
+    return time.perf_counter() - start, {**result.manifest, **result.invocation}
 
 
 def main() -> None:

@@ -48,7 +48,7 @@ from vprbench.integrity import (
 from vprbench.localize import Prediction, localize_global, localize_hierarchical
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
-from vprbench.output_index import unchanged_manifest
+from vprbench.output_index import RUN_ONLY, unchanged_manifest
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
@@ -78,6 +78,10 @@ class RunResult:
     files: list[Path] = field(default_factory=list)
     skipped_cells: list[str] = field(default_factory=list)
     manifest: dict[str, Any] = field(default_factory=dict)
+    #: This invocation's own clock and counters (stage_seconds, cache, ...): the same as
+    #: the manifest's, except after a rerun that changed nothing, which keeps the manifest
+    #: of the run that made the outputs.
+    invocation: dict[str, Any] = field(default_factory=dict)
 
     @property
     def queries(self) -> pd.DataFrame:
@@ -115,7 +119,8 @@ class ImageStore:
     """The pixels of an environment's images: up to ``KEEP_MAX`` images are loaded once
     on first use and kept; a larger environment streams, each request loading (from the
     adapter's render or pixel cache) only the rows asked for, so memory does not grow
-    with the number of images."""
+    with the number of images. Fine-tuning reads through it too, a batch at a time
+    (:class:`~vprbench.data.lazy.LazyImages`)."""
 
     #: Above this many images (about 800 MB at 128x512) nothing is held.
     KEEP_MAX = 4096
@@ -757,6 +762,7 @@ def _run(
         for name in ("queries.csv", "summary.csv")
         if (out_dir / name).exists()
     }
+    invocation = {k: manifest[k] for k in RUN_ONLY if k in manifest}
     kept = None if state["ran"] else unchanged_manifest(out_dir / "manifest.json", manifest)
     if kept is None:
         files.append(write_json(out_dir / "manifest.json", seal(manifest)))
@@ -772,7 +778,7 @@ def _run(
         from vprbench.report.html import write_report
 
         files += write_report(out_dir)
-    return RunResult(out_dir, summary, records, files, resumed, manifest)
+    return RunResult(out_dir, summary, records, files, resumed, manifest, invocation)
 
 
 def write_results_json(path: Path, summary: pd.DataFrame, manifest: dict[str, Any]) -> Path:
