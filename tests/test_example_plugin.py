@@ -89,10 +89,11 @@ def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
 
 
 def test_a_rerun_resumes_every_cell_without_training(runs):
-    _, _, _, (first, second) = runs
-    assert len(second["cells_resumed"]) == 6
-    assert second["cache"]["described"] == 0
-    assert first["dataset"]["fingerprint"] == second["dataset"]["fingerprint"]
+    _, out, _, (first, second) = runs
+    # nothing computed, nothing changed: the first run's manifest is kept as it was
+    assert second == first
+    log = (out / "run.log").read_text()
+    assert "0 cells to run, 6 finished before" in log and "fine-tuning" not in log
 
 
 def test_the_example_is_gated_against_a_baseline_it_blessed(runs, capsys):

@@ -471,9 +471,11 @@ def test_resumed_run_keeps_describe_timing(workspace):
     results, out_dir = _copy_reference(root, "resumed")
     assert main([*args, "--results", str(results)]) == 0
     manifest = json.loads((out_dir / "manifest.json").read_text())
-    assert manifest["cells_resumed"] == ["fourier", "raw"] and manifest["recomputed"] == []
+    assert "0 cells to run, 2 finished before" in (out_dir / "run.log").read_text()
     ref = json.loads((root / "ref" / "tiny-integrity" / "manifest.json").read_text())
-    assert manifest["describers"] == ref["describers"]  # the stored per-cell timing, summed
+    # the stored per-cell timing, summed, is what the reference holds; had it differed,
+    # the manifest would have been rewritten rather than kept as it is
+    assert manifest["describers"] == ref["describers"] and manifest["recomputed"] == []
     assert unseal(manifest) is None
 
 

@@ -76,7 +76,8 @@ def test_cold_run_does_the_minimum_number_of_forward_passes(swept):
 def test_warm_rerun_describes_nothing_and_gives_the_same_tables(swept):
     root, protocol, _, cold = swept
     warm = run_protocol(protocol, results_root=root / "r", cache_dir=root / "c", progress=False)
-    assert warm.manifest["cache"]["described"] == 0
+    # this run's counters (its manifest is the cold run's, kept: nothing changed)
+    assert warm.invocation["cache"]["described"] == 0 and warm.manifest == cold.manifest
     assert len(warm.skipped_cells) == len(cold.summary["cell"].unique())
     pd.testing.assert_frame_equal(
         warm.summary.drop(columns=["describe_ms_per_query", "localization_ms_per_query"]),

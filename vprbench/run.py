@@ -765,7 +765,8 @@ def _run(
     invocation = {k: manifest[k] for k in RUN_ONLY if k in manifest}
     kept = None if state["ran"] else unchanged_manifest(out_dir / "manifest.json", manifest)
     if kept is None:
-        files.append(write_json(out_dir / "manifest.json", seal(manifest)))
+        manifest = seal(manifest)  # what the file holds, as a kept manifest would be
+        files.append(write_json(out_dir / "manifest.json", manifest))
     else:  # nothing computed, nothing changed: the manifest of the run that made the outputs
         log.info(
             "nothing computed, no input changed: manifest of the run finished %s kept, "
