@@ -76,7 +76,9 @@ def test_a_rerun_that_changes_nothing_rewrites_nothing(ran):
     time.sleep(0.01)  # a rewrite would show in the nanosecond mtimes
     again = run_protocol(protocol, results_root=root / "r", progress=False)
     assert _snapshot(result.out_dir) == before  # every byte and every mtime
-    assert "outputs kept as they were" in (result.out_dir / "run.log").read_text()
+    log = (result.out_dir / "run.log").read_text()
+    assert "figures and tables: 3 kept (inputs unchanged), 0 drawn" in log
+    assert "manifest of the run finished" in log and "kept as it was" in log
     pd.testing.assert_frame_equal(again.summary, result.summary)
     # the kept manifest is the cold run's, whose stages add up to its wall time
     manifest = json.loads((result.out_dir / "manifest.json").read_text())

@@ -26,6 +26,7 @@ from vprbench.output_index import OutputIndex
 from vprbench.protocol import Protocol
 from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
 from vprbench.results import write_table, write_text
+from vprbench.runlog import log
 from vprbench.stats import bootstrap_ci
 
 __all__ = ["SUMMARY_COLUMNS", "summary_table", "write_outputs"]
@@ -248,4 +249,9 @@ def write_outputs(
     if protocol.outputs.plots and not protocol.sweep.perturbations:
         files += _foundation_plots(protocol, matrix, out_dir, summary, records, state, index)
     files += _sweep_outputs(protocol, matrix, out_dir, summary, state, records, index)
+    if index.kept or index.made:
+        log.info(
+            "figures and tables: %d kept (inputs unchanged), %d drawn",
+            len(index.kept), len(index.made),
+        )  # fmt: skip
     return summary, files

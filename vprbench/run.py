@@ -769,8 +769,8 @@ def _run(
         files.append(write_json(out_dir / "manifest.json", manifest))
     else:  # nothing computed, nothing changed: the manifest of the run that made the outputs
         log.info(
-            "nothing computed, no input changed: manifest of the run finished %s kept, "
-            "outputs kept as they were", kept["finished"],
+            "nothing computed, no input changed: the manifest of the run finished %s "
+            "kept as it was", kept["finished"],
         )  # fmt: skip
         manifest = kept
         files.append(out_dir / "manifest.json")
