@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from scipy.stats import binom
 
 Alternative = Literal["two-sided", "worse"]
 
@@ -110,6 +109,9 @@ def mcnemar_exact(
         >>> mcnemar_exact(np.ones(8, bool), np.arange(8) > 4, alternative="worse").p_value
         0.03125
     """
+    # scipy.stats takes seconds to import; every run imports this module, few call this
+    from scipy.stats import binom
+
     base, cur = _check_pair(baseline, current)
     b = int(np.count_nonzero(base & ~cur))
     c = int(np.count_nonzero(~base & cur))
