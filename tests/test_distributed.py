@@ -1,5 +1,5 @@
-"""Cells as Dask tasks on a LocalCluster of 2 worker processes: the same tables as a local
-run, also when a worker is killed mid-run."""
+"""A run as a Dask task graph (train / describe / cell units) on a LocalCluster of 2 worker
+processes: the same tables as a local run, also when a worker is killed mid-run."""
 
 import os
 import signal
@@ -11,18 +11,23 @@ import pytest
 
 from vprbench.distributed import parse_cluster, run_distributed
 from vprbench.errors import VPRBenchError
+from vprbench.folder import MARKER, FolderInUse
+from vprbench.graph import build_graph, run_unit
 from vprbench.protocol import parse_protocol
 from vprbench.run import run_protocol
 
 distributed = pytest.importorskip("dask.distributed")
 
 WORLD = {"height": 32, "width": 128, "map_spacing": 1.5, "query_spacing": 1.5}
+STAGE = {"triplets": 8, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
 SWEEP = {
     "name": "dask-sweep",
     "dataset": {"adapter": "synthetic", "environment": "synth-office-a", "params": WORLD},
     "queries": {"conditions": ["cloudy", "night"]},
-    "describers": ["raw"],
-    "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20, 40]}]},
+    "describers": ["efficientnet-lite0"],
+    "losses": ["none", {"coarse": "TL", "fine": "TL"}],
+    "training": {"coarse": STAGE, "fine": STAGE},
+    "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20]}]},
     "outputs": {"plots": False},
 }
 TIMING = ["search_ms", "search_ms_per_query", "describe_ms_per_query", "localization_ms_per_query"]
@@ -46,21 +51,64 @@ def local(tmp_path_factory):
     return protocol, tables(root / "r" / "dask-sweep")
 
 
-def test_local_cluster_gives_the_local_tables(local, tmp_path):
+@pytest.fixture(scope="module")
+def cluster():
+    """One LocalCluster of 2 Nanny-managed worker processes for the module (~20 s to start)."""
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
+    ) as cluster:
+        yield cluster
+
+
+def test_graph_shares_units_between_cells(tmp_path):
+    protocol = parse_protocol(SWEEP)
+    units = build_graph(protocol, results_root=tmp_path / "r", cache_dir=tmp_path / "c")
+    kinds = [u.kind for u in units]
+    # 6 cells (2 losses and the single-step baseline x 2 levels). Trained: a coarse and a
+    # fine model, shared by both levels. Described: the untrained model (coarse = fine =
+    # single-step) for map and queries at each level (4), each trained model likewise (2 x 4).
+    assert kinds.count("cell") == 6
+    assert kinds.count("train") == 2
+    assert kinds.count("describe") == 4 + 2 * 4
+    keys = [u.key for u in units]
+    assert len(set(keys)) == len(keys)
+    seen: set[str] = set()
+    for unit in units:  # submitted in this order: dependencies first
+        assert set(unit.deps) <= seen
+        seen.add(unit.key)
+    for unit in units:
+        if unit.kind == "describe":
+            trained = unit.deps != []
+            assert all(k.startswith("vprbench-train-") for k in unit.deps)
+            assert trained == ("TL" in unit.spec["cell"])
+        if unit.kind == "cell":
+            assert len([k for k in unit.deps if k.startswith("vprbench-train-")]) == (
+                2 if "TL" in unit.spec["cell"] else 0
+            )
+            assert len([k for k in unit.deps if k.startswith("vprbench-describe-")]) == (
+                4 if "TL" in unit.spec["cell"] else 2
+            )
+        assert unit.gpu is False  # this machine: no CUDA
+    # The backend stays out of the protocol hash: the same folder name and hash.
+    assert protocol.results_dir(tmp_path) == tmp_path / "dask-sweep"
+
+
+def test_local_cluster_gives_the_local_tables(local, cluster, tmp_path):
     protocol, expected = local
     result = run_distributed(
-        protocol, cluster="local:2", results_root=tmp_path / "r", cache_dir=tmp_path / "c",
-        progress=False,
+        protocol, scheduler=cluster.scheduler_address, results_root=tmp_path / "r",
+        cache_dir=tmp_path / "c", progress=False,
     )  # fmt: skip
     assert tables(result.out_dir) == expected
-    assert len(list((result.out_dir / "cells").glob("*.csv"))) == 3
+    assert len(list((result.out_dir / "cells").glob("*.csv"))) == 6
+    # every describing second was measured by a describe task and reported
+    assert all(v["images"] > 0 for v in result.manifest["describers"].values())
+    # a rerun is a cache hit: nothing pending, so no unit at all
+    assert build_graph(protocol, results_root=tmp_path / "r", cache_dir=tmp_path / "c") == []
 
 
-def test_killed_worker_still_finishes_with_the_same_tables(local, tmp_path):
+def test_killed_worker_still_finishes_with_the_same_tables(local, cluster, tmp_path):
     protocol, expected = local
-    cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None
-    )
     cells = tmp_path / "r" / "dask-sweep" / "cells"
     outcome, killed = {}, []
 
@@ -73,26 +121,44 @@ def test_killed_worker_still_finishes_with_the_same_tables(local, tmp_path):
         except Exception as exc:  # reported by the assertion below
             outcome["error"] = exc
 
-    try:
-        with distributed.Client(cluster.scheduler_address) as client:
-            pids = client.run(os.getpid)  # worker address -> process id
-            runner = threading.Thread(target=run, daemon=True)
-            runner.start()
-            # as soon as a worker is busy with a cell, kill its process (SIGKILL)
-            deadline = time.monotonic() + 300
-            while not killed and runner.is_alive() and time.monotonic() < deadline:
-                busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
-                if busy:
-                    os.kill(pids[busy[0]], signal.SIGKILL)
-                    killed.append(busy[0])
-                time.sleep(0.1)
-            runner.join(timeout=600)  # never hang the suite
-    finally:
-        cluster.close()
+    with distributed.Client(cluster.scheduler_address) as client:
+        client.wait_for_workers(2, timeout=120)
+        pids = client.run(os.getpid)  # worker address -> process id
+        runner = threading.Thread(target=run, daemon=True)
+        runner.start()
+        # as soon as a worker is busy with a unit, kill its process (SIGKILL); its
+        # Nanny starts a new one and the scheduler reruns the lost unit
+        deadline = time.monotonic() + 300
+        while not killed and runner.is_alive() and time.monotonic() < deadline:
+            busy = [w for w, tasks in client.processing().items() if tasks and w in pids]
+            if busy:
+                os.kill(pids[busy[0]], signal.SIGKILL)
+                killed.append(busy[0])
+            time.sleep(0.05)
+        runner.join(timeout=600)  # never hang the suite
     assert killed, "no worker was killed: the test did not test anything"
     assert "error" not in outcome and "result" in outcome, outcome
     assert tables(outcome["result"].out_dir) == expected
-    assert len(list(cells.glob("*.csv"))) == 3
+    assert len(list(cells.glob("*.csv"))) == 6
+
+
+def test_another_protocols_folder_is_refused_before_any_task(tmp_path):
+    protocol = parse_protocol(SWEEP)
+    out = tmp_path / "r" / "dask-sweep"
+    out.mkdir(parents=True)
+    (out / MARKER).write_text("0" * 64 + "\n")
+    with pytest.raises(FolderInUse, match="another protocol"):
+        # refused before a cluster is started or a task submitted
+        run_distributed(protocol, cluster="local:1", results_root=tmp_path / "r",
+                        cache_dir=tmp_path / "c", progress=False)  # fmt: skip
+    assert not (out / "cells").exists() and not (out / "checkpoints").exists()
+    # and a worker's task refuses a folder its client has not claimed
+    unit = next(u for u in build_graph(protocol, results_root=tmp_path / "r2",
+                                       cache_dir=tmp_path / "c") if u.kind == "cell")  # fmt: skip
+    with pytest.raises(FolderInUse, match="not claimed"):
+        run_unit(protocol.model_dump(mode="json"), unit.spec, str(tmp_path / "r2"),
+                 str(tmp_path / "c"))  # fmt: skip
+    assert not (tmp_path / "r2" / "dask-sweep" / "cells").exists()
 
 
 def test_bad_cluster_specs_are_refused():

@@ -36,7 +36,7 @@ from vprbench.describe.backend import backend_of, configure, set_threads, tune_a
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
-from vprbench.folder import MARKER, claim
+from vprbench.folder import MARKER, FolderInUse, claim, owner
 from vprbench.integrity import (
     check_descriptors,
     check_records,
@@ -61,7 +61,7 @@ from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
 
-__all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
+__all__ = ["RunResult", "is_finished", "load_environment", "run_protocol", "subsample_map"]
 
 logger = logging.getLogger(__name__)
 
@@ -414,6 +414,25 @@ def _seed_everything(seed: int) -> None:
         pass
 
 
+def load_environment(
+    protocol: Protocol, setting: Setting, cache_dir: Path, progress: bool = False
+) -> tuple[PlaceSet, pd.DataFrame, pd.DataFrame]:
+    """(places, map rows, query rows) of one environment, as every run and task selects them."""
+    adapter = ADAPTERS.get(protocol.dataset.adapter)
+    places = adapter.load(setting.environment, protocol.dataset.params, cache_dir, progress=progress)
+    map_all = select(
+        places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
+    )
+    query_rows = select(
+        places.table,
+        "query",
+        list(setting.query_conditions),
+        protocol.queries.sequences,
+        "queries",
+    )
+    return places, map_all, query_rows
+
+
 def _run_environment(
     protocol: Protocol,
     setting: Setting,
@@ -433,20 +452,7 @@ def _run_environment(
             conf = getattr(cell.describers, stage)
             base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
     with timer("load"), log_stage(f"load {setting.environment}"):
-        adapter = ADAPTERS.get(protocol.dataset.adapter)
-        places = adapter.load(
-            setting.environment, protocol.dataset.params, cache_dir, progress=progress
-        )
-        map_all = select(
-            places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
-        )
-        query_rows = select(
-            places.table,
-            "query",
-            list(setting.query_conditions),
-            protocol.queries.sequences,
-            "queries",
-        )
+        places, map_all, query_rows = load_environment(protocol, setting, cache_dir, progress)
     done: dict[str, pd.DataFrame] = {}
     pending = []
     for cell in cells:
@@ -535,6 +541,13 @@ def _run_environment(
             }
             for n in describe.seconds
         }
+        for name, entry in state.get("unit_timing", {}).items():
+            # described by a distributed describe task (vprbench.graph): its time counts here
+            mine = timing.setdefault(name, {"seconds": 0.0, "images": 0})
+            mine["seconds"] += float(entry["seconds"])
+            mine["images"] += int(entry["images"])
+            if "backend" in entry:
+                mine.setdefault("backend", entry["backend"])
         write_cell_records(path, records, tag, cell.cell_id, describe=timing)
         done[cell.cell_id] = records
         log.info(
@@ -603,6 +616,7 @@ def run_protocol(
     overwrite: bool = False,
     lock_timeout: float | None = None,
     cells_only: set[str] | None = None,
+    unit_timing: dict[str, dict[str, Any]] | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary.
 
@@ -617,11 +631,21 @@ def run_protocol(
     their records under ``cells/``, and write no log or report (the summary is left
     empty). Such tasks are idempotent and every file is written atomically, so the tasks
     of one run share the folders without the run lock (the client holds none meanwhile).
+    They only write into a folder the client has claimed for this protocol
+    (``.protocol_hash``); ``unit_timing`` is the describing time the cell's describe
+    tasks measured (name -> seconds, images), stored with its records.
     """
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
     if cells_only is not None:
-        return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile, cells_only)
+        if owner(out_dir) != protocol.hash():
+            raise FolderInUse(
+                f"{out_dir}: not claimed for this protocol (hash {protocol.hash()[:12]}, "
+                f"{MARKER} says {owner(out_dir) or 'nothing'}); a worker task writes only "
+                "into a results folder its client has claimed"
+            )
+        return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile,
+                    cells_only, unit_timing)  # fmt: skip
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
     new_cache = not cache_dir.exists()
     try:
@@ -679,6 +703,7 @@ def _run(
     source: str,
     profile: str | None,
     cells_only: set[str] | None = None,
+    unit_timing: dict[str, dict[str, Any]] | None = None,
 ) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
@@ -689,6 +714,7 @@ def _run(
     state: dict[str, Any] = {
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
         "plans": {}, "map_rows": {}, "recomputed": [], "warnings": [],
+        "unit_timing": unit_timing or {},
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():

@@ -1,0 +1,235 @@
+"""The units of a run as a task graph keyed by content hashes (run by vprbench.distributed).
+
+    train (model x stage x seed)  ->  describe (model x image set x perturbation)  ->  cell
+
+A run is made of three kinds of unit:
+
+- ``train``: one fine-tuning job, keyed by its checkpoint folder's name
+  (``<stage>-<loss>-<key>``, the hash of the describer, loss, training and validation
+  config, training images and seed, :func:`vprbench.finetune.checkpoint_dir`). Cells
+  that need the same model share it; it writes only into that checkpoint folder.
+- ``describe``: one model's descriptors of one image set (a cell's map rows, or the
+  queries) under one perturbation level, keyed by the descriptor cache's block key
+  (:func:`vprbench.cache.block_key`: describer fingerprint, dataset fingerprint,
+  perturbation fingerprint, seed) plus a hash of the image ids. A fine-tuned model's
+  weights are known only once it is trained, so its key hashes the checkpoint folder's
+  key in place of the weights' fingerprint. It writes one cache chunk.
+- ``cell``: localization and scoring of one cell, keyed by the cell's tag (the hash its
+  stored records carry, everything the cell depends on). It depends on the describe
+  units of its models (and so on their training) and finds every descriptor in the cache.
+
+Two cells needing the same descriptors or model therefore share one unit, and a unit
+that already ran is a cache hit when it runs again (a finished training is loaded, a
+described image is not described again, a finished cell is skipped by its tag). Every
+unit writes atomically, so one lost with its worker is simply run again. Units that run
+a torch model on CUDA (training, describing with a torch model when the device resolves
+to CUDA) ask for one ``GPU`` worker resource; the others ask for none (a protocol with
+an explicit ``device: cuda...`` makes cell units ask too, since they load models there).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from vprbench.cache import DescriptorCache, block_key
+from vprbench.matrix import Cell, cell_slug, config_hash, expand
+from vprbench.protocol import Protocol
+
+__all__ = ["Unit", "build_graph", "run_unit", "wants_gpu"]
+
+
+@dataclass
+class Unit:
+    """One task: ``key`` (content hash), ``kind``, what to run and the keys it needs."""
+
+    key: str
+    kind: str  # "train" | "describe" | "cell"
+    spec: dict[str, Any]
+    deps: list[str] = field(default_factory=list)
+    gpu: bool = False
+
+
+def wants_gpu(protocol: Protocol) -> bool:
+    """Whether torch work of ``protocol`` runs on CUDA (``device`` cuda, or auto with CUDA)."""
+    if protocol.device.startswith("cuda"):
+        return True
+    if protocol.device != "auto":
+        return False
+    try:
+        import torch
+    except ImportError:
+        return False
+    return bool(torch.cuda.is_available())
+
+
+def _is_torch(describer: Any) -> bool:
+    return getattr(describer, "model", None) is not None
+
+
+def build_graph(
+    protocol: Protocol,
+    *,
+    results_root: Path | None = None,
+    cache_dir: Path | None = None,
+    source: str = "",
+) -> list[Unit]:
+    """The units of ``protocol``'s pending cells, each after the units it depends on.
+
+    Cells already finished (stored with their tag) add nothing.
+    """
+    from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
+    from vprbench.plan import _perturbation_key
+    from vprbench.run import Models, _cell_tag, is_finished, load_environment, subsample_map
+
+    out_dir = protocol.results_dir(results_root)
+    cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
+    matrix = expand(protocol, source)
+    helper = Models(protocol, out_dir / "checkpoints", progress=False)
+    gpu = wants_gpu(protocol)
+    units: dict[str, Unit] = {}
+    for env, setting in matrix.settings.items():
+        cells = [c for c in matrix.cells if c.setting.environment == env]
+        places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
+        base = {
+            getattr(c.describers, s).label: helper.untrained(getattr(c.describers, s))
+            for c in cells
+            for s in Models.stages(c)
+        }
+        base_fps = {label: d.fingerprint() for label, d in base.items()}
+        for cell in cells:
+            tag = _cell_tag(protocol, cell, places, base_fps)
+            if is_finished(out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv", tag):
+                continue
+            map_rows = subsample_map(
+                map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed
+            )
+            needs: list[str] = []
+            for stage in Models.stages(cell):
+                conf = getattr(cell.describers, stage)
+                loss = cell.stage_loss(stage)
+                where = {"environment": env, "cell": cell.cell_id, "stage": stage}
+                model_id, train_key = base_fps[conf.label], None
+                if loss != "none":
+                    spec, training = resolve_stage(stage, loss, getattr(protocol.training, stage))
+                    train_rows, val_rows = split_validation(
+                        map_rows, places, protocol.training.validation
+                    )
+                    directory = checkpoint_dir(
+                        base[conf.label], stage, spec, training, protocol.training.validation,
+                        places, train_rows, val_rows, seed=cell.seed, d=setting.d,
+                        root=out_dir / "checkpoints",
+                    )  # fmt: skip
+                    train_key = f"vprbench-train-{directory.name}"
+                    units.setdefault(train_key, Unit(train_key, "train", where, gpu=gpu))
+                    model_id = f"trained:{directory.name}"
+                    needs.append(train_key)
+                for which, rows in (("map", map_rows), ("queries", query_rows)):
+                    pfp, _, seed = _perturbation_key(cell, which, places.meta).partition("|")
+                    block = block_key(model_id, places.fingerprint, pfp, int(seed) if seed else None)
+                    ids = config_hash(rows["id"].astype(str).tolist())
+                    key = f"vprbench-describe-{block[:24]}-{which}-{ids[:12]}"
+                    units.setdefault(
+                        key,
+                        Unit(key, "describe", {**where, "which": which},
+                             [train_key] if train_key else [],
+                             gpu=gpu and _is_torch(base[conf.label])),
+                    )  # fmt: skip
+                    needs.append(key)
+            key = f"vprbench-cell-{tag[:32]}"
+            units[key] = Unit(
+                key, "cell", {"cell": cell.cell_id}, list(dict.fromkeys(needs)),
+                gpu=protocol.device.startswith("cuda"),
+            )  # fmt: skip
+    return list(units.values())  # insertion order: every unit after its dependencies
+
+
+def run_unit(
+    payload: dict[str, Any],
+    spec: dict[str, Any],
+    results_root: str | None,
+    cache_dir: str | None,
+    *needed: Any,
+) -> dict[str, Any]:
+    """Run one unit (on a worker); ``needed`` are the results of the units it depends on.
+
+    Returns the describing time it measured ({describer: {seconds, images}}), which a
+    cell unit stores with its records so the run still reports time per image.
+    """
+    from vprbench.describe.backend import set_threads, tune_allocator
+    from vprbench.run import run_protocol
+
+    protocol = Protocol.model_validate(payload)
+    root = None if results_root is None else Path(results_root)
+    cache = None if cache_dir is None else Path(cache_dir)
+    if "which" not in spec and "stage" not in spec:  # a cell
+        timing: dict[str, dict[str, Any]] = {}
+        for result in needed:
+            for name, entry in result.items():
+                total = timing.setdefault(name, {"seconds": 0.0, "images": 0})
+                total["seconds"] += entry["seconds"]
+                total["images"] += entry["images"]
+                if "backend" in entry:
+                    total["backend"] = entry["backend"]
+        run_protocol(
+            protocol, results_root=root, cache_dir=cache, progress=False,
+            cells_only={spec["cell"]}, unit_timing=timing,
+        )  # fmt: skip
+        return {}
+    set_threads(protocol.describe.threads)  # as a run sets them: same numerics
+    tune_allocator()
+    return _model_unit(protocol, spec, root, cache)
+
+
+def _model_unit(
+    protocol: Protocol, spec: dict[str, Any], root: Path | None, cache_dir: Path | None
+) -> dict[str, Any]:
+    """A train or describe unit: what ``_run_environment`` does for that part of one cell."""
+    from vprbench.folder import owner
+    from vprbench.run import (
+        ImageStore,
+        Models,
+        _Describe,
+        _Timer,
+        load_environment,
+        subsample_map,
+    )
+
+    out_dir = protocol.results_dir(root)
+    if owner(out_dir) != protocol.hash():
+        from vprbench.folder import FolderInUse
+
+        raise FolderInUse(
+            f"{out_dir}: not claimed for this protocol (hash {protocol.hash()[:12]}); a "
+            "worker task writes only into a results folder its client has claimed"
+        )
+    cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
+    matrix = expand(protocol)
+    cell: Cell = next(c for c in matrix.cells if c.cell_id == spec["cell"])
+    setting = matrix.settings[spec["environment"]]
+    places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
+    map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
+    import pandas as pd
+
+    trains = cell.stage_loss(spec["stage"]) != "none"
+    validation = places.table[places.table["role"] == "validation"]
+    store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
+    models = Models(protocol, out_dir / "checkpoints", progress=False)
+    model = models.get(cell, spec["stage"], places, map_rows, store)
+    if "which" not in spec:  # train: the checkpoint folder is the result
+        return {}
+    cache = DescriptorCache(cache_dir / "descriptors")
+    describe = _Describe(
+        cache, places, store, False, _Timer(), protocol.sweep.workers, protocol.describe
+    )
+    rows = map_rows if spec["which"] == "map" else query_rows
+    describe(model, rows, cell, spec["which"])
+    return {
+        name: {
+            "seconds": describe.seconds[name],
+            "images": describe.images[name],
+            **({"backend": describe.backends[name]} if name in describe.backends else {}),
+        }
+        for name in describe.seconds
+    }
