@@ -1,11 +1,15 @@
 """A sweep run locally and on a Dask LocalCluster of 1 and 2 worker processes.
 
-    python benchmarks/bench_dask.py [--protocol protocols/exp2_robustness.yaml]
+    python benchmarks/bench_dask.py [--protocol small | protocols/exp2_robustness.yaml]
                                     [--set KEY=VALUE ...] [--workers 1,2]
 
-Every run starts from empty results and cache folders (temporary), so each describes
-and localizes everything. Prints wall seconds per run and the speed-up over one worker;
-the cluster start-up is included (it is part of what a user waits for).
+``small`` (the default) is a sweep sized for a loaded 2-core machine: EfficientNet-Lite0
+untrained and fine-tuned (TL, 16 triplets per stage), 3 Gaussian-noise levels on map
+and queries, 2 query conditions, 32x128 synthetic panoramas: 2 train, 16 describe and
+9 cell tasks. Every run starts from empty results and cache folders (temporary), so
+each trains, describes and localizes everything. Prints wall seconds per run and the
+speed-up over one worker; the cluster start-up is included (it is part of what a user
+waits for).
 """
 
 from __future__ import annotations
@@ -16,17 +20,37 @@ import time
 from pathlib import Path
 
 from vprbench.distributed import run_distributed
-from vprbench.protocol import load_protocol
+from vprbench.protocol import apply_overrides, load_protocol, parse_protocol
 from vprbench.run import run_protocol
+
+STAGE = {"triplets": 16, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
+SMALL = {
+    "name": "bench-dask-small",
+    "dataset": {
+        "adapter": "synthetic",
+        "environment": "synth-office-a",
+        "params": {"height": 32, "width": 128},
+    },
+    "queries": {"conditions": ["cloudy", "night"]},
+    "describers": ["efficientnet-lite0"],
+    "losses": ["none", {"coarse": "TL", "fine": "TL"}],
+    "training": {"coarse": STAGE, "fine": STAGE},
+    "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20, 40]}]},
+    "describe": {"threads": 1},  # one thread per worker process: 2 workers = 2 cores
+    "outputs": {"plots": False},
+}
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--protocol", default="protocols/exp2_robustness.yaml")
+    parser.add_argument("--protocol", default="small")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--workers", default="1,2")
     args = parser.parse_args()
-    protocol = load_protocol(args.protocol, args.set)
+    if args.protocol == "small":
+        protocol = parse_protocol(apply_overrides(SMALL, args.set, "small"))
+    else:
+        protocol = load_protocol(args.protocol, args.set)
     rows = []
     for mode in ["local", *(f"local:{n}" for n in args.workers.split(","))]:
         root = Path(tempfile.mkdtemp(prefix="vpr-dask-"))

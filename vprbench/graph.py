@@ -127,7 +127,9 @@ def build_graph(
                     needs.append(train_key)
                 for which, rows in (("map", map_rows), ("queries", query_rows)):
                     pfp, _, seed = _perturbation_key(cell, which, places.meta).partition("|")
-                    block = block_key(model_id, places.fingerprint, pfp, int(seed) if seed else None)
+                    block = block_key(
+                        model_id, places.fingerprint, pfp, int(seed) if seed else None
+                    )
                     ids = config_hash(rows["id"].astype(str).tolist())
                     key = f"vprbench-describe-{block[:24]}-{which}-{ids[:12]}"
                     units.setdefault(

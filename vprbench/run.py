@@ -419,7 +419,9 @@ def load_environment(
 ) -> tuple[PlaceSet, pd.DataFrame, pd.DataFrame]:
     """(places, map rows, query rows) of one environment, as every run and task selects them."""
     adapter = ADAPTERS.get(protocol.dataset.adapter)
-    places = adapter.load(setting.environment, protocol.dataset.params, cache_dir, progress=progress)
+    places = adapter.load(
+        setting.environment, protocol.dataset.params, cache_dir, progress=progress
+    )
     map_all = select(
         places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
     )

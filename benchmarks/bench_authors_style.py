@@ -1,0 +1,215 @@
+"""The same Experiment 2 work done in the style of the authors' public pipeline and by vprbench.
+
+    python benchmarks/bench_authors_style.py [--size 64x256] [--sigma 20]
+                                             [--conditions cloudy,night,sunny] [--threads 1]
+
+The work: one Gaussian-noise level (sigma, applied to map and queries, as the authors'
+code does), the untrained EfficientNet-Lite0 as coarse and fine model, hierarchical
+localization (the paper's two-threshold rule, vprbench's softmax confidence) of every
+query of the synthetic office against the cloudy map, Recall@1 at d = 0.5 m.
+
+The authors' style (what their public code does, written again here): a perturbed PNG
+copy of every image is written with PIL and read back; map images are decoded once per
+room; every image goes through the network alone (batch 1) with autograd on; the coarse
+and the fine model are separate networks (here the same untrained weights), so each
+query is described twice and the room representatives once more; every query is
+searched on its own (a distance loop over the representatives, then over the map
+images of the chosen rooms).
+
+vprbench: ``run_protocol`` on the same protocol with the ONNX Runtime backend (the
+export is timed, as a first run pays it), batched search, its descriptor cache empty.
+
+Both read the same rendered images (the render cache is filled before any timing) and
+perturb them with the same per-image noise, so their pixels are equal; the script
+checks that both make the same predictions. Prints wall and CPU seconds of each and
+the ratios.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def cpu_seconds() -> float:
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
+def protocol_dict(size: tuple[int, int], sigma: float, conditions: list[str], threads: int) -> dict:
+    return {
+        "name": "authors-style-exp2",
+        "dataset": {
+            "adapter": "synthetic",
+            "environment": "synth-office-a",
+            "params": {"height": size[0], "width": size[1]},
+        },
+        "map": {"conditions": ["cloudy"]},
+        "queries": {"conditions": conditions},
+        "describers": ["efficientnet-lite0"],
+        "losses": ["none"],
+        "sweep": {
+            "perturbations": [{"name": "gaussian_noise", "levels": [sigma], "apply_to": "both"}]
+        },
+        "localization": {"mode": "hierarchical", "d": 0.5},
+        "describe": {"backend": "onnxruntime", "threads": threads},
+        "outputs": {"plots": False},
+    }
+
+
+def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
+    """The Exp 2 slice as the authors' pipeline does it; returns predictions and counts."""
+    import torch
+    from PIL import Image
+
+    from vprbench.data import representatives
+    from vprbench.describe import build_describer
+    from vprbench.localize import choose_rooms, room_confidences
+    from vprbench.matrix import expand
+    from vprbench.run import load_environment
+
+    matrix = expand(protocol)
+    cell = matrix.cells[0]
+    setting = matrix.settings[cell.setting.environment]
+    places, map_rows, query_rows = load_environment(protocol, setting, cache_dir)
+    noise = cell.perturbation.build().bind(places.meta)
+    loc = protocol.localization
+    # 1. perturbed PNG copies of every image set, one file per image, written with PIL
+    for rows, name in [(map_rows, "map"), (query_rows, "queries")]:
+        for _, row in rows.iterrows():
+            clean = places.load(rows.loc[[row.name]])  # the rendered image, read again
+            out = noise.apply_batch(clean, [row["id"]], cell.seed)[0]
+            folder = work / name / str(row["condition"]) / str(row["room"])
+            folder.mkdir(parents=True, exist_ok=True)
+            Image.fromarray(out).save(folder / f"{row['id']}.png")
+
+    def png(name: str, row: Any) -> np.ndarray:
+        path = work / name / str(row["condition"]) / str(row["room"]) / f"{row['id']}.png"
+        return np.asarray(Image.open(path).convert("RGB"))
+
+    # 2. two networks (coarse, fine), batch-1 forwards, autograd on (no no_grad)
+    coarse = build_describer("efficientnet-lite0", {}, device="cpu")
+    fine = build_describer("efficientnet-lite0", {}, device="cpu")
+    passes = 0
+
+    def embed(describer: Any, image: np.ndarray) -> np.ndarray:
+        nonlocal passes
+        passes += 1
+        describer.model.eval()
+        out = describer.model(describer.preprocess(image[None]))
+        return out.detach().numpy()[0].astype(np.float64)
+
+    reps = representatives(map_rows, places.room_centers, places.meta.get("representatives"))
+    rooms = reps["room"].astype(str).tolist()
+    rep_desc = np.stack([embed(coarse, png("map", row)) for _, row in reps.iterrows()])
+    # 3. the map, room by room: each room's images decoded once, described one by one
+    room_desc, room_rows = {}, {}
+    for room in rooms:
+        rows = map_rows[map_rows["room"].astype(str) == room]
+        images = [png("map", row) for _, row in rows.iterrows()]
+        room_desc[room] = np.stack([embed(fine, image) for image in images])
+        room_rows[room] = rows
+    # 4. every query alone: coarse forward, distances to the representatives, the rule,
+    # fine forward, distances to the chosen rooms' map images
+    predicted = {}
+    for _, row in query_rows.iterrows():
+        image = png("queries", row)
+        q = embed(coarse, image)
+        dist = np.array([np.linalg.norm(q - r) for r in rep_desc])
+        conf = room_confidences(dist[None], loc.confidence.kind, loc.confidence.temperature)[0]
+        chosen, _ = choose_rooms(conf, loc.h1, loc.h2)
+        qf = embed(fine, image)
+        best, best_id = np.inf, None
+        for r in chosen:
+            for d, image_id in zip(
+                (np.linalg.norm(qf - m) for m in room_desc[rooms[r]]),
+                room_rows[rooms[r]]["id"], strict=True,
+            ):  # fmt: skip
+                if d < best:
+                    best, best_id = d, image_id
+        predicted[str(row["id"])] = str(best_id)
+    del torch
+    xy = map_rows.set_index("id")[["x", "y"]]
+    err = [
+        np.hypot(*(xy.loc[predicted[str(r["id"])]].to_numpy() - [r["x"], r["y"]]))
+        for _, r in query_rows.iterrows()
+    ]
+    recall = float(np.mean(np.array(err) < setting.d) * 100)
+    return {"predicted": predicted, "passes": passes, "recall": recall, "n": len(query_rows)}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--size", default="64x256", help="HxW of the panoramas")
+    parser.add_argument("--sigma", type=float, default=20.0)
+    parser.add_argument("--conditions", default="cloudy,night,sunny")
+    parser.add_argument("--threads", type=int, default=1, help="torch / ORT threads, both")
+    args = parser.parse_args()
+    import torch
+
+    from vprbench.data import ADAPTERS
+    from vprbench.protocol import parse_protocol
+    from vprbench.run import load_environment, run_protocol
+
+    torch.set_num_threads(args.threads)
+    h, w = (int(v) for v in args.size.split("x"))
+    protocol = parse_protocol(
+        protocol_dict((h, w), args.sigma, args.conditions.split(","), args.threads)
+    )
+    tmp = Path(tempfile.mkdtemp(prefix="vpr-authors-"))
+    cache = tmp / "cache"
+    from vprbench.matrix import expand
+
+    setting = next(iter(expand(protocol).settings.values()))
+    places, map_rows, query_rows = load_environment(protocol, setting, cache)
+    places.load(map_rows)  # fill the render cache: both sides start from stored images
+    places.load(query_rows)
+    del ADAPTERS
+
+    start, cpu = time.perf_counter(), cpu_seconds()
+    ours = run_protocol(protocol, results_root=tmp / "r", cache_dir=cache, progress=False)
+    ours_wall, ours_cpu = time.perf_counter() - start, cpu_seconds() - cpu
+    n_ours = ours.manifest["cache"]["described"]
+
+    start, cpu = time.perf_counter(), cpu_seconds()
+    theirs = authors_style(protocol, cache, tmp / "png")
+    their_wall, their_cpu = time.perf_counter() - start, cpu_seconds() - cpu
+
+    records = ours.records
+    same = np.mean(
+        [theirs["predicted"][str(q)] == str(m) for q, m in zip(
+            records["query_id"], records["map_id"], strict=True)]
+    ) * 100  # fmt: skip
+    ours_recall = float(records["correct"].astype(float).mean() * 100)
+    print(
+        f"synth-office-a {h}x{w}, sigma {args.sigma:g} on map and queries, "
+        f"{len(map_rows)} map images, {theirs['n']} queries, {args.threads} thread(s)"
+    )
+    print()
+    print("| pipeline | forward passes | wall s | CPU s | Recall@1 % |")
+    print("|---|--:|--:|--:|--:|")
+    print(
+        f"| authors' style (PIL PNG copies, batch 1, autograd, per-query search) | "
+        f"{theirs['passes']} | {their_wall:.1f} | {their_cpu:.1f} | {theirs['recall']:.2f} |"
+    )
+    print(
+        f"| vprbench (ONNX Runtime, batched search, export included) | {n_ours} | "
+        f"{ours_wall:.1f} | {ours_cpu:.1f} | {ours_recall:.2f} |"
+    )
+    print()
+    print(
+        f"ratio authors' style / vprbench: wall {their_wall / ours_wall:.1f}x, "
+        f"CPU {their_cpu / ours_cpu:.1f}x; same predicted map image for {same:.1f}% of queries"
+    )
+    shutil.rmtree(tmp, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()
