@@ -4,9 +4,9 @@
                                     [--set KEY=VALUE ...] [--workers 1,2]
 
 ``small`` (the default) is a sweep sized for a loaded 2-core machine: EfficientNet-Lite0
-untrained and fine-tuned (TL, 16 triplets per stage), 3 Gaussian-noise levels on map
-and queries, 2 query conditions, 32x128 synthetic panoramas: 2 train, 16 describe and
-9 cell tasks. Every run starts from empty results and cache folders (temporary), so
+untrained and fine-tuned (TL, 8 triplets per stage), 2 Gaussian-noise levels on map
+and queries, cloudy queries, 32x128 synthetic panoramas 2 m apart: 2 train, 12 describe
+and 6 cell tasks. Every run starts from empty results and cache folders (temporary), so
 each trains, describes and localizes everything. Prints wall seconds per run and the
 speed-up over one worker; the cluster start-up is included (it is part of what a user
 waits for).
@@ -23,19 +23,19 @@ from vprbench.distributed import run_distributed
 from vprbench.protocol import apply_overrides, load_protocol, parse_protocol
 from vprbench.run import run_protocol
 
-STAGE = {"triplets": 16, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
+STAGE = {"triplets": 8, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
 SMALL = {
     "name": "bench-dask-small",
     "dataset": {
         "adapter": "synthetic",
         "environment": "synth-office-a",
-        "params": {"height": 32, "width": 128},
+        "params": {"height": 32, "width": 128, "map_spacing": 2.0, "query_spacing": 2.0},
     },
-    "queries": {"conditions": ["cloudy", "night"]},
+    "queries": {"conditions": ["cloudy"]},
     "describers": ["efficientnet-lite0"],
     "losses": ["none", {"coarse": "TL", "fine": "TL"}],
     "training": {"coarse": STAGE, "fine": STAGE},
-    "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20, 40]}]},
+    "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20]}]},
     "describe": {"threads": 1},  # one thread per worker process: 2 workers = 2 cores
     "outputs": {"plots": False},
 }

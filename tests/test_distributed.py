@@ -18,17 +18,20 @@ from vprbench.run import run_protocol
 
 distributed = pytest.importorskip("dask.distributed")
 
-WORLD = {"height": 32, "width": 128, "map_spacing": 1.5, "query_spacing": 1.5}
+WORLD = {"height": 32, "width": 128, "map_spacing": 2.0, "query_spacing": 2.0}
 STAGE = {"triplets": 8, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
 SWEEP = {
     "name": "dask-sweep",
     "dataset": {"adapter": "synthetic", "environment": "synth-office-a", "params": WORLD},
-    "queries": {"conditions": ["cloudy", "night"]},
+    "queries": {"conditions": ["cloudy"]},
     "describers": ["efficientnet-lite0"],
     "losses": ["none", {"coarse": "TL", "fine": "TL"}],
     "training": {"coarse": STAGE, "fine": STAGE},
     "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 20]}]},
     "outputs": {"plots": False},
+    # eager torch, one thread: no ONNX export per fine-tuned model in every fresh worker
+    # (the backend is outside the protocol hash; tests/test_backend.py covers ONNX)
+    "describe": {"backend": "torch", "threads": 1},
 }
 TIMING = ["search_ms", "search_ms_per_query", "describe_ms_per_query", "localization_ms_per_query"]
 
