@@ -122,7 +122,9 @@ def build_graph(
                         root=out_dir / "checkpoints",
                     )  # fmt: skip
                     train_key = f"vprbench-train-{directory.name}"
-                    units.setdefault(train_key, Unit(train_key, "train", where, gpu=gpu))
+                    units.setdefault(
+                        train_key, Unit(train_key, "train", {**where, "kind": "train"}, gpu=gpu)
+                    )
                     model_id = f"trained:{directory.name}"
                     needs.append(train_key)
                 for which, rows in (("map", map_rows), ("queries", query_rows)):
@@ -134,14 +136,14 @@ def build_graph(
                     key = f"vprbench-describe-{block[:24]}-{which}-{ids[:12]}"
                     units.setdefault(
                         key,
-                        Unit(key, "describe", {**where, "which": which},
+                        Unit(key, "describe", {**where, "kind": "describe", "which": which},
                              [train_key] if train_key else [],
                              gpu=gpu and _is_torch(base[conf.label])),
                     )  # fmt: skip
                     needs.append(key)
             key = f"vprbench-cell-{tag[:32]}"
             units[key] = Unit(
-                key, "cell", {"cell": cell.cell_id}, list(dict.fromkeys(needs)),
+                key, "cell", {"kind": "cell", "cell": cell.cell_id}, list(dict.fromkeys(needs)),
                 gpu=protocol.device.startswith("cuda"),
             )  # fmt: skip
     return list(units.values())  # insertion order: every unit after its dependencies
@@ -165,7 +167,7 @@ def run_unit(
     protocol = Protocol.model_validate(payload)
     root = None if results_root is None else Path(results_root)
     cache = None if cache_dir is None else Path(cache_dir)
-    if "which" not in spec and "stage" not in spec:  # a cell
+    if spec["kind"] == "cell":
         timing: dict[str, dict[str, Any]] = {}
         for result in needed:
             for name, entry in result.items():
@@ -219,7 +221,7 @@ def _model_unit(
     store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
     models = Models(protocol, out_dir / "checkpoints", progress=False)
     model = models.get(cell, spec["stage"], places, map_rows, store)
-    if "which" not in spec:  # train: the checkpoint folder is the result
+    if spec["kind"] == "train":  # the checkpoint folder is the result
         return {}
     cache = DescriptorCache(cache_dir / "descriptors")
     describe = _Describe(
