@@ -66,7 +66,6 @@ def protocol_dict(size: tuple[int, int], sigma: float, conditions: list[str], th
 
 def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
     """The Exp 2 slice as the authors' pipeline does it; returns predictions and counts."""
-    import torch
     from PIL import Image
 
     from vprbench.data import representatives
@@ -82,10 +81,11 @@ def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
     noise = cell.perturbation.build().bind(places.meta)
     loc = protocol.localization
     # 1. perturbed PNG copies of every image set, one file per image, written with PIL
+    # (the clean images are read once, as their code reads the dataset's files)
     for rows, name in [(map_rows, "map"), (query_rows, "queries")]:
-        for _, row in rows.iterrows():
-            clean = places.load(rows.loc[[row.name]])  # the rendered image, read again
-            out = noise.apply_batch(clean, [row["id"]], cell.seed)[0]
+        clean = places.load(rows)
+        for i, (_, row) in enumerate(rows.iterrows()):
+            out = noise.apply_batch(clean[i : i + 1], [row["id"]], cell.seed)[0]
             folder = work / name / str(row["condition"]) / str(row["room"])
             folder.mkdir(parents=True, exist_ok=True)
             Image.fromarray(out).save(folder / f"{row['id']}.png")
@@ -135,7 +135,6 @@ def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
                 if d < best:
                     best, best_id = d, image_id
         predicted[str(row["id"])] = str(best_id)
-    del torch
     xy = map_rows.set_index("id")[["x", "y"]]
     err = [
         np.hypot(*(xy.loc[predicted[str(r["id"])]].to_numpy() - [r["x"], r["y"]]))
@@ -154,7 +153,7 @@ def main() -> None:
     args = parser.parse_args()
     import torch
 
-    from vprbench.data import ADAPTERS
+    from vprbench.matrix import expand
     from vprbench.protocol import parse_protocol
     from vprbench.run import load_environment, run_protocol
 
@@ -165,13 +164,10 @@ def main() -> None:
     )
     tmp = Path(tempfile.mkdtemp(prefix="vpr-authors-"))
     cache = tmp / "cache"
-    from vprbench.matrix import expand
-
     setting = next(iter(expand(protocol).settings.values()))
     places, map_rows, query_rows = load_environment(protocol, setting, cache)
     places.load(map_rows)  # fill the render cache: both sides start from stored images
     places.load(query_rows)
-    del ADAPTERS
 
     start, cpu = time.perf_counter(), cpu_seconds()
     ours = run_protocol(protocol, results_root=tmp / "r", cache_dir=cache, progress=False)

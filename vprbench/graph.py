@@ -162,8 +162,10 @@ def run_unit(
     cell unit stores with its records so the run still reports time per image.
     """
     from vprbench.describe.backend import set_threads, tune_allocator
-    from vprbench.run import run_protocol
+    from vprbench.run import Models, run_protocol
 
+    if Models.shared is None and _on_worker():
+        Models.shared = {}  # this worker's later tasks reuse the describers it built
     protocol = Protocol.model_validate(payload)
     root = None if results_root is None else Path(results_root)
     cache = None if cache_dir is None else Path(cache_dir)
@@ -184,6 +186,17 @@ def run_unit(
     set_threads(protocol.describe.threads)  # as a run sets them: same numerics
     tune_allocator()
     return _model_unit(protocol, spec, root, cache)
+
+
+def _on_worker() -> bool:
+    """Whether this runs inside a Dask worker (not in the client or a local run)."""
+    try:
+        from distributed import get_worker
+
+        get_worker()
+    except (ImportError, ValueError):
+        return False
+    return True
 
 
 def _model_unit(

@@ -153,6 +153,23 @@ class Models:
     A model is dropped once the last pending cell that uses it is done.
     """
 
+    #: A Dask worker process (vprbench.graph) keeps its last few describers here across
+    #: tasks, so a task does not rebuild, reload or re-export what the last one used;
+    #: None (no sharing) in a local run.
+    shared: dict[tuple[str, ...], Describer] | None = None
+    SHARED_MAX = 8
+
+    def _shared(self, key: tuple[str, ...], build: Any) -> Describer:
+        if Models.shared is None:
+            return build()
+        if key in Models.shared:
+            Models.shared[key] = Models.shared.pop(key)  # most recently used last
+            return Models.shared[key]
+        Models.shared[key] = describer = build()
+        while len(Models.shared) > self.SHARED_MAX:
+            Models.shared.pop(next(iter(Models.shared)))
+        return describer
+
     def __init__(self, protocol: Protocol, checkpoint_root: Path, progress: bool) -> None:
         self.protocol, self.root, self.progress = protocol, checkpoint_root, progress
         self.base: dict[str, Describer] = {}
@@ -183,8 +200,9 @@ class Models:
 
     def untrained(self, conf: Any) -> Describer:
         if conf.label not in self.base:
-            self.base[conf.label] = build_describer(
-                conf.name, conf.conf, device=self.protocol.device
+            self.base[conf.label] = self._shared(
+                ("base", config_hash(conf.model_dump(mode="json")), self.protocol.device),
+                lambda: build_describer(conf.name, conf.conf, device=self.protocol.device),
             )
         return self.base[conf.label]
 
@@ -195,20 +213,31 @@ class Models:
         if loss == "none":
             return self.untrained(conf)
         key = self.key(cell, stage)
+        if key not in self.trained and Models.shared is not None:
+            shared = ("trained", self.protocol.hash(), str(self.root), key)
+            self.trained[key] = self._shared(
+                shared, lambda: self._finetune(cell, stage, places, map_rows, store)
+            )
         if key not in self.trained:
-            training = self.protocol.training
-            name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
-            log.info("fine-tuning %s with %s: started", name, loss)
-            start = time.perf_counter()
-            model = finetune(
-                conf, stage, loss, getattr(training, stage), training.validation, places,
-                map_rows, store, seed=cell.seed, d=cell.setting.d,
-                checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
-            )  # fmt: skip
-            self.trained[key] = model.describer
-            log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
-            self.info[f"{name} seed={cell.seed}"] = model.info
+            self.trained[key] = self._finetune(cell, stage, places, map_rows, store)
         return self.trained[key]
+
+    def _finetune(
+        self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
+    ) -> Describer:
+        conf, loss = getattr(cell.describers, stage), cell.stage_loss(stage)
+        training = self.protocol.training
+        name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
+        log.info("fine-tuning %s with %s: started", name, loss)
+        start = time.perf_counter()
+        model = finetune(
+            conf, stage, loss, getattr(training, stage), training.validation, places,
+            map_rows, store, seed=cell.seed, d=cell.setting.d,
+            checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
+        )  # fmt: skip
+        log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
+        self.info[f"{name} seed={cell.seed}"] = model.info
+        return model.describer
 
     def done(self, cell: Cell) -> None:
         for stage in self.stages(cell):
