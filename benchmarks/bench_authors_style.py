@@ -64,6 +64,10 @@ def protocol_dict(size: tuple[int, int], sigma: float, conditions: list[str], th
     }
 
 
+def file_name(image_id: str) -> str:
+    return str(image_id).replace("/", "__") + ".png"  # ids name the set and sequence
+
+
 def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
     """The Exp 2 slice as the authors' pipeline does it; returns predictions and counts."""
     from PIL import Image
@@ -88,10 +92,10 @@ def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
             out = noise.apply_batch(clean[i : i + 1], [row["id"]], cell.seed)[0]
             folder = work / name / str(row["condition"]) / str(row["room"])
             folder.mkdir(parents=True, exist_ok=True)
-            Image.fromarray(out).save(folder / f"{row['id']}.png")
+            Image.fromarray(out).save(folder / file_name(row["id"]))
 
     def png(name: str, row: Any) -> np.ndarray:
-        path = work / name / str(row["condition"]) / str(row["room"]) / f"{row['id']}.png"
+        path = work / name / str(row["condition"]) / str(row["room"]) / file_name(row["id"])
         return np.asarray(Image.open(path).convert("RGB"))
 
     # 2. two networks (coarse, fine), batch-1 forwards, autograd on (no no_grad)
@@ -204,6 +208,8 @@ def main() -> None:
         f"ratio authors' style / vprbench: wall {their_wall / ours_wall:.1f}x, "
         f"CPU {their_cpu / ours_cpu:.1f}x; same predicted map image for {same:.1f}% of queries"
     )
+    stages = ", ".join(f"{k} {v:.1f}" for k, v in ours.manifest["stage_seconds"].items())
+    print(f"vprbench's stages (s): {stages}")
     shutil.rmtree(tmp, ignore_errors=True)
 
 
