@@ -164,6 +164,19 @@ def test_another_protocols_folder_is_refused_before_any_task(tmp_path):
     assert not (tmp_path / "r2" / "dask-sweep" / "cells").exists()
 
 
+def test_bad_input_while_building_the_graph_leaves_no_folder(tmp_path, monkeypatch):
+    import vprbench.distributed as dist
+
+    def bad(*args, **kwargs):
+        raise VPRBenchError("describers[0]: no such weights file")
+
+    monkeypatch.setattr(dist, "build_graph", bad)
+    with pytest.raises(VPRBenchError, match="no such weights"):
+        run_distributed(parse_protocol(SWEEP), cluster="local:1", results_root=tmp_path / "r",
+                        cache_dir=tmp_path / "c", progress=False)  # fmt: skip
+    assert not (tmp_path / "r").exists()
+
+
 def test_bad_cluster_specs_are_refused():
     assert parse_cluster("local:3") == 3
     for bad in ("local:0", "local", "slurm:2", "local:x"):

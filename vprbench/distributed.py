@@ -28,8 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.errors import VPRBenchError
-from vprbench.faults import clean_stale_temporaries, folder_lock
-from vprbench.folder import claim
+from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
+from vprbench.folder import MARKER, claim
 from vprbench.graph import build_graph, run_unit
 from vprbench.protocol import Protocol
 
@@ -73,12 +73,24 @@ def run_distributed(
     cache = Path(cache_dir or (out_dir.parent / "cache")).absolute()
     # The folder is this protocol's before any worker writes into it (another
     # protocol's folder is refused here, or cleared with --overwrite).
-    with folder_lock(out_dir, "results folder", local.get("lock_timeout")):
-        clean_stale_temporaries(out_dir)
-        claim(out_dir, protocol.hash(), bool(local.pop("overwrite", False)))
-    units = build_graph(
-        protocol, results_root=results_root, cache_dir=cache, source=local.get("source", "")
-    )
+    created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
+    try:
+        with folder_lock(out_dir, "results folder", local.get("lock_timeout")):
+            clean_stale_temporaries(out_dir)
+            claim(out_dir, protocol.hash(), bool(local.pop("overwrite", False)))
+        units = build_graph(
+            protocol, results_root=results_root, cache_dir=cache, source=local.get("source", "")
+        )
+    except VPRBenchError:
+        # bad input found while building the graph: the folders made for this run go
+        # again if they hold nothing but its marker and lock (nothing half-written stays)
+        if created:
+            (out_dir / MARKER).unlink(missing_ok=True)
+        for folder in created:
+            remove_if_only_lock(folder)
+            if folder.exists():
+                break
+        raise
     payload = protocol.model_dump(mode="json")
     root = None if results_root is None else str(Path(results_root).absolute())
     local_cluster = None
