@@ -36,7 +36,7 @@ from vprbench.describe.backend import backend_of, configure, set_threads, tune_a
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
-from vprbench.folder import MARKER, claim
+from vprbench.folder import MARKER, FolderInUse, claim, owner
 from vprbench.integrity import (
     check_descriptors,
     check_records,
@@ -62,7 +62,7 @@ from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
 
-__all__ = ["RunResult", "is_finished", "run_protocol", "subsample_map"]
+__all__ = ["RunResult", "is_finished", "load_environment", "run_protocol", "subsample_map"]
 
 logger = logging.getLogger(__name__)
 
@@ -159,6 +159,23 @@ class Models:
     A model is dropped once the last pending cell that uses it is done.
     """
 
+    #: A Dask worker process (vprbench.graph) keeps its last few describers here across
+    #: tasks, so a task does not rebuild, reload or re-export what the last one used;
+    #: None (no sharing) in a local run.
+    shared: dict[tuple[str, ...], Describer] | None = None
+    SHARED_MAX = 8
+
+    def _shared(self, key: tuple[str, ...], build: Any) -> Describer:
+        if Models.shared is None:
+            return build()
+        if key in Models.shared:
+            Models.shared[key] = Models.shared.pop(key)  # most recently used last
+            return Models.shared[key]
+        Models.shared[key] = describer = build()
+        while len(Models.shared) > self.SHARED_MAX:
+            Models.shared.pop(next(iter(Models.shared)))
+        return describer
+
     def __init__(self, protocol: Protocol, checkpoint_root: Path, progress: bool) -> None:
         self.protocol, self.root, self.progress = protocol, checkpoint_root, progress
         self.base: dict[str, Describer] = {}
@@ -189,8 +206,9 @@ class Models:
 
     def untrained(self, conf: Any) -> Describer:
         if conf.label not in self.base:
-            self.base[conf.label] = build_describer(
-                conf.name, conf.conf, device=self.protocol.device
+            self.base[conf.label] = self._shared(
+                ("base", config_hash(conf.model_dump(mode="json")), self.protocol.device),
+                lambda: build_describer(conf.name, conf.conf, device=self.protocol.device),
             )
         return self.base[conf.label]
 
@@ -201,20 +219,31 @@ class Models:
         if loss == "none":
             return self.untrained(conf)
         key = self.key(cell, stage)
+        if key not in self.trained and Models.shared is not None:
+            shared = ("trained", self.protocol.hash(), str(self.root), key)
+            self.trained[key] = self._shared(
+                shared, lambda: self._finetune(cell, stage, places, map_rows, store)
+            )
         if key not in self.trained:
-            training = self.protocol.training
-            name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
-            log.info("fine-tuning %s with %s: started", name, loss)
-            start = time.perf_counter()
-            model = finetune(
-                conf, stage, loss, getattr(training, stage), training.validation, places,
-                map_rows, store, seed=cell.seed, d=cell.setting.d,
-                checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
-            )  # fmt: skip
-            self.trained[key] = model.describer
-            log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
-            self.info[f"{name} seed={cell.seed}"] = model.info
+            self.trained[key] = self._finetune(cell, stage, places, map_rows, store)
         return self.trained[key]
+
+    def _finetune(
+        self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
+    ) -> Describer:
+        conf, loss = getattr(cell.describers, stage), cell.stage_loss(stage)
+        training = self.protocol.training
+        name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
+        log.info("fine-tuning %s with %s: started", name, loss)
+        start = time.perf_counter()
+        model = finetune(
+            conf, stage, loss, getattr(training, stage), training.validation, places,
+            map_rows, store, seed=cell.seed, d=cell.setting.d,
+            checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
+        )  # fmt: skip
+        log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
+        self.info[f"{name} seed={cell.seed}"] = model.info
+        return model.describer
 
     def done(self, cell: Cell) -> None:
         for stage in self.stages(cell):
@@ -420,6 +449,27 @@ def _seed_everything(seed: int) -> None:
         pass
 
 
+def load_environment(
+    protocol: Protocol, setting: Setting, cache_dir: Path, progress: bool = False
+) -> tuple[PlaceSet, pd.DataFrame, pd.DataFrame]:
+    """(places, map rows, query rows) of one environment, as every run and task selects them."""
+    adapter = ADAPTERS.get(protocol.dataset.adapter)
+    places = adapter.load(
+        setting.environment, protocol.dataset.params, cache_dir, progress=progress
+    )
+    map_all = select(
+        places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
+    )
+    query_rows = select(
+        places.table,
+        "query",
+        list(setting.query_conditions),
+        protocol.queries.sequences,
+        "queries",
+    )
+    return places, map_all, query_rows
+
+
 def _run_environment(
     protocol: Protocol,
     setting: Setting,
@@ -439,20 +489,7 @@ def _run_environment(
             conf = getattr(cell.describers, stage)
             base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
     with timer("load"), log_stage(f"load {setting.environment}"):
-        adapter = ADAPTERS.get(protocol.dataset.adapter)
-        places = adapter.load(
-            setting.environment, protocol.dataset.params, cache_dir, progress=progress
-        )
-        map_all = select(
-            places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
-        )
-        query_rows = select(
-            places.table,
-            "query",
-            list(setting.query_conditions),
-            protocol.queries.sequences,
-            "queries",
-        )
+        places, map_all, query_rows = load_environment(protocol, setting, cache_dir, progress)
     done: dict[str, pd.DataFrame] = {}
     pending = []
     for cell in cells:
@@ -541,6 +578,13 @@ def _run_environment(
             }
             for n in describe.seconds
         }
+        for name, entry in state.get("unit_timing", {}).items():
+            # described by a distributed describe task (vprbench.graph): its time counts here
+            mine = timing.setdefault(name, {"seconds": 0.0, "images": 0})
+            mine["seconds"] += float(entry["seconds"])
+            mine["images"] += int(entry["images"])
+            if "backend" in entry:
+                mine.setdefault("backend", entry["backend"])
         write_cell_records(path, records, tag, cell.cell_id, describe=timing)
         done[cell.cell_id] = records
         log.info(
@@ -609,6 +653,7 @@ def run_protocol(
     overwrite: bool = False,
     lock_timeout: float | None = None,
     cells_only: set[str] | None = None,
+    unit_timing: dict[str, dict[str, Any]] | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary.
 
@@ -623,11 +668,21 @@ def run_protocol(
     their records under ``cells/``, and write no log or report (the summary is left
     empty). Such tasks are idempotent and every file is written atomically, so the tasks
     of one run share the folders without the run lock (the client holds none meanwhile).
+    They only write into a folder the client has claimed for this protocol
+    (``.protocol_hash``); ``unit_timing`` is the describing time the cell's describe
+    tasks measured (name -> seconds, images), stored with its records.
     """
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
     if cells_only is not None:
-        return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile, cells_only)
+        if owner(out_dir) != protocol.hash():
+            raise FolderInUse(
+                f"{out_dir}: not claimed for this protocol (hash {protocol.hash()[:12]}, "
+                f"{MARKER} says {owner(out_dir) or 'nothing'}); a worker task writes only "
+                "into a results folder its client has claimed"
+            )
+        return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile,
+                    cells_only, unit_timing)  # fmt: skip
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
     new_cache = not cache_dir.exists()
     try:
@@ -685,6 +740,7 @@ def _run(
     source: str,
     profile: str | None,
     cells_only: set[str] | None = None,
+    unit_timing: dict[str, dict[str, Any]] | None = None,
 ) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
@@ -695,6 +751,7 @@ def _run(
     state: dict[str, Any] = {
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
         "plans": {}, "map_rows": {}, "recomputed": [], "warnings": [],
+        "unit_timing": unit_timing or {},
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
