@@ -49,10 +49,12 @@ losses:
 - coarse: none
   fine: none
   label: null
+  seeds: null
 training:
   coarse:
     triplets: 50000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -66,7 +68,8 @@ training:
     adapt_radius: true
   fine:
     triplets: 50000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -91,6 +94,7 @@ sweep:
   zip: []
   reference: null
   workers: 1
+  suite: null
 localization:
   mode: hierarchical
   d: 0.5
@@ -100,6 +104,9 @@ localization:
     kind: softmax
     temperature: 0.05
   k: 5
+describe:
+  backend: auto
+  threads: null
 outputs:
   dir: results
   per_query: csv
