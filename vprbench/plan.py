@@ -127,6 +127,7 @@ def _rates(
 ) -> dict[str, float]:
     """Images per second of each describer and triplets per second of each training stage."""
     from vprbench.describe import build_describer
+    from vprbench.describe.backend import configure, set_threads
 
     rates: dict[str, float] = {}
     batch = np.repeat(image[None], 8, axis=0)
@@ -137,8 +138,12 @@ def _rates(
         for cell in cells
         for stage in Models.stages(cell)
     }
+    set_threads(protocol.describe.threads)
     for label, conf in confs.items():
         describer = build_describer(conf.name, conf.conf, device=protocol.device)
+        # timed on the backend and threads the run will use (ONNX Runtime is several
+        # times faster than eager torch on a CPU); the warm-up pays the export
+        configure(describer, protocol.describe.backend, None, protocol.describe.threads)
         describer.describe(batch[:2])  # warm-up
         start = time.perf_counter()
         describer.describe(batch)
