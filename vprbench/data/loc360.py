@@ -247,18 +247,9 @@ class Loc360Adapter(Adapter):
             for number, name, (x, y, _z, qw, qx, qy, qz) in read_poses(pose_file, rel):
                 where = f"{rel} line {number}"
                 path = finder.find(name, file_condition, where)
-                if path in listed:
-                    raise VPRBenchError(
-                        f"{where}: image {name!r} is listed twice (first on {listed[path]})"
-                    )
-                listed[path] = where
-                sequence = finder.sequence(path)
-                named = condition_of(sequence)
-                if role == "query" and named is not None and named != file_condition:
-                    raise VPRBenchError(
-                        f"{where}: image {name!r} lies in sequence '{sequence}' ({named}) "
-                        f"but {pose_file.name} lists {file_condition} queries"
-                    )
+                sequence, named = claim_image(
+                    path, name, where, listed, finder, pose_file.name, file_condition
+                )
                 records.append(
                     ImageRecord(
                         id=path.relative_to(scene).as_posix(),
@@ -287,3 +278,30 @@ class Loc360Adapter(Adapter):
 
 
 LOC360 = Loc360Adapter()
+
+
+def claim_image(
+    path: Path,
+    shown: str,
+    where: str,
+    listed: dict[Path, str],
+    finder: _Finder,
+    pose_name: str,
+    condition: str | None,
+) -> tuple[str, str | None]:
+    """Record that pose line ``where`` lists ``path``; its (sequence, condition named by it).
+
+    An image listed twice, or a query in a sequence named for another condition than its
+    pose file's (``condition``; None for the map), is an error naming the line.
+    """
+    if path in listed:
+        raise VPRBenchError(f"{where}: image {shown!r} is listed twice (first on {listed[path]})")
+    listed[path] = where
+    sequence = finder.sequence(path)
+    named = condition_of(sequence)
+    if condition is not None and named is not None and named != condition:
+        raise VPRBenchError(
+            f"{where}: image {shown!r} lies in sequence '{sequence}' ({named}) "
+            f"but {pose_name} lists {condition} queries"
+        )
+    return sequence, named

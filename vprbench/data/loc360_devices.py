@@ -70,7 +70,7 @@ def _crops_of(folder: Path, frame_name: str) -> list[Path]:
 def device_records(scene: Path, listed: dict[Path, str]) -> list[ImageRecord]:
     """The cross-device query records of ``scene``; ``listed`` (path -> where) is shared
     with the 360 records so an image listed twice is an error."""
-    from vprbench.data.loc360 import _Finder, condition_of, read_poses, yaw_from_quaternion
+    from vprbench.data.loc360 import _Finder, claim_image, read_poses, yaw_from_quaternion
 
     records: list[ImageRecord] = []
     finders: dict[str, _Finder] = {}
@@ -87,18 +87,9 @@ def device_records(scene: Path, listed: dict[Path, str]) -> list[ImageRecord]:
                 if not paths:
                     raise
             for path in paths:
-                if path in listed:
-                    raise VPRBenchError(
-                        f"{where}: image {path.name!r} is listed twice (first on {listed[path]})"
-                    )
-                listed[path] = where
-                sequence = finder.sequence(path)
-                named = condition_of(sequence)
-                if named is not None and named != condition:
-                    raise VPRBenchError(
-                        f"{where}: image {path.name!r} lies in sequence '{sequence}' ({named}) "
-                        f"but {pose_file.name} lists {condition} queries"
-                    )
+                sequence, _ = claim_image(
+                    path, path.name, where, listed, finder, pose_file.name, condition
+                )
                 records.append(
                     ImageRecord(
                         id=path.relative_to(scene).as_posix(),
