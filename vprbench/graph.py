@@ -52,16 +52,16 @@ class Unit:
 
 
 def wants_gpu(protocol: Protocol) -> bool:
-    """Whether torch work of ``protocol`` runs on CUDA (``device`` cuda, or auto with CUDA)."""
-    if protocol.device.startswith("cuda"):
-        return True
-    if protocol.device != "auto":
-        return False
-    try:
-        import torch
-    except ImportError:
-        return False
-    return bool(torch.cuda.is_available())
+    """Whether torch work of ``protocol`` runs on CUDA (``device`` cuda, or auto with CUDA).
+
+    An explicit ``cuda`` is taken as is: the client that builds the graph need not have
+    the GPU its workers have.
+    """
+    if protocol.device == "auto":
+        from vprbench.device import resolve_device
+
+        return resolve_device("auto").type == "cuda"
+    return protocol.device.startswith("cuda")
 
 
 def _is_torch(describer: Any) -> bool:
