@@ -130,6 +130,20 @@ def _cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_claims(args: argparse.Namespace) -> int:
+    from vprbench.report.claims import claims_markdown, evaluate_claims
+    from vprbench.results import write_text
+
+    if not 0 < args.alpha < 1:
+        raise UsageError(f"--alpha: expected a level between 0 and 1, got {args.alpha:g}")
+    text = claims_markdown(evaluate_claims([Path(f) for f in args.results_dirs], args.alpha),
+                           args.alpha)  # fmt: skip
+    print(text, end="")
+    if args.out:
+        print(f"wrote {write_text(Path(args.out), text)}")
+    return 0
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
@@ -429,6 +443,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results_dir", help="results folder to bless")
     p.add_argument("--to", required=True, help="baseline folder to (re)write")
     p.set_defaults(func=_cmd_bless)
+
+    p = command(
+        "claims",
+        "test the paper's claims on the experiments' results folders (one verdict each)",
+        "vprbench claims results/exp1_losses results/exp2_robustness "
+        "results/exp3_environments results/exp1_train_size",
+        extra="Each folder's experiment is recognised from its records (losses, perturbations,\n"
+        "environments or training-set sizes); a claim without its folder is 'not tested'.",
+    )
+    p.add_argument("results_dirs", nargs="+", metavar="results_dir", help="results folders")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level (Holm)")
+    p.add_argument("--out", help="also write the Markdown table to this file")
+    p.set_defaults(func=_cmd_claims)
 
     p = command(
         "list",

@@ -261,3 +261,33 @@ def paired_bootstrap_diff_ci(
     diffs = (sums[:, 1] - sums[:, 0]) * (100.0 / base.size)  # (n_boot,)
     lo, hi = _percentile_interval(diffs[:, None], level)[0]
     return float(lo), float(hi)
+
+
+def bootstrap_mean_p(values: np.ndarray, n_boot: int = 10000, seed: int = 0) -> float:
+    """Two-sided p-value that the mean of per-query ``values`` is 0, by the bootstrap.
+
+    For paired measurements that are not binary (e.g. one query's drop under a
+    perturbation for model A minus that for model B). Queries are resampled as in
+    :func:`paired_bootstrap_ci_many`; with k the number of resampled means on the
+    smaller side of 0 (``<= 0`` or ``>= 0``),
+
+        p = min(1, 2 (k + 1) / (n_boot + 1))
+
+    which is, up to the +1 that keeps p above 0, the smallest alpha at which the
+    percentile interval of level 1 - alpha excludes 0. Reference: Efron & Tibshirani,
+    "An Introduction to the Bootstrap", 1993, ch. 13 and 16.
+
+        >>> bootstrap_mean_p(np.ones(30), n_boot=99)
+        0.02
+        >>> bootstrap_mean_p(np.zeros(30), n_boot=99)
+        1.0
+    """
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1 or x.size == 0:
+        raise ValueError(f"values must be a non-empty flat array, got shape {x.shape}")
+    if not np.isfinite(x).all():
+        raise ValueError("values contains NaN or infinity")
+    _check_bootstrap_args(n_boot, 0.95)
+    means = _bootstrap_sums(x[None, :], n_boot, seed)[:, 0] / x.size
+    k = min(int(np.count_nonzero(means <= 0)), int(np.count_nonzero(means >= 0)))
+    return float(min(1.0, 2.0 * (k + 1) / (n_boot + 1)))

@@ -228,7 +228,7 @@ def write_loss_tables(
     return written
 
 
-def _is_curriculum(label: str) -> bool:
+def is_curriculum(label: str) -> bool:
     return label.startswith("CV_") or "->" in label
 
 
@@ -257,7 +257,7 @@ def _loss_notes(
         out["coarse"] = table_notes(
             coarse, room, "room_correct", conditions,
             baseline=HIERARCHICAL_LABEL if HIERARCHICAL_LABEL in labels else None,
-            not_single=[lab for lab in labels if _is_curriculum(lab)] + [HIERARCHICAL_LABEL],
+            not_single=[lab for lab in labels if is_curriculum(lab)] + [HIERARCHICAL_LABEL],
         )  # fmt: skip
     fine = tables["fine"]
     held = {(label, coarse_loss) for label, coarse_loss in fine.attrs["coarse_loss"].items()}
@@ -271,7 +271,7 @@ def _loss_notes(
     baseline = next((b for b in (BASELINE_LABEL, HIERARCHICAL_LABEL) if b in index), None)
     out["fine"] = table_notes(
         fine, rows, "correct", conditions, baseline=baseline,
-        not_single=[lab for lab in index if _is_curriculum(lab)]
+        not_single=[lab for lab in index if is_curriculum(lab)]
         + [BASELINE_LABEL, HIERARCHICAL_LABEL],
     )  # fmt: skip
     return out

@@ -32,7 +32,14 @@ import pandas as pd
 
 from vprbench.stats import holm, mcnemar_exact
 
-__all__ = ["MARK_BASELINE", "MARK_BEST_SINGLE", "TableNotes", "notes_caption", "table_notes"]
+__all__ = [
+    "MARK_BASELINE",
+    "MARK_BEST_SINGLE",
+    "TableNotes",
+    "notes_caption",
+    "paired_outcomes",
+    "table_notes",
+]
 
 MARK_BASELINE = "*"
 MARK_BEST_SINGLE = "†"
@@ -76,6 +83,21 @@ def _paired(
     if not base:
         return np.zeros(0, bool), np.zeros(0, bool)
     return np.concatenate(base), np.concatenate(cur)
+
+
+def paired_outcomes(
+    rows: pd.DataFrame,
+    reference: pd.DataFrame,
+    outcome: str,
+    conditions: Sequence[str] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(reference, rows) per-query outcomes paired as the table marks pair them.
+
+    Both frames are per-query records of one table row each (columns ``seed``,
+    ``condition``, ``query_id`` and ``outcome``); a query under a seed is paired with the
+    reference's same query under the same seed, or with its only seed when it has one.
+    """
+    return _paired(_outcomes(rows, outcome), _outcomes(reference, outcome), conditions)
 
 
 def _spread(outcomes: dict[int, pd.Series], conditions: Sequence[str]) -> dict[str, float]:
