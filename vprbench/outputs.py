@@ -24,7 +24,7 @@ from vprbench.matrix import Matrix, cell_slug
 from vprbench.metrics import CELL_KEYS, summarize
 from vprbench.output_index import OutputIndex
 from vprbench.protocol import Protocol
-from vprbench.report import plot_condition_bars, plot_qualitative_maps, summary_markdown
+from vprbench.report.tables import summary_markdown
 from vprbench.results import write_table, write_text
 from vprbench.runlog import log
 from vprbench.stats import bootstrap_ci
@@ -121,6 +121,13 @@ def _markdown(protocol: Protocol, matrix: Matrix, summary: pd.DataFrame) -> str:
     return "\n".join(parts) + "\n"
 
 
+def _draw(name: str, *args: Any) -> Any:
+    """Call a figure of vprbench.report.plots: matplotlib loads only when one is drawn."""
+    from vprbench.report import plots
+
+    return getattr(plots, name)(*args)
+
+
 def _foundation_plots(
     protocol: Protocol, matrix: Matrix, out_dir: Path, summary: pd.DataFrame,
     records: pd.DataFrame, state: dict[str, Any], index: OutputIndex,
@@ -140,7 +147,7 @@ def _foundation_plots(
         files += index.produce(
             path.name,
             (rows, metrics, conditions),
-            partial(plot_condition_bars, rows, metrics, conditions, path),
+            partial(_draw, "plot_condition_bars", rows, metrics, conditions, path),
         )
         plan = state.get("plans", {}).get(env)
         map_rows = state.get("map_rows", {}).get(env)
@@ -155,7 +162,8 @@ def _foundation_plots(
                 path.name,
                 (cell_records, map_rows, conditions, cell.cell_id, world),
                 partial(
-                    plot_qualitative_maps,
+                    _draw,
+                    "plot_qualitative_maps",
                     cell_records,
                     map_rows,
                     conditions,

@@ -40,12 +40,28 @@ def _module_file(root: Path, name: str) -> Path | None:
     return None
 
 
-def _imported_names(path: Path, module: str) -> set[str]:
+def _stamp(path: Path) -> tuple[int, int]:
+    """(mtime_ns, size): the key under which a file's parse is reused (0, 0: unreadable)."""
+    try:
+        st = path.stat()
+    except OSError:
+        return (0, 0)
+    return (st.st_mtime_ns, st.st_size)
+
+
+def _imported_names(path: Path, module: str) -> frozenset[str]:
     """Absolute names of the modules ``path`` (module ``module``) imports, statically."""
+    return _imported_names_at(path, module, _stamp(path))
+
+
+# The describers of one run share most of their files; each would parse them again.
+# Keyed by the file's stamp, so an edited (and reloaded) module is read anew.
+@functools.cache
+def _imported_names_at(path: Path, module: str, stamp: tuple[int, int]) -> frozenset[str]:
     try:
         tree = ast.parse(path.read_bytes())
     except (OSError, SyntaxError, ValueError):
-        return set()
+        return frozenset()
     package = module if path.name == "__init__.py" else module.rpartition(".")[0]
     names: set[str] = set()
     for node in ast.walk(tree):
@@ -63,7 +79,7 @@ def _imported_names(path: Path, module: str) -> set[str]:
                 names.add(target)
                 # ``from pkg import sub`` may name a submodule
                 names.update(f"{target}.{alias.name}" for alias in node.names)
-    return names
+    return frozenset(names)
 
 
 def _import_closure(root: Path, module: str, allowed: Any) -> list[Path]:
@@ -155,13 +171,25 @@ def code_hash(cls: type) -> str:
     """
     digest = hashlib.sha256()
     for path in files_of(cls):
-        try:
-            code = _code_of(path.read_bytes())
-        except OSError:
+        code = _file_code(path)
+        if code is None:
             continue
         digest.update(f"{path.name}|{len(code)}|".encode())
         digest.update(code)
     return digest.hexdigest()
+
+
+def _file_code(path: Path) -> bytes | None:
+    """:func:`_code_of` a file (None: unreadable); parsed once per version of the file."""
+    return _file_code_at(path, _stamp(path))
+
+
+@functools.cache
+def _file_code_at(path: Path, stamp: tuple[int, int]) -> bytes | None:
+    try:
+        return _code_of(path.read_bytes())
+    except OSError:
+        return None
 
 
 def _is_torch_module(obj: Any) -> bool:

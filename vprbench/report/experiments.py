@@ -23,10 +23,6 @@ from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
@@ -526,6 +522,11 @@ def _plot_environments(
     ci: tuple[pd.DataFrame, pd.DataFrame] | None = None,
 ) -> Path:
     """Grouped bars; ``ci`` (low, high tables) draws the 95% CI of each bar."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # here: the tables of this module need no figures
+
     models = [c for c in table.columns if c not in (GAIN, HIERARCHICAL_COLUMN)]
     fig, ax = plt.subplots(figsize=(max(6.0, 0.55 * len(models) * len(table) + 2), 4.2))
     environments = list(dict.fromkeys(table.index.get_level_values(0)))
