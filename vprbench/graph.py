@@ -80,8 +80,8 @@ def build_graph(
     Cells already finished (stored with their tag) add nothing.
     """
     from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
-    from vprbench.plan import _perturbation_key
-    from vprbench.run import Models, _cell_tag, is_finished, load_environment, subsample_map
+    from vprbench.plan import perturbation_key
+    from vprbench.run import Models, cell_tag, is_finished, load_environment, subsample_map
 
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
@@ -99,7 +99,7 @@ def build_graph(
         }
         base_fps = {label: d.fingerprint() for label, d in base.items()}
         for cell in cells:
-            tag = _cell_tag(protocol, cell, places, base_fps)
+            tag = cell_tag(protocol, cell, places, base_fps)
             if is_finished(out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv", tag):
                 continue
             map_rows = subsample_map(
@@ -128,7 +128,7 @@ def build_graph(
                     model_id = f"trained:{directory.name}"
                     needs.append(train_key)
                 for which, rows in (("map", map_rows), ("queries", query_rows)):
-                    pfp, _, seed = _perturbation_key(cell, which, places.meta).partition("|")
+                    pfp, _, seed = perturbation_key(cell, which, places.meta).partition("|")
                     block = block_key(
                         model_id, places.fingerprint, pfp, int(seed) if seed else None
                     )
@@ -204,14 +204,8 @@ def _model_unit(
 ) -> dict[str, Any]:
     """A train or describe unit: what ``_run_environment`` does for that part of one cell."""
     from vprbench.folder import owner
-    from vprbench.run import (
-        ImageStore,
-        Models,
-        _Describe,
-        _Timer,
-        load_environment,
-        subsample_map,
-    )
+    from vprbench.run import CachedDescribe, ImageStore, Models, load_environment, subsample_map
+    from vprbench.timing import StageTimer
 
     out_dir = protocol.results_dir(root)
     if owner(out_dir) != protocol.hash():
@@ -237,8 +231,8 @@ def _model_unit(
     if spec["kind"] == "train":  # the checkpoint folder is the result
         return {}
     cache = DescriptorCache(cache_dir / "descriptors")
-    describe = _Describe(
-        cache, places, store, False, _Timer(), protocol.sweep.workers, protocol.describe
+    describe = CachedDescribe(
+        cache, places, store, False, StageTimer(), protocol.sweep.workers, protocol.describe
     )
     rows = map_rows if spec["which"] == "map" else query_rows
     describe(model, rows, cell, spec["which"])

@@ -24,7 +24,7 @@ from vprbench.data import ADAPTERS, select
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
 from vprbench.protocol import Protocol
-from vprbench.run import Models, _cell_tag, is_finished, subsample_map
+from vprbench.run import Models, cell_tag, is_finished, subsample_map
 
 __all__ = ["Plan", "plan_protocol"]
 
@@ -114,7 +114,7 @@ class Plan:
         return "\n".join(lines)
 
 
-def _perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
+def perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
     p = cell.perturbation
     if not p.touches(which) or p.build().is_identity(None):
         return "none"
@@ -206,7 +206,7 @@ def plan_protocol(
         # finished = stored with the tag a run would accept (same check as run.py)
         finished += sum(
             is_finished(out_dir / "cells" / f"{cell_slug(c.cell_id)}.csv",
-                         _cell_tag(protocol, c, places, base_fps))
+                         cell_tag(protocol, c, places, base_fps))
             for c in cells
         )  # fmt: skip
         for cell in cells:
@@ -230,7 +230,7 @@ def plan_protocol(
                     ),
                 )
                 for rows, which in ((map_rows, "map"), (queries, "queries")):
-                    pkey = _perturbation_key(cell, which, places.meta)
+                    pkey = perturbation_key(cell, which, places.meta)
                     model.images.update((i, pkey) for i in rows["id"])
                 if trained and not model.status:
                     spec, training = resolve_stage(

@@ -318,7 +318,7 @@ def _add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None
         total["backend"] = entry["backend"]
 
 
-def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
+def cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
     stages = Models.stages(cell)
     return config_hash(
         {
@@ -339,7 +339,7 @@ def _cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[s
     )
 
 
-class _Describe:
+class CachedDescribe:
     """Descriptors of table rows by one model under a cell's perturbation, through the cache."""
 
     def __init__(
@@ -494,7 +494,7 @@ def _run_environment(
     pending = []
     for cell in cells:
         path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
-        tag = _cell_tag(protocol, cell, places, base_fps)
+        tag = cell_tag(protocol, cell, places, base_fps)
         finished = _finished_cell(path, tag, cell, query_rows, state)
         if finished is not None:
             done[cell.cell_id] = finished
@@ -533,7 +533,7 @@ def _run_environment(
     trains = any(c.stage_loss(s) != "none" for c, _, _ in pending for s in Models.stages(c))
     # validation images are rendered only when a model is fine-tuned (checkpoint selection)
     store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
-    describe = _Describe(
+    describe = CachedDescribe(
         cache, places, store, progress, timer, protocol.sweep.workers, protocol.describe
     )
     bar = tqdm(
