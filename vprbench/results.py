@@ -114,7 +114,9 @@ def write_table(path: Path, table: pd.DataFrame) -> Path:
 def read_table(path: Path) -> pd.DataFrame:
     if Path(path).suffix == ".parquet":
         return pd.read_parquet(path)
-    return pd.read_csv(path, keep_default_na=False, na_values=[""])
+    # low_memory=False: a column's type from the whole file, not per chunk (an outcome
+    # column empty in global cells would otherwise come back mixed, with a warning)
+    return pd.read_csv(path, keep_default_na=False, na_values=[""], low_memory=False)
 
 
 def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
