@@ -271,6 +271,12 @@ class TestWriteLossTables:
         assert "the coarse model trained with the same loss" in fine_tex
         assert r"\label{tab:exp1FL}" in fine_tex
 
+    def test_figure_of_both_tables_over_seeds(self, tmp_path):
+        seeds = pd.concat([_exp1().assign(seed=0), _exp1().assign(seed=1)])
+        figure = tmp_path / "plots" / "loss_tables.png"
+        written = write_loss_tables(seeds, ["cloudy", "night"], tmp_path, figure=figure)
+        assert written[-1] == figure and figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
     def test_filters_are_columns(self, tmp_path):
         with pytest.raises(VPRBenchError, match="unknown column 'envirnment'"):
             write_loss_tables(_exp1(), ["cloudy"], tmp_path, envirnment="FR-A")

@@ -222,7 +222,7 @@ def _sweep_outputs(
     # Loss tables compare losses on one model; a zoo protocol zips losses with describers.
     one_model = summary["describer_coarse"].nunique() == 1 == summary["describer_fine"].nunique()
     if losses_vary and one_model and not protocol.sweep.perturbations and len(matrix.settings) == 1:
-        from vprbench.report.experiments import write_loss_tables
+        from vprbench.report.experiments import LOSS_FIGURE, write_loss_tables
 
         setting = next(iter(matrix.settings.values()))
         clean = summary[summary["train_size"] == "all"]
@@ -231,7 +231,13 @@ def _sweep_outputs(
             files += index.produce(
                 "loss tables",
                 (clean, conditions, records),
-                lambda: write_loss_tables(clean, conditions, out_dir / "tables", records=records),
+                lambda: write_loss_tables(
+                    clean,
+                    conditions,
+                    out_dir / "tables",
+                    records=records,
+                    figure=out_dir / "plots" / LOSS_FIGURE if plots else None,
+                ),
             )
     if len(matrix.settings) > 1 and protocol.outputs.plots:
         from vprbench.report.experiments import write_environment_report

@@ -191,9 +191,12 @@ def write_loss_tables(
     *,
     records: pd.DataFrame | None = None,
     coarse_for_fine: str | None = None,
+    figure: Path | None = None,
     **filters: Any,
 ) -> list[Path]:
     """Write table4_coarse.md/.tex and table5_fine.md/.tex into ``out_dir``.
+
+    ``figure``: also draw both tables there (:func:`plot_loss_tables`).
 
     ``filters`` are column = value pairs (``seed=0, environment="FR-A"``), the ``where``
     of ``loss_tables``. Table 4 is skipped when no row has a room accuracy (single-step
@@ -221,7 +224,69 @@ def write_loss_tables(
     written += _write_pair(
         fine, caption, "tab:exp1FL", out_dir / "table5_fine", notes=notes["fine"]
     )
+    if figure is not None:
+        written.append(plot_loss_tables(summary, conditions, Path(figure), **filters))
     return written
+
+
+LOSS_FIGURE = "loss_tables.png"
+
+
+def plot_loss_tables(
+    summary: pd.DataFrame, conditions: Sequence[str], path: Path, **filters: Any
+) -> Path:
+    """Tables 4 and 5 drawn: one group of bars per row (loss), one bar per condition.
+
+    The bar is the table's value (the mean over seeds); the error bar the standard
+    deviation over seeds of that entry, where it has two or more seeds (a row with one
+    seed has none); the diamond is the row's average over conditions.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt  # here: the tables of this module need no figures
+
+    where = filters or None
+    tables = loss_tables(summary, conditions, where=where)
+    seeds = sorted(set(_where(summary, where)["seed"])) if "seed" in summary else []
+    per_seed = [loss_tables(summary, conditions, where={**filters, "seed": s}) for s in seeds]
+    panels = [
+        (stage, label)
+        for stage, label in (("coarse", "room retrieval accuracy (%)"), ("fine", "Recall@1 (%)"))
+        if not tables[stage].empty
+    ]
+    n_rows = max(len(tables[stage]) for stage, _ in panels)
+    fig, axes = plt.subplots(
+        len(panels), 1, figsize=(max(7.0, 0.75 * n_rows + 2), 3.6 * len(panels)), squeeze=False
+    )
+    names = [str(c).capitalize() for c in conditions]
+    styles = series_styles(len(names))
+    for ax, (stage, label) in zip(axes[:, 0], panels, strict=True):
+        table = tables[stage]
+        spread = None
+        if len(per_seed) > 1:
+            stacked = pd.concat([t[stage] for t in per_seed if not t[stage].empty])
+            spread = stacked.groupby(level=0).std(ddof=1).reindex(table.index)
+        x = np.arange(len(table), dtype=float)  # (R,)
+        width = 0.8 / len(names)
+        for j, name in enumerate(names):
+            values = table[name].to_numpy(float)  # (R,)
+            yerr = None if spread is None else np.nan_to_num(spread[name].to_numpy(float))
+            ax.bar(
+                x + (j - (len(names) - 1) / 2) * width, values, width, yerr=yerr, capsize=2,
+                color=styles[j].color, label=name, error_kw={"lw": 0.8},
+            )  # fmt: skip
+        ax.scatter(x, table[AVERAGE], marker="D", color="black", s=18, zorder=3, label=AVERAGE)
+        ax.set_xticks(x, labels=list(table.index), rotation=30, ha="right", fontsize=8)
+        ax.set(ylim=(0, 100), ylabel=label)
+        ax.grid(axis="y", color="0.9")
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False, fontsize=8)
+    seeds_text = f"seeds {', '.join(map(str, seeds))}" if len(seeds) > 1 else "one seed"
+    axes[0, 0].set_title(f"Tables 4 and 5 per loss: mean over {seeds_text}; error bars: std")
+    fig.tight_layout()
+    save_figure(fig, path)
+    plt.close(fig)
+    return path
 
 
 def is_curriculum(label: str) -> bool:

@@ -286,9 +286,14 @@ def _loss_blocks(ctx: _Context) -> list[Block]:
     if not any(p.is_file() for p in paths):
         return []
     blocks = [Block("heading", "Loss functions (the paper's Tables 4 and 5)")]
+    drawn = ctx.figure(
+        "plots/loss_tables.png",
+        "Tables 4 (room retrieval accuracy) and 5 (Recall@1) drawn: one bar per condition, "
+        "the mean over seeds, with the standard deviation over seeds as error bars; the "
+        "diamond is the row's average (plots/loss_tables.png).",
+    )
     bars = ctx.figure("plots/bars.png", _bars_caption(ctx, ctx.summary, ""))
-    if bars:
-        blocks.append(bars)
+    blocks += [b for b in (drawn, bars) if b]
     for path in paths:
         parsed = _md_table(path.read_text()) if path.is_file() else None
         if parsed:

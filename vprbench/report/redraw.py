@@ -53,6 +53,11 @@ def redraw(results_dir: Path) -> list[Path]:
             summary, plots / "train_size.png", max((n for n in sizes if n), default=None)
         )
         written += [path] if path else []
+    if (results_dir / "tables" / "table5_fine.md").is_file():
+        from vprbench.report.experiments import LOSS_FIGURE, plot_loss_tables
+
+        conditions = _conditions(summary, next(iter(settings.values()), {}))
+        written.append(plot_loss_tables(summary, conditions, plots / LOSS_FIGURE))
     if (plots / "exp3_recall.png").is_file():
         from vprbench.report.experiments import plot_environment_bars
 
