@@ -30,40 +30,67 @@ losses:
 - coarse: none
   fine: none
   label: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: TL
   fine: TL
   label: null
+  seeds: null
 - coarse: LE
   fine: LE
   label: null
+  seeds: null
 - coarse: LT
   fine: LT
   label: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: SH
   fine: SH
   label: null
+  seeds: null
 - coarse: BH
   fine: BH
   label: null
+  seeds: null
 - coarse: CL
   fine: CL
   label: null
+  seeds: null
 - coarse: AL
   fine: AL
   label: null
+  seeds: null
 - coarse: CV_TL->LT
   fine: CV_TL->LT
   label: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: CV_TL->BH
   fine: CV_TL->BH
   label: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: CV_LT->BH
   fine: CV_LT->BH
   label: null
+  seeds:
+  - 0
+  - 1
+  - 2
 training:
   coarse:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -74,9 +101,11 @@ training:
     checkpoints: 5
     r_pos: 0.4
     r_neg: 0.4
+    adapt_radius: true
   fine:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -87,6 +116,7 @@ training:
     checkpoints: 5
     r_pos: 0.4
     r_neg: 0.4
+    adapt_radius: true
   validation:
     split: auto
     holdout_every: 10
@@ -100,6 +130,7 @@ sweep:
   zip: []
   reference: null
   workers: 1
+  suite: null
 localization:
   mode: hierarchical
   d: 0.5
@@ -109,6 +140,9 @@ localization:
     kind: softmax
     temperature: 0.05
   k: 5
+describe:
+  backend: auto
+  threads: null
 outputs:
   dir: results
   per_query: csv

@@ -30,13 +30,16 @@ losses:
 - coarse: none
   fine: none
   label: null
+  seeds: null
 - coarse: CV_TL->BH
   fine: CV_TL->LT
   label: curriculum
+  seeds: null
 training:
   coarse:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -50,7 +53,8 @@ training:
     adapt_radius: true
   fine:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -70,9 +74,7 @@ sweep:
   - name: gaussian_noise
     levels:
     - 0
-    - 5
     - 10
-    - 15
     - 20
     - 30
     - 50
@@ -81,7 +83,6 @@ sweep:
   - name: occlusion
     levels:
     - 0
-    - 16
     - 32
     - 64
     - 128
@@ -91,9 +92,7 @@ sweep:
     levels:
     - 1
     - 3
-    - 5
     - 7
-    - 9
     - 11
     apply_to: both
     params: {}
@@ -101,10 +100,14 @@ sweep:
   - all
   train_sampling: even
   environments: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
   zip: []
   reference: efficientnet-lite0
   workers: 2
+  suite: null
 localization:
   mode: hierarchical
   d: 0.5
@@ -114,6 +117,9 @@ localization:
     kind: softmax
     temperature: 0.05
   k: 5
+describe:
+  backend: auto
+  threads: null
 outputs:
   dir: results
   per_query: csv
