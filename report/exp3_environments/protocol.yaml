@@ -26,13 +26,16 @@ losses:
 - coarse: none
   fine: none
   label: null
+  seeds: null
 - coarse: CV_TL->BH
   fine: CV_TL->LT
   label: curriculum
+  seeds: null
 training:
   coarse:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -46,7 +49,8 @@ training:
     adapt_radius: true
   fine:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -71,10 +75,14 @@ sweep:
   - synth-office-b
   - synth-lab-a
   - synth-courtyard
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
   zip: []
   reference: null
   workers: 1
+  suite: null
 localization:
   mode: auto
   d: 0.5
@@ -84,6 +92,9 @@ localization:
     kind: softmax
     temperature: 0.05
   k: 5
+describe:
+  backend: auto
+  threads: null
 outputs:
   dir: results
   per_query: csv
