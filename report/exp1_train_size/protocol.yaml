@@ -30,13 +30,16 @@ losses:
 - coarse: none
   fine: none
   label: null
+  seeds: null
 - coarse: CV_TL->BH
   fine: CV_TL->LT
   label: curriculum
+  seeds: null
 training:
   coarse:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -50,7 +53,8 @@ training:
     adapt_radius: true
   fine:
     triplets: 5000
-    batch_size: 8
+    params: paper
+    batch_size: null
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
@@ -75,10 +79,14 @@ sweep:
   - all
   train_sampling: even
   environments: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
   zip: []
   reference: null
   workers: 1
+  suite: null
 localization:
   mode: hierarchical
   d: 0.5
@@ -88,6 +96,9 @@ localization:
     kind: softmax
     temperature: 0.05
   k: 5
+describe:
+  backend: auto
+  threads: null
 outputs:
   dir: results
   per_query: csv
