@@ -271,11 +271,13 @@ def plot_loss_tables(
         width = 0.8 / len(names)
         for j, name in enumerate(names):
             values = table[name].to_numpy(float)  # (R,)
-            yerr = None if spread is None else np.nan_to_num(spread[name].to_numpy(float))
-            ax.bar(
-                x + (j - (len(names) - 1) / 2) * width, values, width, yerr=yerr, capsize=2,
-                color=styles[j].color, label=name, error_kw={"lw": 0.8},
-            )  # fmt: skip
+            at = x + (j - (len(names) - 1) / 2) * width
+            ax.bar(at, values, width, color=styles[j].color, label=name)
+            if spread is not None:  # rows with one seed have no spread: no error bar
+                std = spread[name].to_numpy(float)
+                shown = np.isfinite(std)
+                ax.errorbar(at[shown], values[shown], yerr=std[shown], fmt="none",
+                            ecolor="black", capsize=2, lw=0.8)  # fmt: skip
         ax.scatter(x, table[AVERAGE], marker="D", color="black", s=18, zorder=3, label=AVERAGE)
         ax.set_xticks(x, labels=list(table.index), rotation=30, ha="right", fontsize=8)
         ax.set(ylim=(0, 100), ylabel=label)
