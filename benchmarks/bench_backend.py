@@ -1,19 +1,25 @@
 """Describing speed per inference backend, thread count and allocator setting.
 
-    python benchmarks/bench_backend.py [--describer efficientnet-lite0] [--images 32]
+    python benchmarks/bench_backend.py [--describers efficientnet-lite0 ...] [--images 32]
                                        [--size 128x512] [--threads 2] [--repeats 2]
 
-Each row runs in its own process (glibc's allocator settings are per process), on the
-same random images, after one warm-up batch (and, for ONNX Runtime, after the export):
+Each backend runs in its own process (glibc's allocator settings are per process), on
+the same random images, after one warm-up batch (and, for ONNX Runtime, after the
+export); a bare loop runs in its backend's process, alternating with it:
 
 - ``torch eager``: ``describer.describe`` in torch, glibc defaults;
 - ``torch eager + no-mmap``: the same after :func:`vprbench.describe.backend.tune_allocator`
   (what ``vprbench run`` does);
 - ``onnxruntime``: ``describer.describe`` through the ONNX Runtime backend, as a run does;
-- ``bare onnxruntime loop``: ``session.run`` on preprocessed batches, nothing else
-  (the best this machine does with these weights; the goal is describing within 1.2x).
+- ``bare torch loop``: ``model(x)`` under ``inference_mode`` on preprocessed batches
+  (no-mmap allocator), nothing else;
+- ``bare onnxruntime loop``: ``session.run`` on preprocessed batches, nothing else.
 
-Prints images/s (best of ``--repeats``) and the largest |difference| from eager.
+The faster bare loop is the best this machine does with these weights; issue #12's goal
+is a run's describing within 1.2x of it. Zoo models without weights get random ones in
+their own layout (``bench_describers.bench_conf``: speed does not depend on the values).
+Prints images/s (best of ``--repeats``), the largest |difference| from eager, and the
+summary table of the run's path against the best bare loop.
 """
 
 from __future__ import annotations
@@ -24,65 +30,114 @@ import subprocess
 import sys
 import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 
-MODES = ("torch", "torch+no-mmap", "onnxruntime", "bare-onnxruntime")
+MODES = ("torch", "torch+no-mmap", "onnxruntime")
 LABELS = {
     "torch": "torch eager",
     "torch+no-mmap": "torch eager + no-mmap",
     "onnxruntime": "onnxruntime",
-    "bare-onnxruntime": "bare onnxruntime loop",
 }
+BARE = {"torch+no-mmap": "bare torch loop", "onnxruntime": "bare onnxruntime loop"}
+
+
+def _batches(d, images: np.ndarray) -> list:
+    return [d.preprocess(images[s : s + d.batch_size]) for s in range(0, len(images), d.batch_size)]
+
+
+def bare_onnx_runner(d, images: np.ndarray):
+    """``session.run`` over ``images`` preprocessed in advance: nothing but the network,
+    on the session ``d``'s ONNX Runtime backend exported (call ``configure`` first)."""
+    import torch
+
+    from vprbench.describe.backend import forward
+
+    with torch.inference_mode():
+        forward(d, d.preprocess(images[: d.batch_size]))  # export / load the session
+    (session,) = [s for s in d._backend.sessions.values() if s is not None]
+    batches = [b.contiguous().numpy() for b in _batches(d, images)]
+
+    def run() -> None:
+        for b in batches:
+            session.run(None, {"images": b})
+
+    return run
+
+
+def bare_torch_runner(d, images: np.ndarray):
+    """``d.model`` in eval mode under ``inference_mode`` over preprocessed batches."""
+    import torch
+
+    batches = _batches(d, images)
+    d.model.eval()
+
+    def run() -> None:
+        with torch.inference_mode():
+            for b in batches:
+                d.model(b)
+
+    return run
 
 
 def child(args: argparse.Namespace) -> None:
     import torch
+    from bench_describers import bench_conf
 
     from vprbench.describe import build_describer
-    from vprbench.describe.backend import configure, forward, tune_allocator
+    from vprbench.describe.backend import backend_of, configure, tune_allocator
 
     torch.set_num_threads(args.threads)
     if args.mode != "torch":
         tune_allocator()
     h, w = (int(v) for v in args.size.split("x"))
     images = np.random.default_rng(0).integers(0, 256, (args.images, h, w, 3), dtype=np.uint8)
-    d = build_describer(args.describer, {}, device="cpu")
+    d = build_describer(args.describer, bench_conf(args.describer, Path(args.cache), (h, w)))
     reference = d.describe(images[: d.batch_size])
-    if args.mode in ("onnxruntime", "bare-onnxruntime"):
-        configure(d, "onnxruntime", args.cache, args.threads)
+    if args.mode == "onnxruntime":
+        configure(d, "onnxruntime", Path(args.cache) / "onnx", args.threads)
     warm = d.describe(images[: d.batch_size])  # warm-up (and export)
     diff = float(np.abs(warm - reference).max())
-    if args.mode == "bare-onnxruntime":
-        with torch.inference_mode():
-            x = d.preprocess(images[: d.batch_size])
-            forward(d, x)
-        (session,) = [s for s in d._backend.sessions.values() if s is not None]
-        batches = [
-            d.preprocess(images[s : s + d.batch_size]).numpy()
-            for s in range(0, len(images), d.batch_size)
-        ]
+    if args.mode == "onnxruntime" and backend_of(d) != "onnxruntime":  # export fell back
+        print(json.dumps({"img_s": float("nan"), "bare_img_s": float("nan"), "diff": diff}))
+        return
 
-        def run() -> None:
-            for b in batches:
-                session.run(None, {"images": b})
+    def describe() -> None:
+        d.describe(images)
 
-    else:
-
-        def run() -> None:
-            d.describe(images)
-
-    best = float("inf")
+    # the describe path and its bare loop alternate in one process, so drift in what else
+    # the cores do hits both alike
+    runs = {"img_s": describe}
+    if args.mode == "onnxruntime":
+        runs["bare_img_s"] = bare_onnx_runner(d, images)
+    elif args.mode == "torch+no-mmap":
+        runs["bare_img_s"] = bare_torch_runner(d, images)
+    best = dict.fromkeys(runs, float("inf"))
     for _ in range(args.repeats):
-        start = time.perf_counter()
-        run()
-        best = min(best, time.perf_counter() - start)
-    print(json.dumps({"img_s": args.images / best, "diff": diff}))
+        for key, run in runs.items():
+            start = time.perf_counter()
+            run()
+            best[key] = min(best[key], time.perf_counter() - start)
+    print(json.dumps({"diff": diff, **{k: args.images / v for k, v in best.items()}}))
+
+
+def measure(describer: str, args: argparse.Namespace, cache: str) -> dict[str, dict]:
+    """Every mode's row for one describer, each in a fresh process."""
+    rows = {}
+    for mode in MODES:
+        cmd = [sys.executable, __file__, "--mode", mode, "--cache", cache]
+        cmd += ["--describers", describer]
+        for key in ("images", "size", "threads", "repeats"):
+            cmd += [f"--{key}", str(getattr(args, key))]
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+        rows[mode] = json.loads(out.strip().splitlines()[-1])
+    return rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--describer", default="efficientnet-lite0")
+    parser.add_argument("--describers", nargs="+", default=["efficientnet-lite0"])
     parser.add_argument("--images", type=int, default=32)
     parser.add_argument("--size", default="128x512")
     parser.add_argument("--threads", type=int, default=2)
@@ -91,24 +146,36 @@ def main() -> None:
     parser.add_argument("--cache", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.mode:
+        args.describer = args.describers[0]
         child(args)
         return
-    cache = tempfile.mkdtemp(prefix="vpr-onnx-")
-    rows = []
-    for mode in MODES:
-        cmd = [sys.executable, __file__, "--mode", mode, "--cache", cache]
-        for key in ("describer", "images", "size", "threads", "repeats"):
-            cmd += [f"--{key}", str(getattr(args, key))]
-        out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
-        rows.append((mode, json.loads(out.strip().splitlines()[-1])))
-    print(f"{args.describer}, {args.images} images at {args.size}, {args.threads} threads, "
-          f"best of {args.repeats}")  # fmt: skip
-    print()
-    print("| backend | images/s | x torch eager | max abs diff from eager |")
-    print("|---|--:|--:|--:|")
-    base = rows[0][1]["img_s"]
-    for mode, r in rows:
-        print(f"| {LABELS[mode]} | {r['img_s']:.1f} | {r['img_s'] / base:.2f} | {r['diff']:.1e} |")
+    results = {}
+    for name in args.describers:
+        with tempfile.TemporaryDirectory(prefix="vpr-backend-") as cache:
+            results[name] = measure(name, args, cache)
+    print(f"{args.images} images at {args.size}, {args.threads} threads, best of {args.repeats}")
+    for name, rows in results.items():
+        print(f"\n{name}\n")
+        print("| backend | images/s | x torch eager | max abs diff from eager |")
+        print("|---|--:|--:|--:|")
+        base = rows["torch"]["img_s"]
+        for mode, r in rows.items():
+            cells = [(LABELS[mode], r["img_s"])]
+            if "bare_img_s" in r:
+                cells.append((BARE[mode], r["bare_img_s"]))
+            for label, rate in cells:
+                print(f"| {label} | {rate:.1f} | {rate / base:.2f} | {r['diff']:.1e} |")
+    print("\nA run's describing (auto: ONNX Runtime, eager where the export falls back) against")
+    print("the best bare loop (issue #12's goal: within 1.2x):\n")
+    print("| describer | run's backend | images/s | best bare loop | images/s | bare / run |")
+    print("|---|---|--:|---|--:|--:|")
+    for name, rows in results.items():
+        ort = rows["onnxruntime"]["img_s"]
+        mode = "onnxruntime" if ort == ort else "torch+no-mmap"  # nan: the export fell back
+        bare = max(BARE, key=lambda m: np.nan_to_num(rows[m]["bare_img_s"]))
+        run, best = rows[mode]["img_s"], rows[bare]["bare_img_s"]
+        print(f"| {name} | {LABELS[mode]} | {run:.1f} | {BARE[bare]} | {best:.1f} | "
+              f"{best / run:.2f} |")  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -66,16 +66,21 @@ def _random_weights(name: str, directory: Path) -> dict[str, str]:
     return {"weights": str(path)}
 
 
+def bench_conf(name: str, directory: Path, size: tuple[int, int]) -> dict[str, object]:
+    """The conf a benchmark builds ``name`` with: random weights where it needs a file,
+    and ViT models at the panorama's own ``size`` (rounded to the 14-pixel patch), not
+    the 224x896 they resize to by default (a ViT-B at 1024 tokens takes minutes here)."""
+    conf: dict[str, object] = dict(_random_weights(name, directory))
+    inputs = getattr(DESCRIBERS.get(name), "inputs", None)
+    if conf and inputs is not None and inputs.multiple == 14:
+        conf["size"] = [size[0] // 14 * 14, size[1] // 14 * 14]
+    return conf
+
+
 def bench_one(name: str, args: argparse.Namespace) -> dict[str, object]:
     images = synthetic_panoramas(args.n, *args.size)
     with tempfile.TemporaryDirectory(prefix="bench-describers-") as tmp:
-        conf = _random_weights(name, Path(tmp))
-        inputs = getattr(DESCRIBERS.get(name), "inputs", None)
-        if conf and inputs is not None and inputs.multiple == 14:
-            # ViT models at the panorama's own size (rounded to the patch), not the 224x896
-            # they resize to by default: a ViT-B at 1024 tokens takes minutes on 2 cores.
-            h, w = args.size
-            conf["size"] = [h // 14 * 14, w // 14 * 14]
+        conf = bench_conf(name, Path(tmp), args.size)
         describer = build_describer(name, conf, device=args.device)
         describer.describe(images[:1])  # warm-up: lazy init, allocator
         best = float("inf")

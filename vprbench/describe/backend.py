@@ -1,7 +1,7 @@
 """Inference backends for torch describers: eager torch or ONNX Runtime; threads, allocator.
 
-A describer whose ``_describe`` calls :func:`forward` (EfficientNet-Lite0, EigenPlaces
-VGG16) runs its network
+A trainable describer (``TrainableDescriber._describe`` calls :func:`preprocess` and
+:func:`forward`: EfficientNet-Lite0, EigenPlaces VGG16 and the zoo) runs its network
 
 - in torch eager: always while training, on CUDA under ``auto``, and with ``torch``;
 - through ONNX Runtime (CPU) under ``auto`` and ``onnxruntime``: the network is
@@ -113,6 +113,26 @@ def backend_of(describer: Any) -> str:
         return "torch"
     used = {"torch" if s is None else "onnxruntime" for s in state.sessions.values()}
     return "+".join(sorted(used)) if used else state.kind
+
+
+def preprocess(describer: Any, images: np.ndarray) -> Any:
+    """``describer.preprocess(images)``, on one torch thread when ONNX Runtime runs the
+    network on the CPU: a second torch thread left over from the (cheap, elementwise)
+    preprocessing contends with ORT's own threads for the cores. Measured on 2 cores
+    (``benchmarks/bench_backend.py``): describing 1.24-1.38x the bare ORT loop's time
+    with 2 torch threads here, 1.11-1.16x with 1."""
+    import torch
+
+    state: _Backend | None = getattr(describer, "_backend", None)
+    threads = torch.get_num_threads()
+    on_ort = state is not None and state.kind == "onnxruntime" and not describer.model.training
+    if not on_ort or threads == 1 or str(describer.torch_device) != "cpu":
+        return describer.preprocess(images)
+    torch.set_num_threads(1)
+    try:
+        return describer.preprocess(images)
+    finally:
+        torch.set_num_threads(threads)
 
 
 def forward(describer: Any, x: Any) -> np.ndarray:

@@ -293,9 +293,9 @@ class TrainableDescriber(Describer):
         self.model.eval()  # BatchNorm running stats: rows independent of the batch
         try:
             with torch.inference_mode():
-                from vprbench.describe.backend import forward  # torch or ONNX Runtime
+                from vprbench.describe.backend import forward, preprocess  # torch or ORT
 
-                return forward(self, self.preprocess(images))
+                return forward(self, preprocess(self, images))
         finally:
             self.model.train(was_training)
 

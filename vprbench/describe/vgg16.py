@@ -37,7 +37,6 @@ import numpy as np
 import torch
 from torch import nn
 
-from vprbench.describe.backend import forward
 from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.efficientnet import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
@@ -246,15 +245,6 @@ class EigenPlacesVGG16(TrainableDescriber):
         x = torch.from_numpy(np.ascontiguousarray(images)).to(self.torch_device)
         x = x.permute(0, 3, 1, 2).float()  # (B, 3, H, W)
         return (x - self._mean) / self._std
-
-    def _describe(self, images: np.ndarray) -> np.ndarray:
-        was_training = self.model.training
-        self.model.eval()
-        try:
-            with torch.inference_mode():
-                return forward(self, self.preprocess(images))  # torch or ONNX Runtime
-        finally:
-            self.model.train(was_training)
 
     def _fingerprint_conf(self) -> dict[str, Any]:
         # The weights enter through their hash; the path would make the key machine-specific.
