@@ -10,8 +10,8 @@ at once:
 
 - ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
   the numpy backend (float32 batches, float64 re-rank of the shortlist), index build
-  included; ``index prebuilt``: the same search on a built index (what a run's
-  ``search_ms`` times);
+  included; ``index prebuilt``: the same search on a built index (``FlatIndex``, or
+  ``RoomIndex`` through ``search_hierarchical``: what a run's ``search_ms`` times);
 - ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
   the hierarchical rule, the same rule written directly on one faiss flat index per
   room; ``numpy``: one float32 matmul per batch + ``argpartition``;
@@ -35,7 +35,13 @@ import time
 
 import numpy as np
 
-from vprbench.localize import descriptor_distances, localize_global, localize_hierarchical
+from vprbench.localize import (
+    RoomIndex,
+    descriptor_distances,
+    localize_global,
+    localize_hierarchical,
+    search_hierarchical,
+)
 from vprbench.search import FlatIndex, exact_rerank, rerank_many
 
 K = 5
@@ -85,7 +91,7 @@ def one_at_a_time(flat: FlatIndex, queries: np.ndarray):
 
     def run():
         for q in range(len(queries)):
-            cand = flat.shortlist(queries[q : q + 1], K)[0]
+            cand = flat.shortlist(queries[q : q + 1], K).of(0)
             exact_rerank(queries[q], flat.rows(cand), K)
 
     return run
@@ -177,6 +183,11 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
             lambda b=backend: localize_hierarchical(
                 qc, qf, reps, names, base, names[rooms], xy, k=K, backend=b,
                 batch_size=args.batch))  # fmt: skip
+    for backend in ("faiss", "numpy"):  # the part a run times as search_ms
+        built = RoomIndex(base, names[rooms], names, backend, args.batch)
+        add("hierarchical", f"vprbench ({backend}), index prebuilt",
+            lambda i=built: search_hierarchical(i, qc, qf, reps, k=K))  # fmt: skip
+        del built
     add("hierarchical", "faiss flat per room", faiss_rooms(qc, qf, reps, rooms, base, args.rooms))
     if args.no_approx or size < 10_000:
         return rows
@@ -229,6 +240,20 @@ def main() -> None:
     print("|--:|---|---|--:|--:|--:|")
     for size, mode, method, ms, mb, recall in rows:
         print(f"| {size:,} | {mode} | {method} | {ms:.3f} | {mb:.0f} | {recall} |")
+    print()
+    print("vprbench's search on a prebuilt index (what a run times) against the faiss")
+    print("baseline of the same mode (issue #12's goal: at most 1.5x):")
+    print()
+    print("| map images | mode | faiss backend / faiss | numpy backend / faiss |")
+    print("|--:|---|--:|--:|")
+    ms = {(size, mode, method): v for size, mode, method, v, _, _ in rows}
+    for size in dict.fromkeys(r[0] for r in rows):
+        for mode, baseline in (("global", "faiss flat"), ("hierarchical", "faiss flat per room")):
+            ref = ms[size, mode, baseline]
+            cells = [
+                ms[size, mode, f"vprbench ({b}), index prebuilt"] / ref for b in ("faiss", "numpy")
+            ]
+            print(f"| {size:,} | {mode} | {cells[0]:.2f} | {cells[1]:.2f} |")
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ import pytest
 
 from vprbench.errors import VPRBenchError
 from vprbench.localize import localize_global, localize_hierarchical, room_confidences
-from vprbench.search import FAISS_MIN_BATCH, FlatIndex, float32_margin, search
+from vprbench.search import FAISS_MIN_BATCH, Candidates, FlatIndex, float32_margin, search
 
 BACKENDS = ["faiss", "numpy"]
 
@@ -96,8 +96,9 @@ def test_faiss_shortlist_deepens_until_complete():
     # 30 queries, enough for faiss to search them (fewer go through numpy)
     base = np.tile(np.array([[1.0, 0.0]], np.float32), (200, 1))
     queries = np.tile(np.array([[1.0, 0.0]]), (FAISS_MIN_BATCH + 10, 1))
-    for cand in FlatIndex(base, "faiss").shortlist(queries, 3):
-        assert cand.tolist() == list(range(200))
+    found = FlatIndex(base, "faiss").shortlist(queries, 3)
+    for q in range(len(queries)):
+        assert found.of(q).tolist() == list(range(200))
 
 
 def test_bad_backend_and_batch_size_are_refused():
@@ -160,3 +161,25 @@ def test_global_matches_brute_force(backend):
     assert pred.topk.tolist() == [brute_topk(q, fine, 5) for q in queries]
     np.testing.assert_array_equal(pred.table["x_est"], xy[pred.topk[:, 0], 0])
     assert (pred.table["search_ms"] >= 0).all()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_shortlists_of_very_different_lengths_rerank_together(backend):
+    # one query ties with 120 identical rows, the others have short shortlists: they are
+    # re-ranked in different padded blocks and must still match the brute force
+    rng = np.random.default_rng(5)
+    v = unit_rows(rng, 1, 8)
+    base = np.concatenate([np.tile(v, (120, 1)), unit_rows(rng, 80, 8)])
+    base = base[rng.permutation(len(base))]
+    tied = np.flatnonzero((base == v).all(axis=1))
+    queries = np.concatenate([v, unit_rows(rng, 40, 8)])
+    got = search(queries, base, 7, backend=backend, batch_size=64)
+    assert got.tolist() == [brute_topk(q, base, 7) for q in queries]
+    assert got[0].tolist() == tied[:7].tolist()
+
+
+def test_candidates_padded_keeps_each_querys_rows_in_order():
+    found = FlatIndex(np.eye(4, dtype=np.float32), "numpy").shortlist(np.eye(4)[[3, 0]], 1)
+    assert [found.of(q).tolist() for q in range(2)] == [[3], [0]]
+    padded = Candidates(np.array([0, 0, 0, 2]), np.array([5, 1, 9, 4]), 3).padded(np.arange(3))
+    assert padded.tolist() == [[5, 1, 9], [-1, -1, -1], [4, -1, -1]]

@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import VPRBenchError
-from vprbench.search import FlatIndex, rerank_many
+from vprbench.search import Candidates, FlatIndex, rerank_many
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -94,6 +94,68 @@ def _table(
     )
 
 
+class RoomIndex:
+    """The fine stage's exact search: one :class:`~vprbench.search.FlatIndex` per room.
+
+    Built once per map (like the map itself, so not search time) and searchable by any
+    number of query sets; ``rooms`` gives the order room indices refer to.
+    """
+
+    def __init__(
+        self,
+        map_fine: np.ndarray,
+        map_rooms: np.ndarray,
+        rooms: np.ndarray,
+        backend: str = "auto",
+        batch_size: int = 256,
+    ) -> None:
+        map_rooms = np.asarray(map_rooms)
+        self.map_fine = map_fine
+        self.members = [np.flatnonzero(map_rooms == room) for room in rooms]
+        self.indexes = [FlatIndex(map_fine[m], backend, batch_size) for m in self.members]
+
+    def search(self, queries: np.ndarray, sent: list[np.ndarray], k: int) -> np.ndarray:
+        """Top-k map indices (Q, k), -1 padded, of each query among the rooms ``sent[q]``.
+
+        Ties go to the room sent first, then to the lower map index.
+        """
+        n_q = len(queries)
+        counts = np.array([len(s) for s in sent], dtype=np.int64)
+        query_of = np.repeat(np.arange(n_q, dtype=np.int64), counts)
+        slot_of = np.arange(len(query_of)) - np.repeat(np.cumsum(counts) - counts, counts)
+        room_of = np.concatenate(sent).astype(np.int64) if n_q else query_of
+        query, slot, row = [query_of[:0]], [slot_of[:0]], [query_of[:0]]
+        for r in np.unique(room_of):
+            pick = np.flatnonzero(room_of == r)
+            found = self.indexes[r].shortlist(queries[query_of[pick]], k)
+            query.append(query_of[pick][found.query])
+            slot.append(slot_of[pick][found.query])
+            row.append(self.members[r][found.row])
+        query, slot, row = (np.concatenate(a) for a in (query, slot, row))
+        # rooms in the order they were sent on, each in map order: the tie-break
+        order = np.lexsort((row, slot, query))
+        return rerank_many(queries, Candidates(query[order], row[order], n_q), self.map_fine, k)
+
+
+def search_hierarchical(
+    index: RoomIndex,
+    query_coarse: np.ndarray,
+    query_fine: np.ndarray,
+    rep_coarse: np.ndarray,
+    *,
+    h1: float = 0.5,
+    h2: float = 0.1,
+    confidence: str = "softmax",
+    temperature: float = 0.05,
+    k: int = 5,
+) -> tuple[list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
+    """The hierarchical rule on a built index: per query (rooms sent on, their two best
+    confidences), and the (Q, k) top map indices. What ``search_ms`` times."""
+    conf = room_confidences(descriptor_distances(query_coarse, rep_coarse), confidence, temperature)
+    chosen = [choose_rooms(c, h1, h2) for c in conf]
+    return chosen, index.search(query_fine, [c for c, _ in chosen], k)
+
+
 def localize_hierarchical(
     query_coarse: np.ndarray,
     query_fine: np.ndarray,
@@ -124,25 +186,16 @@ def localize_hierarchical(
     whole search divided by the number of queries (amortised, not a one-query latency).
     """
     rep_rooms = np.asarray(rep_rooms)
-    map_rooms = np.asarray(map_rooms)
     if len(np.unique(rep_rooms)) != len(rep_rooms):
         raise VPRBenchError("room representatives must be one per room")
     n_q = len(query_coarse)
-    candidates_of = [np.flatnonzero(map_rooms == room) for room in rep_rooms]
-    # building an index is a one-off per map, like building the map: not search time
-    indexes = [FlatIndex(map_fine[c], backend, batch_size) for c in candidates_of]
+    # building the indexes is a one-off per map, like building the map: not search time
+    index = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size)
     start = time.perf_counter()
-    conf = room_confidences(descriptor_distances(query_coarse, rep_coarse), confidence, temperature)
-    chosen = [choose_rooms(conf[q], h1, h2) for q in range(n_q)]
-    found: list[dict[int, np.ndarray]] = [{} for _ in range(n_q)]
-    for r, index in enumerate(indexes):
-        asking = [q for q in range(n_q) if r in chosen[q][0]]
-        if asking:
-            for q, pos in zip(asking, index.shortlist(query_fine[asking], k), strict=True):
-                found[q][r] = candidates_of[r][pos]
-    # rooms in the order they were sent on, each in map order: the tie-break
-    cand = [np.concatenate([found[q][r] for r in chosen[q][0]]) for q in range(n_q)]
-    topk = rerank_many(query_fine, cand, map_fine, k)
+    chosen, topk = search_hierarchical(
+        index, query_coarse, query_fine, rep_coarse,
+        h1=h1, h2=h2, confidence=confidence, temperature=temperature, k=k,
+    )  # fmt: skip
     per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
     top_conf = np.zeros((n_q, 2))
     for q, (_, top) in enumerate(chosen):

@@ -86,32 +86,42 @@ class FlatIndex:
             return max(1, min(self.batch_size, SCORE_BUDGET_BYTES // (4 * self.n)))
         return self.batch_size
 
-    def shortlist(self, queries: np.ndarray, k: int) -> list[np.ndarray]:
-        """Per query, the sorted row positions that may be among its exact top k."""
+    def shortlist(self, queries: np.ndarray, k: int) -> Candidates:
+        """Per query, the row positions (ascending) that may be among its exact top k."""
         q32 = np.ascontiguousarray(queries, dtype=np.float32)
         if self.n <= k:
-            return [np.arange(self.n) for _ in range(len(q32))]
+            every = np.arange(self.n, dtype=np.int64)
+            return Candidates(
+                np.repeat(np.arange(len(q32), dtype=np.int64), self.n),
+                np.tile(every, len(q32)),
+                len(q32),
+            )
         margin = float32_margin(self.dim, _max_norm(queries), self.row_norm)
-        out: list[np.ndarray] = []
+        parts: list[tuple[np.ndarray, np.ndarray]] = []
         step = self._batch_rows()
         for start in range(0, len(q32), step):
             batch = q32[start : start + step]
             # faiss scores a handful of queries one by one (no BLAS below 20 queries,
             # slower than numpy's matrix-vector product): those go through numpy
             if self._faiss is not None and len(batch) >= FAISS_MIN_BATCH:
-                out.extend(self._shortlist_faiss(batch, k, margin))
+                query, row = self._shortlist_faiss(batch, k, margin)
             else:
-                out.extend(self._shortlist_numpy(batch, k, margin))
-        return out
+                query, row = self._shortlist_numpy(batch, k, margin)
+            parts.append((query + start, row))
+        return Candidates.concat(parts, len(q32))
 
-    def _shortlist_numpy(self, batch: np.ndarray, k: int, margin: float) -> list[np.ndarray]:
+    def _shortlist_numpy(
+        self, batch: np.ndarray, k: int, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
         scores = batch @ self.base32.T
         kth = np.partition(scores, self.n - k, axis=1)[:, self.n - k]
-        keep = scores >= (kth - margin)[:, None]
-        return [np.flatnonzero(row) for row in keep]
+        query, row = np.nonzero(scores >= (kth - margin)[:, None])  # row-major: sorted
+        return query.astype(np.int64), row.astype(np.int64)
 
-    def _shortlist_faiss(self, batch: np.ndarray, k: int, margin: float) -> list[np.ndarray]:
-        result: list[np.ndarray | None] = [None] * len(batch)
+    def _shortlist_faiss(
+        self, batch: np.ndarray, k: int, margin: float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        parts: list[tuple[np.ndarray, np.ndarray]] = []
         todo = np.arange(len(batch))
         depth = min(self.n, k + 16)
         while len(todo):
@@ -120,11 +130,52 @@ class FlatIndex:
             # complete when the deepest score returned is already below the floor
             # (nothing unreturned can reach it) or every row was returned
             done = (scores[:, -1] < floor) | (depth >= self.n)
-            for i in np.flatnonzero(done):
-                result[todo[i]] = np.sort(labels[i][scores[i] >= floor[i]])
+            keep = scores[done] >= floor[done, None]
+            rows = np.sort(np.where(keep, labels[done], self.n), axis=1)  # misses last
+            query, col = np.nonzero(rows < self.n)
+            parts.append((todo[done][query], rows[query, col]))
             todo = todo[~done]
             depth = min(self.n, depth * 4)
-        return result  # type: ignore[return-value]
+        query = np.concatenate([q for q, _ in parts])
+        order = np.argsort(query, kind="stable")
+        row = np.concatenate([r for _, r in parts])
+        return query[order].astype(np.int64), row[order].astype(np.int64)
+
+
+class Candidates:
+    """Per query, the map rows to re-rank, in tie-break order: ``row[query == q]``.
+
+    Stored flat (``query`` non-decreasing, ``row`` the positions), so shortlists of any
+    lengths stay whole arrays, never one Python object per query.
+    """
+
+    def __init__(self, query: np.ndarray, row: np.ndarray, n_queries: int) -> None:
+        self.query, self.row, self.n_queries = query, row, n_queries
+        self.lengths = np.bincount(query.astype(np.int64), minlength=n_queries)
+        self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+
+    @classmethod
+    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray]], n_queries: int) -> Candidates:
+        """Join parts whose queries come in increasing blocks (one part per batch)."""
+        if not parts:
+            return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), n_queries)
+        return cls(
+            np.concatenate([q for q, _ in parts]), np.concatenate([r for _, r in parts]), n_queries
+        )
+
+    def of(self, q: int) -> np.ndarray:
+        """Query ``q``'s rows."""
+        return self.row[self.starts[q] : self.starts[q] + self.lengths[q]]
+
+    def padded(self, queries: np.ndarray) -> np.ndarray:
+        """The rows of ``queries`` as (len(queries), L) with -1 after each query's own."""
+        lengths = self.lengths[queries]
+        width = int(lengths.max()) if len(queries) else 0
+        out = np.full((len(queries), width), -1, dtype=np.int64)
+        which = np.repeat(np.arange(len(queries)), lengths)
+        col = np.arange(len(which)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        out[which, col] = self.row[np.repeat(self.starts[queries], lengths) + col]
+        return out
 
 
 def _max_norm(x: np.ndarray, chunk: int = 65536) -> float:
@@ -150,30 +201,33 @@ def exact_rerank(query: np.ndarray, rows: np.ndarray, k: int) -> tuple[np.ndarra
 
 
 def rerank_many(
-    queries: np.ndarray, candidates: list[np.ndarray], base: np.ndarray, k: int
+    queries: np.ndarray, candidates: Candidates, base: np.ndarray, k: int
 ) -> np.ndarray:
-    """``exact_rerank`` of every query's candidate rows of ``base`` (each list in
-    tie-break order), as (Q, k) row indices padded with -1.
+    """``exact_rerank`` of every query's candidate rows of ``base``, as (Q, k) row
+    indices padded with -1.
 
-    Queries whose lists have the same length are ranked together, a bounded chunk at a
-    time; every row is still summed alone, so the result equals the one-query path.
+    Queries are ranked together, those with shortlists of about the same length (within
+    a factor of two) in one padded block, a bounded chunk at a time; every row is still
+    summed alone, so the result equals the one-query path.
     """
-    topk = np.full((len(queries), k), -1, dtype=np.int64)
-    lengths = np.array([len(c) for c in candidates], dtype=np.int64)
+    topk = np.full((candidates.n_queries, k), -1, dtype=np.int64)
+    lengths = candidates.lengths
     dim = base.shape[1] if base.ndim == 2 else 0
-    for length in np.unique(lengths):
-        group = np.flatnonzero(lengths == length)
-        if length == 0:
-            continue
-        chunk = max(1, SCORE_BUDGET_BYTES // (8 * int(length) * max(dim, 1)))
+    bucket = np.ceil(np.log2(np.maximum(lengths, 1))).astype(np.int64)
+    for b in np.unique(bucket[lengths > 0]):
+        group = np.flatnonzero((bucket == b) & (lengths > 0))
+        width = int(lengths[group].max())
+        chunk = max(1, SCORE_BUDGET_BYTES // (8 * width * max(dim, 1)))
         for start in range(0, len(group), chunk):
             qs = group[start : start + chunk]
-            cand = np.stack([candidates[q] for q in qs])  # (G, L)
-            rows = base[cand].astype(np.float64)  # (G, L, D)
+            cand = candidates.padded(qs)  # (G, L), -1 after each query's rows
+            valid = cand >= 0
+            rows = base[np.where(valid, cand, 0)].astype(np.float64)  # (G, L, D)
             sim = np.sum(rows * np.asarray(queries[qs], np.float64)[:, None, :], axis=2)
-            dist = np.sqrt(np.clip(2.0 - 2.0 * sim, 0.0, None))
+            dist = np.where(valid, np.sqrt(np.clip(2.0 - 2.0 * sim, 0.0, None)), np.inf)
             order = np.argsort(dist, axis=1, kind="stable")[:, :k]
-            topk[qs, : order.shape[1]] = np.take_along_axis(cand, order, axis=1)
+            top = np.take_along_axis(cand, order, axis=1)  # padding sorts last: stays -1
+            topk[qs, : top.shape[1]] = top
     return topk
 
 
