@@ -9,9 +9,11 @@ has near neighbours, like a real query), k = 5. Per map size it times, for all q
 at once:
 
 - ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
-  the numpy backend (float32 batches, float64 re-rank of the shortlist), index build
-  included; ``index prebuilt``: the same search on a built index (``FlatIndex``, or
-  ``RoomIndex`` through ``search_hierarchical``: what a run's ``search_ms`` times);
+  the numpy backend (``auto``, what a run uses, picks numpy for indexes under 20,000
+  rows: the ratio table's last column; float32 batches, float64 re-rank of the
+  shortlist), index build included; ``index prebuilt``: the same search on a built
+  index (``FlatIndex``, or ``RoomIndex`` through ``search_hierarchical``: what a
+  run's ``search_ms`` times);
 - ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
   the hierarchical rule, the same rule written directly on one faiss flat index per
   room; ``numpy``: one float32 matmul per batch + ``argpartition``;
@@ -42,7 +44,7 @@ from vprbench.localize import (
     localize_hierarchical,
     search_hierarchical,
 )
-from vprbench.search import FlatIndex, exact_rerank, rerank_many
+from vprbench.search import FlatIndex, exact_rerank, rerank_many, resolve_backend
 
 K = 5
 
@@ -244,8 +246,8 @@ def main() -> None:
     print("vprbench's search on a prebuilt index (what a run times) against the faiss")
     print("baseline of the same mode (issue #12's goal: at most 1.5x):")
     print()
-    print("| map images | mode | faiss backend / faiss | numpy backend / faiss |")
-    print("|--:|---|--:|--:|")
+    print("| map images | mode | faiss backend / faiss | numpy backend / faiss | auto picks |")
+    print("|--:|---|--:|--:|---|")
     ms = {(size, mode, method): v for size, mode, method, v, _, _ in rows}
     for size in dict.fromkeys(r[0] for r in rows):
         for mode, baseline in (("global", "faiss flat"), ("hierarchical", "faiss flat per room")):
@@ -253,7 +255,9 @@ def main() -> None:
             cells = [
                 ms[size, mode, f"vprbench ({b}), index prebuilt"] / ref for b in ("faiss", "numpy")
             ]
-            print(f"| {size:,} | {mode} | {cells[0]:.2f} | {cells[1]:.2f} |")
+            # what a run's ``auto`` picks: by the rows of one index (the map, or one room)
+            auto = resolve_backend("auto", size if mode == "global" else size // args.rooms)
+            print(f"| {size:,} | {mode} | {cells[0]:.2f} | {cells[1]:.2f} | {auto} |")
 
 
 if __name__ == "__main__":

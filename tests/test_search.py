@@ -183,3 +183,12 @@ def test_candidates_padded_keeps_each_querys_rows_in_order():
     assert [found.of(q).tolist() for q in range(2)] == [[3], [0]]
     padded = Candidates(np.array([0, 0, 0, 2]), np.array([5, 1, 9, 4]), 3).padded(np.arange(3))
     assert padded.tolist() == [[5, 1, 9], [-1, -1, -1], [4, -1, -1]]
+
+
+def test_auto_backend_is_numpy_for_small_maps_and_faiss_for_large():
+    from vprbench.search import FAISS_MIN_ROWS, resolve_backend
+
+    assert resolve_backend("auto", FAISS_MIN_ROWS - 1) == "numpy"
+    assert resolve_backend("auto", FAISS_MIN_ROWS) == "faiss"
+    assert resolve_backend("numpy", 10**7) == "numpy"
+    assert FlatIndex(np.eye(3, dtype=np.float32)).backend == "numpy"

@@ -3,8 +3,9 @@
 Two stages keep it fast and exact:
 
 1. Shortlist, in float32 batches: faiss ``IndexFlatIP`` (or a numpy matmul, the
-   ``numpy`` backend) scores every row against a batch of queries. Each query keeps
-   every row whose float32 score is within ``margin`` of its k-th best float32 score.
+   ``numpy`` backend, which ``auto`` picks for maps under ``FAISS_MIN_ROWS``) scores
+   every row against a batch of queries. Each query keeps every row whose float32
+   score is within ``margin`` of its k-th best float32 score.
    ``margin`` is twice a worst-case bound on the float32 inner-product error (Higham's
    gamma_D for a D-term dot product, scaled by the norms), so the shortlist provably
    contains the exact top k whatever order BLAS or faiss summed in.
@@ -27,6 +28,7 @@ from vprbench.errors import VPRBenchError
 BACKENDS = ("auto", "faiss", "numpy")
 SCORE_BUDGET_BYTES = 64 * 2**20  # numpy backend: score matrix of one batch at most
 FAISS_MIN_BATCH = 20  # faiss's own threshold for switching to BLAS
+FAISS_MIN_ROWS = 20_000  # auto: numpy below (see resolve_backend)
 _UNIT = 2.0**-24  # float32 unit roundoff
 
 
@@ -38,12 +40,16 @@ def faiss_available() -> bool:
     return True
 
 
-def resolve_backend(backend: str) -> str:
-    """``auto`` is faiss when it imports, numpy otherwise."""
+def resolve_backend(backend: str, rows: int | None = None) -> str:
+    """``auto`` is faiss for maps of ``FAISS_MIN_ROWS`` rows and more (when it imports),
+    numpy below, where one BLAS matmul beats faiss's per-query heaps
+    (benchmarks/bench_search.py: 0.027 against 0.050 ms/query at 1,000 rows, equal at
+    10,000, faiss 1.8-2.9x faster at 100,000 and 1,000,000). Both rank identically."""
     if backend not in BACKENDS:
         raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
     if backend == "auto":
-        return "faiss" if faiss_available() else "numpy"
+        large = rows is None or rows >= FAISS_MIN_ROWS
+        return "faiss" if large and faiss_available() else "numpy"
     if backend == "faiss" and not faiss_available():
         raise VPRBenchError("search backend faiss requested but faiss is not installed")
     return backend
@@ -64,7 +70,7 @@ class FlatIndex:
     def __init__(self, base: np.ndarray, backend: str = "auto", batch_size: int = 256):
         if batch_size < 1:
             raise VPRBenchError(f"search batch size must be at least 1, got {batch_size}")
-        self.backend = resolve_backend(backend)
+        self.backend = resolve_backend(backend, len(base))
         self.base = np.asarray(base)  # re-ranked from these values (no float64 copy)
         self.base32 = np.ascontiguousarray(base, dtype=np.float32)
         self.n, self.dim = self.base32.shape
