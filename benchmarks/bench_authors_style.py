@@ -22,7 +22,8 @@ export is timed, as a first run pays it), batched search, its descriptor cache e
 Both read the same rendered images (the render cache is filled before any timing) and
 perturb them with the same per-image noise, so their pixels are equal; the script
 checks that both make the same predictions. Prints wall and CPU seconds of each and
-the ratios.
+the ratios, and the floor under both: the same forward passes as vprbench in a bare ONNX
+Runtime loop (the largest ratio any pipeline running those passes could reach).
 """
 
 from __future__ import annotations
@@ -148,6 +149,26 @@ def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
     return {"predicted": predicted, "passes": passes, "recall": recall, "n": len(query_rows)}
 
 
+def bare_seconds(n: int, size: tuple[int, int], threads: int, cache: Path) -> float:
+    """Seconds of ``n`` EfficientNet-Lite0 forward passes in a bare ONNX Runtime loop, the
+    floor under any pipeline that runs them here (best of two)."""
+    from bench_backend import bare_onnx_runner
+
+    from vprbench.describe import build_describer
+    from vprbench.describe.backend import configure
+
+    d = build_describer("efficientnet-lite0", {}, device="cpu")
+    configure(d, "onnxruntime", cache / "onnx", threads)
+    images = np.random.default_rng(0).integers(0, 256, (n, *size, 3), dtype=np.uint8)
+    run = bare_onnx_runner(d, images)
+    best = float("inf")
+    for _ in range(2):
+        start = time.perf_counter()
+        run()
+        best = min(best, time.perf_counter() - start)
+    return best
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--size", default="64x256", help="HxW of the panoramas")
@@ -182,6 +203,8 @@ def main() -> None:
     theirs = authors_style(protocol, cache, tmp / "png")
     their_wall, their_cpu = time.perf_counter() - start, cpu_seconds() - cpu
 
+    floor = bare_seconds(n_ours, (h, w), args.threads, cache)
+
     records = ours.records
     same = np.mean(
         [theirs["predicted"][str(q)] == str(m) for q, m in zip(
@@ -203,10 +226,18 @@ def main() -> None:
         f"| vprbench (ONNX Runtime, batched search, export included) | {n_ours} | "
         f"{ours_wall:.1f} | {ours_cpu:.1f} | {ours_recall:.2f} |"
     )
+    print(
+        f"| bare ONNX Runtime loop over the same {n_ours} passes (preprocessed in advance; no "
+        f"decoding, noise or search) | {n_ours} | {floor:.1f} | | |"
+    )
     print()
     print(
         f"ratio authors' style / vprbench: wall {their_wall / ours_wall:.1f}x, "
         f"CPU {their_cpu / ours_cpu:.1f}x; same predicted map image for {same:.1f}% of queries"
+    )
+    print(
+        f"the most any pipeline that runs vprbench's {n_ours} forward passes could be faster "
+        f"than the authors' style here: {their_wall / floor:.1f}x (issue #12 asks for 25x)"
     )
     stages = ", ".join(f"{k} {v:.1f}" for k, v in ours.manifest["stage_seconds"].items())
     print(f"vprbench's stages (s): {stages}")
