@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pandas as pd
 import pytest
 
@@ -182,3 +183,22 @@ def test_select_best_breaks_ties_on_margin_then_latest():
     # a tie on both goes to the latest of the tied ones
     assert select_best(saved, [90.0, 90.0, 90.0, 80.0], [0.2, 0.2, 0.2, 0.9]) == 2
     assert select_best(saved, [50.0, 60.0, 70.0, 80.0], [0.9, 0.9, 0.9, 0.0]) == 3
+
+
+def test_fine_radii_spacing_matches_the_brute_force_nearest_neighbour():
+    from vprbench.finetune import fine_radii
+    from vprbench.protocol import StageTraining
+
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(0, 40, (300, 2))
+    xy[5] = xy[6]  # two images at one spot: nearest neighbour at 0
+    rows = pd.DataFrame({"x": xy[:, 0], "y": xy[:, 1]})
+    nearest = []
+    for i, p in enumerate(xy):
+        others = [float(np.hypot(*(p - q))) for j, q in enumerate(xy) if j != i]
+        nearest.append(min(others))
+    spacing = float(np.median(nearest))
+    conf = StageTraining(r_pos=0.1, r_neg=0.1)
+    assert spacing > 0.1
+    got = fine_radii(rows, conf)
+    assert got == pytest.approx((1.5 * spacing, 1.5 * spacing), rel=1e-12)

@@ -101,6 +101,14 @@ def test_fine_constraints(table: pd.DataFrame) -> None:
     assert (_dist(table, t[:, 0], t[:, 2]) > 1.5).all()
 
 
+def test_fine_triplets_do_not_depend_on_the_distance_chunk(table, monkeypatch) -> None:
+    from vprbench.train import sampling
+
+    whole = fine_triplets(table, 300, seed=3)
+    monkeypatch.setattr(sampling, "_CHUNK", 3 * len(table) + 1)  # chunks of 3 rows
+    np.testing.assert_array_equal(fine_triplets(table, 300, seed=3), whole)
+
+
 def test_fine_skips_anchors_without_positive_and_ignores_rooms() -> None:
     # Room-less: images 0, 1 are 0.2 m apart, 2 and 3 alone.
     roomless = pd.DataFrame({"room": "", "x": [0.0, 0.2, 3.0, 9.0], "y": 0.0})

@@ -113,9 +113,13 @@ def fine_radii(rows: pd.DataFrame, conf: StageTraining) -> tuple[float, float]:
     xy = rows[["x", "y"]].to_numpy(np.float64)
     if not conf.adapt_radius or len(xy) < 2:
         return conf.r_pos, conf.r_neg
-    dist = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
-    np.fill_diagonal(dist, np.inf)
-    spacing = float(np.median(dist.min(axis=1)))
+    from scipy.spatial import cKDTree
+
+    # each image's nearest other image (the first of the two nearest is itself, or an
+    # image at the same spot, at 0 either way), without the N x N distance matrix: that
+    # took 3 GB on an 8,000-image map (benchmarks/bench_memory.py --large)
+    nearest, _ = cKDTree(xy).query(xy, k=2)
+    spacing = float(np.median(nearest[:, 1]))
     if spacing <= conf.r_pos:
         return conf.r_pos, conf.r_neg
     radius = 1.5 * spacing

@@ -27,8 +27,9 @@ from vprbench.errors import VPRBenchError
 
 __all__ = ["coarse_triplets", "fine_triplets"]
 
-#: Rows of the distance matrix computed at once (``_CHUNK x N`` float64 at a time).
-_CHUNK = 1024
+#: Entries of the distance matrix computed at once (``_CHUNK // N`` rows of N): about
+#: 32 MB of coordinate differences whatever the map's size.
+_CHUNK = 2**21
 #: Rejection-sampling rounds for negatives before drawing the rest exactly.
 _REJECTION_ROUNDS = 32
 
@@ -95,8 +96,9 @@ def _neighbours(xy: np.ndarray, r_pos: float, r_neg: float) -> tuple[np.ndarray,
     """CSR lists of positives (``0 < index distance, d <= r_pos``) and counts within r_neg."""
     pos_rows, pos_cols = [], []
     near = np.empty(len(xy), np.int64)  # images (self included) within r_neg
-    for i0 in range(0, len(xy), _CHUNK):
-        d = np.linalg.norm(xy[i0 : i0 + _CHUNK, None, :] - xy[None, :, :], axis=2)  # (c, N)
+    step = max(1, _CHUNK // max(len(xy), 1))
+    for i0 in range(0, len(xy), step):
+        d = np.linalg.norm(xy[i0 : i0 + step, None, :] - xy[None, :, :], axis=2)  # (c, N)
         rows = np.arange(i0, i0 + len(d))
         mask = d <= r_pos
         mask[rows - i0, rows] = False  # an image is not its own positive
