@@ -145,3 +145,38 @@ def test_backend_and_threads_stay_out_of_the_protocol_hash():
     assert Protocol(**base).hash() == Protocol(**other).hash()
     with pytest.raises(ValueError):
         Protocol(**{**base, "describe": {"backend": "tensorrt"}})
+
+
+class TinyViTBoQ(Describer):
+    """DINOv2-style tokens (position embeddings resampled to the input's grid) and a
+    Bag-of-Queries head (nn.TransformerEncoderLayer): the two parts whose export once
+    failed, shrunk to a few thousand weights."""
+
+    name = "tiny-vit-boq"
+    dim = 64 * 4  # proj_channels x row_dim
+
+    def __init__(self, conf=None, device="cpu"):
+        super().__init__(conf, device)
+        from vprbench.describe.backbones import ViTTokens
+        from vprbench.describe.heads import BoQHead
+
+        torch.manual_seed(0)
+        self.model = nn.Sequential(
+            ViTTokens(patch=4, dim=32, grid=3),
+            BoQHead(channels=32, grid=(4, 6), proj_channels=64, queries=4, layers=1, row_dim=4),
+        ).eval()
+
+    def _describe(self, images):
+        with torch.inference_mode():
+            x = torch.from_numpy(images).permute(0, 3, 1, 2).float() / 255.0
+            return forward(self, x)
+
+
+def test_vit_position_embeddings_and_transformer_layers_export(tmp_path):
+    eager = TinyViTBoQ().describe(images())
+    d = TinyViTBoQ()
+    configure(d, "onnxruntime", tmp_path)
+    got = d.describe(images())
+    assert backend_of(d) == "onnxruntime", d._backend.notes
+    assert np.abs(got - eager).max() <= TOLERANCE
+    assert torch.backends.mha.get_fastpath_enabled()  # restored after the export

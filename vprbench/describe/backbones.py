@@ -124,6 +124,9 @@ class ViTTokens(nn.Module):
         Bicubic resampling of the trained grid, with DINOv2's scale factors
         ``(n + 0.1) / M`` (its interpolate_offset), so the same grid gives its values.
         """
+        # plain ints: the ONNX export traces sizes as tensors, which interpolate's scale
+        # factors refuse; each export is for one input size, so constants are right
+        h, w = int(h), int(w)
         n = self.pos_embed.shape[1] - 1
         m = math.isqrt(n)
         if h == m and w == m:

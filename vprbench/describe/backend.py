@@ -208,12 +208,20 @@ def _export(model: Any, x: Any) -> bytes:
 
     buf = io.BytesIO()
     # the tracer cannot record inference tensors: a plain copy, outside inference mode
+    # nn.TransformerEncoderLayer's fused inference kernel (BoQ) has no ONNX form: the
+    # export traces the plain layers, which compute the same values
+    fastpath = torch.backends.mha.get_fastpath_enabled()
     with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
         x = x.clone()
         warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
-        torch.onnx.export(
-            model, (x,), buf, dynamo=False, input_names=["images"], output_names=["descriptors"],
-            dynamic_axes={"images": {0: "batch"}, "descriptors": {0: "batch"}},
-            opset_version=_OPSET,
-        )  # fmt: skip
+        torch.backends.mha.set_fastpath_enabled(False)
+        try:
+            torch.onnx.export(
+                model, (x,), buf, dynamo=False, input_names=["images"],
+                output_names=["descriptors"],
+                dynamic_axes={"images": {0: "batch"}, "descriptors": {0: "batch"}},
+                opset_version=_OPSET,
+            )  # fmt: skip
+        finally:
+            torch.backends.mha.set_fastpath_enabled(fastpath)
     return buf.getvalue()
