@@ -193,12 +193,10 @@ def test_fine_radii_spacing_matches_the_brute_force_nearest_neighbour():
     xy = rng.uniform(0, 40, (300, 2))
     xy[5] = xy[6]  # two images at one spot: nearest neighbour at 0
     rows = pd.DataFrame({"x": xy[:, 0], "y": xy[:, 1]})
-    nearest = []
-    for i, p in enumerate(xy):
-        others = [float(np.hypot(*(p - q))) for j, q in enumerate(xy) if j != i]
-        nearest.append(min(others))
-    spacing = float(np.median(nearest))
+    # the full distance matrix, as fine_radii computed it before the k-d tree
+    dist = np.linalg.norm(xy[:, None, :] - xy[None, :, :], axis=2)
+    np.fill_diagonal(dist, np.inf)
+    spacing = float(np.median(dist.min(axis=1)))
     conf = StageTraining(r_pos=0.1, r_neg=0.1)
     assert spacing > 0.1
-    got = fine_radii(rows, conf)
-    assert got == pytest.approx((1.5 * spacing, 1.5 * spacing), rel=1e-12)
+    assert fine_radii(rows, conf) == (1.5 * spacing, 1.5 * spacing)  # bit for bit

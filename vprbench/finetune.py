@@ -115,11 +115,12 @@ def fine_radii(rows: pd.DataFrame, conf: StageTraining) -> tuple[float, float]:
         return conf.r_pos, conf.r_neg
     from scipy.spatial import cKDTree
 
-    # each image's nearest other image (the first of the two nearest is itself, or an
-    # image at the same spot, at 0 either way), without the N x N distance matrix: that
-    # took 3 GB on an 8,000-image map (benchmarks/bench_memory.py --large)
-    nearest, _ = cKDTree(xy).query(xy, k=2)
-    spacing = float(np.median(nearest[:, 1]))
+    # each image's nearest other image from a k-d tree, not the N x N distance matrix
+    # (3 GB on an 8,000-image map, benchmarks/bench_memory.py --large); the distance is
+    # then taken as before, so the radii stay bit for bit those of the full matrix
+    _, two = cKDTree(xy).query(xy, k=2)
+    other = np.where(two[:, 0] == np.arange(len(xy)), two[:, 1], two[:, 0])
+    spacing = float(np.median(np.linalg.norm(xy - xy[other], axis=1)))
     if spacing <= conf.r_pos:
         return conf.r_pos, conf.r_neg
     radius = 1.5 * spacing
