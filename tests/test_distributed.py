@@ -184,3 +184,25 @@ def test_bad_cluster_specs_are_refused():
             parse_cluster(bad)
     with pytest.raises(VPRBenchError, match="exactly one"):
         run_distributed(parse_protocol(SWEEP))
+
+
+def test_a_worker_keeps_its_last_environment_and_only_that(tmp_path, monkeypatch):
+    from vprbench import graph
+    from vprbench.matrix import expand
+
+    protocol = parse_protocol(SWEEP)
+    matrix = expand(protocol)
+    setting = matrix.settings["synth-office-a"]
+    # outside a worker every task loads its own
+    monkeypatch.setattr(graph._Environment, "shared", None)
+    first = graph._Environment.get(protocol, matrix, setting, tmp_path)
+    assert graph._Environment.get(protocol, matrix, setting, tmp_path) is not first
+    # on a worker the next task gets the same places and image store
+    monkeypatch.setattr(graph._Environment, "shared", {})
+    kept = graph._Environment.get(protocol, matrix, setting, tmp_path)
+    assert graph._Environment.get(protocol, matrix, setting, tmp_path) is kept
+    # validation images are in the store when the environment fine-tunes (as a local run)
+    assert (kept[3].rows["role"] == "validation").any()
+    # another cache folder is another environment, and replaces the kept one
+    other = graph._Environment.get(protocol, matrix, setting, tmp_path / "other")
+    assert other is not kept and len(graph._Environment.shared) == 1

@@ -166,6 +166,7 @@ def run_unit(
 
     if Models.shared is None and _on_worker():
         Models.shared = {}  # this worker's later tasks reuse the describers it built
+        _Environment.shared = {}  # and the environment the last one loaded
     protocol = Protocol.model_validate(payload)
     root = None if results_root is None else Path(results_root)
     cache = None if cache_dir is None else Path(cache_dir)
@@ -199,12 +200,42 @@ def _on_worker() -> bool:
     return True
 
 
+class _Environment:
+    """An environment's places, map and query tables and image store, as a local run
+    loads them once (validation images included when any of its cells fine-tunes)."""
+
+    #: A Dask worker keeps its last environment here (keyed by protocol hash, environment
+    #: and cache folder), so a task does not load and read in again what the last one
+    #: did; None (load every time) outside a worker.
+    shared: dict[tuple[str, str, str], tuple[Any, ...]] | None = None
+
+    @classmethod
+    def get(cls, protocol: Protocol, matrix: Any, setting: Any, cache_dir: Path) -> tuple:
+        key = (protocol.hash(), setting.environment, str(cache_dir))
+        if cls.shared is not None and key in cls.shared:
+            return cls.shared[key]
+        import pandas as pd
+
+        from vprbench.run import ImageStore, Models, load_environment
+
+        places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
+        cells = [c for c in matrix.cells if c.setting.environment == setting.environment]
+        trains = any(c.stage_loss(s) != "none" for c in cells for s in Models.stages(c))
+        validation = places.table[places.table["role"] == "validation"]
+        rows = pd.concat([map_all, query_rows, *([validation] if trains else [])])
+        loaded = (places, map_all, query_rows, ImageStore(places, rows))
+        if cls.shared is not None:
+            cls.shared.clear()  # one environment at a time: its images can be large
+            cls.shared[key] = loaded
+        return loaded
+
+
 def _model_unit(
     protocol: Protocol, spec: dict[str, Any], root: Path | None, cache_dir: Path | None
 ) -> dict[str, Any]:
     """A train or describe unit: what ``_run_environment`` does for that part of one cell."""
     from vprbench.folder import owner
-    from vprbench.run import CachedDescribe, ImageStore, Models, load_environment, subsample_map
+    from vprbench.run import CachedDescribe, Models, subsample_map
     from vprbench.timing import StageTimer
 
     out_dir = protocol.results_dir(root)
@@ -219,13 +250,8 @@ def _model_unit(
     matrix = expand(protocol)
     cell: Cell = next(c for c in matrix.cells if c.cell_id == spec["cell"])
     setting = matrix.settings[spec["environment"]]
-    places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
+    places, map_all, query_rows, store = _Environment.get(protocol, matrix, setting, cache_dir)
     map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
-    import pandas as pd
-
-    trains = cell.stage_loss(spec["stage"]) != "none"
-    validation = places.table[places.table["role"] == "validation"]
-    store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
     models = Models(protocol, out_dir / "checkpoints", progress=False)
     model = models.get(cell, spec["stage"], places, map_rows, store)
     if spec["kind"] == "train":  # the checkpoint folder is the result
