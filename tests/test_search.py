@@ -192,3 +192,20 @@ def test_auto_backend_is_numpy_for_small_maps_and_faiss_for_large():
     assert resolve_backend("auto", FAISS_MIN_ROWS) == "faiss"
     assert resolve_backend("numpy", 10**7) == "numpy"
     assert FlatIndex(np.eye(3, dtype=np.float32)).backend == "numpy"
+
+
+def test_candidates_read_as_a_list_of_arrays_and_rerank_takes_either():
+    rng = np.random.default_rng(6)
+    base = tied_map(rng, n_unique=30, dim=8, copies=2)
+    queries = unit_rows(rng, 25, 8)
+    found = FlatIndex(base, "numpy").shortlist(queries, 4)
+    lists = list(found)
+    assert len(found) == len(lists) == 25 and found[-1].tolist() == lists[-1].tolist()
+    from vprbench.search import rerank_many
+
+    np.testing.assert_array_equal(
+        rerank_many(queries, lists, base, 4), rerank_many(queries, found, base, 4)
+    )
+    assert Candidates.from_lists(lists).row.tolist() == found.row.tolist()
+    with pytest.raises(IndexError):
+        found[25]

@@ -21,6 +21,8 @@ Memory is bounded by the batch: at most ``batch_size`` x rows float32 scores at 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from vprbench.errors import VPRBenchError
@@ -169,9 +171,29 @@ class Candidates:
             np.concatenate([q for q, _ in parts]), np.concatenate([r for _, r in parts]), n_queries
         )
 
+    @classmethod
+    def from_lists(cls, lists: list[np.ndarray]) -> Candidates:
+        """From one array of row positions per query (each in tie-break order)."""
+        lengths = [len(c) for c in lists]
+        query = np.repeat(np.arange(len(lists), dtype=np.int64), lengths)
+        row = np.concatenate([np.asarray(c, np.int64) for c in lists]) if lists else query
+        return cls(query, row, len(lists))
+
     def of(self, q: int) -> np.ndarray:
         """Query ``q``'s rows."""
         return self.row[self.starts[q] : self.starts[q] + self.lengths[q]]
+
+    # a sequence of per-query arrays, as shortlists were before they were stored flat
+    def __len__(self) -> int:
+        return self.n_queries
+
+    def __getitem__(self, q: int) -> np.ndarray:
+        if not -self.n_queries <= q < self.n_queries:
+            raise IndexError(q)
+        return self.of(q % self.n_queries)
+
+    def __iter__(self) -> Any:
+        return (self.of(q) for q in range(self.n_queries))
 
     def padded(self, queries: np.ndarray) -> np.ndarray:
         """The rows of ``queries`` as (len(queries), L) with -1 after each query's own."""
@@ -207,7 +229,7 @@ def exact_rerank(query: np.ndarray, rows: np.ndarray, k: int) -> tuple[np.ndarra
 
 
 def rerank_many(
-    queries: np.ndarray, candidates: Candidates, base: np.ndarray, k: int
+    queries: np.ndarray, candidates: Candidates | list[np.ndarray], base: np.ndarray, k: int
 ) -> np.ndarray:
     """``exact_rerank`` of every query's candidate rows of ``base``, as (Q, k) row
     indices padded with -1.
@@ -216,6 +238,8 @@ def rerank_many(
     a factor of two) in one padded block, a bounded chunk at a time; every row is still
     summed alone, so the result equals the one-query path.
     """
+    if not isinstance(candidates, Candidates):
+        candidates = Candidates.from_lists(list(candidates))
     topk = np.full((candidates.n_queries, k), -1, dtype=np.int64)
     lengths = candidates.lengths
     dim = base.shape[1] if base.ndim == 2 else 0
