@@ -317,16 +317,27 @@ class World:
 
     def draw_plan(self, ax: Any) -> None:
         """Draw walls, furniture, door openings and room names on a matplotlib axis."""
+        from matplotlib.collections import LineCollection
+
+        # one collection per kind of line: a plan has about a thousand segments, and one
+        # Line2D each made drawing the plan most of a run's report time
+        styles = {
+            "wall": {"colors": "0.15", "linewidths": 1.6, "capstyle": "butt"},
+            "lintel": {"colors": "0.6", "linewidths": 0.8, "linestyles": ":"},
+            "other": {"colors": "0.55", "linewidths": 0.6},
+        }
+        groups: dict[str, list[Any]] = {kind: [] for kind in styles}
         for seg in self.plan.segments:
-            (x0, y0), (x1, y1) = seg.a, seg.b
-            if seg.kind in ("wall", "facade"):
-                ax.plot([x0, x1], [y0, y1], color="0.15", lw=1.6, solid_capstyle="butt")
-            elif seg.kind == "lintel":
-                ax.plot([x0, x1], [y0, y1], color="0.6", lw=0.8, ls=":")
-            else:
-                ax.plot([x0, x1], [y0, y1], color="0.55", lw=0.6)
-        for door in self.plan.doors:
-            ax.plot(*door.center, marker="s", ms=3, color="tab:orange", ls="none")
+            kind = "wall" if seg.kind in ("wall", "facade") else seg.kind
+            groups[kind if kind in styles else "other"].append([seg.a, seg.b])
+        for kind, lines in groups.items():
+            if lines:
+                ax.add_collection(LineCollection(lines, **styles[kind]))
+        ax.autoscale_view()
+        if self.plan.doors:
+            centers = [door.center for door in self.plan.doors]
+            xs, ys = zip(*centers, strict=True)
+            ax.plot(xs, ys, marker="s", ms=3, color="tab:orange", ls="none")
         for room in self.rooms:
             ax.text(*room.center, room.name, ha="center", va="center", fontsize=7, color="tab:blue")
         ax.set_aspect("equal")
