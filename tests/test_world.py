@@ -342,3 +342,26 @@ def test_lighting_is_deterministic_under_the_seed(office):
         assert np.array_equal(office._bake(cond).atlas, fresh._bake(cond).atlas)
         assert office._bake(cond).baker.blinds == fresh._bake(cond).baker.blinds
     assert other.fingerprint() != office.fingerprint()
+
+
+def test_draw_plan_draws_every_segment_and_door_inside_the_axis_limits():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    world = get_world("synth-office-a", {"height": 32, "width": 128})
+    fig, ax = plt.subplots()
+    world.draw_plan(ax)
+    drawn = [seg for c in ax.collections for seg in c.get_segments()]
+    assert len(drawn) == len(world.plan.segments)
+    # every wall, lintel and furniture edge, at its own coordinates
+    want = sorted(tuple(np.round(np.ravel([s.a, s.b]), 9)) for s in world.plan.segments)
+    got = sorted(tuple(np.round(np.ravel(seg), 9)) for seg in drawn)
+    assert got == want
+    (doors,) = ax.lines  # one marker line for all door openings
+    assert len(doors.get_xdata()) == len(world.plan.doors)
+    xs = [p[0] for s in world.plan.segments for p in (s.a, s.b)]
+    lo, hi = ax.get_xlim()
+    assert lo <= min(xs) and hi >= max(xs)
+    plt.close(fig)
