@@ -207,10 +207,10 @@ def _export(model: Any, x: Any) -> bytes:
     import torch
 
     buf = io.BytesIO()
-    # the tracer cannot record inference tensors: a plain copy, outside inference mode
     # nn.TransformerEncoderLayer's fused inference kernel (BoQ) has no ONNX form: the
     # export traces the plain layers, which compute the same values
     fastpath = torch.backends.mha.get_fastpath_enabled()
+    # the tracer cannot record inference tensors: a plain copy, outside inference mode
     with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
         x = x.clone()
         warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
