@@ -209,3 +209,10 @@ def test_candidates_read_as_a_list_of_arrays_and_rerank_takes_either():
     assert Candidates.from_lists(lists).row.tolist() == found.row.tolist()
     with pytest.raises(IndexError):
         found[25]
+
+
+def test_ranks_within_runs():
+    from vprbench.search import ranks_within
+
+    assert ranks_within(np.array([2, 0, 3])).tolist() == [0, 1, 0, 1, 2]
+    assert ranks_within(np.array([], dtype=np.int64)).tolist() == []

@@ -214,16 +214,12 @@ class _Environment:
         key = (protocol.hash(), setting.environment, str(cache_dir))
         if cls.shared is not None and key in cls.shared:
             return cls.shared[key]
-        import pandas as pd
-
-        from vprbench.run import ImageStore, Models, load_environment
+        from vprbench.run import ImageStore, load_environment
 
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
         cells = [c for c in matrix.cells if c.setting.environment == setting.environment]
-        trains = any(c.stage_loss(s) != "none" for c in cells for s in Models.stages(c))
-        validation = places.table[places.table["role"] == "validation"]
-        rows = pd.concat([map_all, query_rows, *([validation] if trains else [])])
-        loaded = (places, map_all, query_rows, ImageStore(places, rows))
+        store = ImageStore.for_cells(places, map_all, query_rows, cells)
+        loaded = (places, map_all, query_rows, store)
         if cls.shared is not None:
             cls.shared.clear()  # one environment at a time: its images can be large
             cls.shared[key] = loaded

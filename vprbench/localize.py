@@ -25,7 +25,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import VPRBenchError
-from vprbench.search import Candidates, FlatIndex, rerank_many
+from vprbench.search import Candidates, FlatIndex, ranks_within, rerank_many
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -122,7 +122,7 @@ class RoomIndex:
         n_q = len(queries)
         counts = np.array([len(s) for s in sent], dtype=np.int64)
         query_of = np.repeat(np.arange(n_q, dtype=np.int64), counts)
-        slot_of = np.arange(len(query_of)) - np.repeat(np.cumsum(counts) - counts, counts)
+        slot_of = ranks_within(counts)
         room_of = np.concatenate(sent).astype(np.int64) if n_q else query_of
         query, slot, row = [query_of[:0]], [slot_of[:0]], [query_of[:0]]
         for r in np.unique(room_of):

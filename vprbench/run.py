@@ -152,6 +152,16 @@ class ImageStore:
     def width(self) -> int | None:
         return self._width
 
+    @classmethod
+    def for_cells(
+        cls, places: PlaceSet, map_all: pd.DataFrame, query_rows: pd.DataFrame, cells: list[Cell]
+    ) -> ImageStore:
+        """The store ``cells`` read from: map and queries, and the validation images when
+        one of them fine-tunes (checkpoint selection), so those are rendered only then."""
+        trains = any(c.stage_loss(s) != "none" for c in cells for s in Models.stages(c))
+        validation = places.table[places.table["role"] == "validation"]
+        return cls(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
+
 
 class Models:
     """The describer of each (cell, stage): untrained ones shared, trained ones fine-tuned once.
@@ -529,10 +539,7 @@ def _run_environment(
         return done
     _seed_everything(protocol.seed)
     models.count([cell for cell, _, _ in pending])
-    validation = places.table[places.table["role"] == "validation"]
-    trains = any(c.stage_loss(s) != "none" for c, _, _ in pending for s in Models.stages(c))
-    # validation images are rendered only when a model is fine-tuned (checkpoint selection)
-    store = ImageStore(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
+    store = ImageStore.for_cells(places, map_all, query_rows, [c for c, _, _ in pending])
     describe = CachedDescribe(
         cache, places, store, progress, timer, protocol.sweep.workers, protocol.describe
     )

@@ -98,12 +98,7 @@ class FlatIndex:
         """Per query, the row positions (ascending) that may be among its exact top k."""
         q32 = np.ascontiguousarray(queries, dtype=np.float32)
         if self.n <= k:
-            every = np.arange(self.n, dtype=np.int64)
-            return Candidates(
-                np.repeat(np.arange(len(q32), dtype=np.int64), self.n),
-                np.tile(every, len(q32)),
-                len(q32),
-            )
+            return Candidates.from_lists([np.arange(self.n)] * len(q32))
         margin = float32_margin(self.dim, _max_norm(queries), self.row_norm)
         parts: list[tuple[np.ndarray, np.ndarray]] = []
         step = self._batch_rows()
@@ -201,9 +196,19 @@ class Candidates:
         width = int(lengths.max()) if len(queries) else 0
         out = np.full((len(queries), width), -1, dtype=np.int64)
         which = np.repeat(np.arange(len(queries)), lengths)
-        col = np.arange(len(which)) - np.repeat(np.cumsum(lengths) - lengths, lengths)
+        col = ranks_within(lengths)
         out[which, col] = self.row[np.repeat(self.starts[queries], lengths) + col]
         return out
+
+
+def ranks_within(counts: np.ndarray) -> np.ndarray:
+    """For runs of ``counts[i]`` items laid end to end, each item's place in its run.
+
+    >>> ranks_within(np.array([2, 0, 3])).tolist()
+    [0, 1, 0, 1, 2]
+    """
+    counts = np.asarray(counts, dtype=np.int64)
+    return np.arange(int(counts.sum())) - np.repeat(np.cumsum(counts) - counts, counts)
 
 
 def _max_norm(x: np.ndarray, chunk: int = 65536) -> float:

@@ -326,10 +326,10 @@ class World:
             "lintel": {"colors": "0.6", "linewidths": 0.8, "linestyles": ":"},
             "other": {"colors": "0.55", "linewidths": 0.6},
         }
+        style_of = {"wall": "wall", "facade": "wall", "lintel": "lintel"}
         groups: dict[str, list[Any]] = {kind: [] for kind in styles}
         for seg in self.plan.segments:
-            kind = "wall" if seg.kind in ("wall", "facade") else seg.kind
-            groups[kind if kind in styles else "other"].append([seg.a, seg.b])
+            groups[style_of.get(seg.kind, "other")].append([seg.a, seg.b])
         for kind, lines in groups.items():
             if lines:
                 ax.add_collection(LineCollection(lines, **styles[kind]))
