@@ -119,8 +119,8 @@ def preprocess(describer: Any, images: np.ndarray) -> Any:
     """``describer.preprocess(images)``, on one torch thread when ONNX Runtime runs the
     network on the CPU: a second torch thread left over from the (cheap, elementwise)
     preprocessing contends with ORT's own threads for the cores. Measured on 2 cores
-    (``benchmarks/bench_backend.py``): describing 1.24-1.38x the bare ORT loop's time
-    with 2 torch threads here, 1.11-1.16x with 1."""
+    (``benchmarks/bench_backend.py``, README "Benchmarks"): describing took up to 1.43x
+    the bare loop's time with 2 torch threads here, at most 1.15x with 1."""
     import torch
 
     state: _Backend | None = getattr(describer, "_backend", None)
