@@ -75,6 +75,18 @@ def test_mismatch_falls_back_to_eager_and_says_so(tmp_path, monkeypatch):
     np.testing.assert_array_equal(got, TinyNet().describe(images()))
     assert backend_of(d) == "torch"
     assert "differs from torch" in d._backend.notes[0]
+    assert not list(tmp_path.glob("*.onnx"))  # a mismatching export is never cached
+
+
+def test_a_cache_that_cannot_take_the_export_still_runs_on_onnxruntime(tmp_path):
+    cache = tmp_path / "onnx"
+    cache.write_text("a file where the cache folder should be")  # every write fails
+    d = TinyNet()
+    configure(d, "onnxruntime", cache)
+    with pytest.warns(RuntimeWarning, match="could not cache the ONNX export"):
+        got = d.describe(images())
+    assert backend_of(d) == "onnxruntime"
+    assert np.abs(got - TinyNet().describe(images())).max() <= TOLERANCE
 
 
 def test_damaged_export_is_exported_again(tmp_path):

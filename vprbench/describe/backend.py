@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from vprbench.errors import VPRBenchError
+from vprbench.errors import ResourceError, VPRBenchError
 from vprbench.results import write_atomic
 
 BACKENDS = ("auto", "torch", "onnxruntime")
@@ -158,7 +158,9 @@ def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> A
     """Load the cached export (or export), and verify it against eager on ``x``.
 
     A cached file that fails to load or to match is exported again, once; only a fresh
-    export that fails falls back to eager.
+    export that fails falls back to eager. A fresh export is stored only once it
+    matches, and a cache that cannot take it (a full or read-only disk) costs the next
+    run an export, not this one its session.
     """
     name = getattr(describer, "name", type(describer).__name__)
     path = None if state.cache_dir is None else Path(state.cache_dir) / f"{key}.onnx"
@@ -168,12 +170,7 @@ def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> A
         if cached and (path is None or not path.is_file()):
             continue
         try:
-            if cached:
-                data = path.read_bytes()
-            else:
-                data = _export(model, x)
-                if path is not None:
-                    write_atomic(path, lambda tmp, data=data: tmp.write_bytes(data))
+            data = path.read_bytes() if cached else _export(model, x)
             session = _load(data, state.threads)
             got = session.run(None, {"images": x.contiguous().numpy()})[0]
         except Exception as exc:  # any exporter or ORT failure: eager still works
@@ -181,10 +178,19 @@ def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> A
             continue
         diff = float(np.max(np.abs(got - want))) if got.shape == want.shape else np.inf
         if np.isfinite(diff) and diff <= TOLERANCE:
+            if not cached and path is not None:
+                _store(path, data, state)
             return session
         problem = f"ONNX Runtime differs from torch by {diff:.2e} (> {TOLERANCE:g})"
-    _fallback(state, f"describer {name!r}: {problem} on {len(x)} images; using torch")
+    _warn(state, f"describer {name!r}: {problem} on {len(x)} images; using torch")
     return None
+
+
+def _store(path: Path, data: bytes, state: _Backend) -> None:
+    try:
+        write_atomic(path, lambda tmp: tmp.write_bytes(data))
+    except ResourceError as exc:  # write_atomic's OSError
+        _warn(state, f"could not cache the ONNX export at {path} ({exc}); using it unstored")
 
 
 def _load(data: bytes, threads: int | None) -> Any:
@@ -196,7 +202,8 @@ def _load(data: bytes, threads: int | None) -> Any:
     return ort.InferenceSession(data, options, providers=["CPUExecutionProvider"])
 
 
-def _fallback(state: _Backend, message: str) -> None:
+def _warn(state: _Backend, message: str) -> None:
+    """Note ``message`` for the manifest and warn once (fallbacks, an unstored export)."""
     state.notes.append(message)
     warnings.warn(message, RuntimeWarning, stacklevel=3)
 
