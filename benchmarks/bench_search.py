@@ -20,8 +20,9 @@ at once:
 - ``one query``: vprbench's path called with one query at a time (a robot's latency);
 - ``per-query float64``: the search before batching (the whole map in float64 for
   each query), on a few queries only;
-- ``hnsw`` / ``ivf``: faiss approximate indexes, with their Recall@k against exact
-  (build time excluded from ms/query, reported apart).
+- ``vprbench hnsw`` / ``vprbench ivf``: the approximate indexes a run can use
+  (vprbench.approximate, its default parameters, built on one thread, float64 re-rank
+  included), with their Recall@k against exact (build time reported apart).
 
 ms/query is wall time divided by queries (amortised, index build excluded);
 "peak MB" is the largest resident-memory growth above the start of that step (sampled
@@ -37,6 +38,7 @@ import time
 
 import numpy as np
 
+from vprbench.approximate import ApproxIndex, IndexSpec, index_recall
 from vprbench.localize import (
     RoomIndex,
     descriptor_distances,
@@ -194,24 +196,15 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
     if args.no_approx or size < 10_000:
         return rows
     for kind in ("hnsw", "ivf") if size <= args.hnsw_max else ("ivf",):
-        if kind == "hnsw":
-            approx = faiss.IndexHNSWFlat(args.dim, 32, faiss.METRIC_INNER_PRODUCT)
-            approx.hnsw.efSearch = 64
-        else:
-            nlist = int(4 * np.sqrt(size))
-            approx = faiss.IndexIVFFlat(
-                faiss.IndexFlatIP(args.dim), args.dim, nlist, faiss.METRIC_INNER_PRODUCT
-            )
-            approx.nprobe = 16
+        spec = IndexSpec(kind)  # what `localization.index: {kind: ...}` runs, its defaults
         start = time.perf_counter()
-        if kind == "ivf":
-            approx.train(base[rng.choice(size, min(size, 64 * nlist), replace=False)])
-        approx.add(base)
+        approx = ApproxIndex(base, spec, args.batch)
         build = time.perf_counter() - start
-        _, found = add("global", f"{kind} (build {build:.1f} s)",
-                       lambda a=approx: a.search(qf, K))  # fmt: skip
-        hits = np.mean([len(set(f) & set(e)) / K for f, e in zip(found, exact, strict=True)])
-        rows[-1] = (*rows[-1][:5], f"{100 * hits:.1f}")
+        found = add("global", f"vprbench {kind} (build {build:.1f} s)",
+                    lambda a=approx: rerank_many(qf, a.shortlist(qf, K), a.base, K))  # fmt: skip
+        _, share = index_recall(found, exact)
+        rows[-1] = (*rows[-1][:5], f"{100 * share.mean():.1f}")
+        del approx
     return rows
 
 

@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vprbench.metrics import INDEX_RECALL_COLUMNS
 from vprbench.results import write_atomic, write_json
 
 __all__ = [
@@ -150,6 +151,11 @@ def check_records(records: pd.DataFrame, expected_ids: dict[str, list[str]]) -> 
     errors = pd.to_numeric(records["error_m"], errors="coerce").to_numpy(np.float64)
     if not np.isfinite(errors).all() or (errors < 0).any():
         return "column 'error_m' holds a value that is not a finite distance"
+    for column in INDEX_RECALL_COLUMNS:
+        if column in records.columns:
+            share = pd.to_numeric(records[column], errors="coerce").to_numpy(np.float64)
+            if not np.isfinite(share).all() or (share < 0).any() or (share > 1).any():
+                return f"column {column!r} holds a value that is not a share in [0, 1]"
     for condition, ids in expected_ids.items():
         got = records.loc[records["condition"] == condition, "query_id"].astype(str)
         if got.duplicated().any():

@@ -4,7 +4,10 @@ Descriptors are L2-normalised, so the Euclidean distance is sqrt(2 - 2 cos); bot
 stages rank by it. All queries of a cell are searched together (vprbench.search:
 float32 batches through faiss or numpy, then an exact float64 re-rank), so the recorded
 search time is the batch's wall time divided by its queries, an amortised per-query
-cost; benchmarks/bench_search.py also times the one-query path.
+cost; benchmarks/bench_search.py also times the one-query path. With an approximate
+index (vprbench.approximate) the fine stage searches it instead, and the exact search
+runs beside it, untimed, for the index's recall (table columns index_recall_1 and
+index_recall_k).
 
 Coarse-stage confidence (the paper leaves it undefined): the distances d_r from the
 query to each room representative become confidences that sum to one over rooms,
@@ -24,8 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from vprbench.approximate import EXACT, IndexSpec, build_index, index_recall
 from vprbench.errors import VPRBenchError
-from vprbench.search import Candidates, FlatIndex, ranks_within, rerank_many
+from vprbench.search import Candidates, ranks_within, rerank_many, search
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -77,9 +81,10 @@ def _table(
     topk: np.ndarray,
     map_xy: np.ndarray,
     search_ms: float,
+    exact_topk: np.ndarray | None = None,
 ) -> pd.DataFrame:
     best = topk[:, 0] if topk.shape[1] else np.zeros(0, dtype=np.int64)
-    return pd.DataFrame(
+    table = pd.DataFrame(
         {
             "room_pred": pd.Series(room_pred, dtype=object),
             "room_pred2": pd.Series(room_pred2, dtype=object),
@@ -92,10 +97,16 @@ def _table(
             "search_ms": np.full(len(best), search_ms),
         }
     )
+    if exact_topk is not None:
+        top1, share = index_recall(topk, exact_topk)
+        table["index_recall_1"] = top1.astype(np.float64)
+        table["index_recall_k"] = share.astype(np.float64)
+    return table
 
 
 class RoomIndex:
-    """The fine stage's exact search: one :class:`~vprbench.search.FlatIndex` per room.
+    """The fine stage's search: one index per room (exact, a
+    :class:`~vprbench.search.FlatIndex`, unless ``spec`` names an approximate one).
 
     Built once per map (like the map itself, so not search time) and searchable by any
     number of query sets; ``rooms`` gives the order room indices refer to.
@@ -108,11 +119,12 @@ class RoomIndex:
         rooms: np.ndarray,
         backend: str = "auto",
         batch_size: int = 256,
+        spec: IndexSpec = EXACT,
     ) -> None:
         map_rooms = np.asarray(map_rooms)
         self.map_fine = map_fine
         self.members = [np.flatnonzero(map_rooms == room) for room in rooms]
-        self.indexes = [FlatIndex(map_fine[m], backend, batch_size) for m in self.members]
+        self.indexes = [build_index(map_fine[m], spec, backend, batch_size) for m in self.members]
 
     def search(self, queries: np.ndarray, sent: list[np.ndarray], k: int) -> np.ndarray:
         """Top-k map indices (Q, k), -1 padded, of each query among the rooms ``sent[q]``.
@@ -172,6 +184,7 @@ def localize_hierarchical(
     k: int = 5,
     backend: str = "auto",
     batch_size: int = 256,
+    index: IndexSpec = EXACT,
 ) -> Prediction:
     """Coarse room retrieval against one representative per room, then fine NN search.
 
@@ -184,19 +197,26 @@ def localize_hierarchical(
     float32 batches of ``batch_size`` queries, float64 re-rank); ties go to the first
     room sent on, then the lower map index. ``search_ms`` is the wall time of the
     whole search divided by the number of queries (amortised, not a one-query latency).
+    ``index``: the fine stage's index per room; an approximate one adds the columns
+    index_recall_1 and index_recall_k, against the exact search of the same rooms.
     """
     rep_rooms = np.asarray(rep_rooms)
     if len(np.unique(rep_rooms)) != len(rep_rooms):
         raise VPRBenchError("room representatives must be one per room")
     n_q = len(query_coarse)
     # building the indexes is a one-off per map, like building the map: not search time
-    index = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size)
+    rooms = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size, index)
     start = time.perf_counter()
     chosen, topk = search_hierarchical(
-        index, query_coarse, query_fine, rep_coarse,
+        rooms, query_coarse, query_fine, rep_coarse,
         h1=h1, h2=h2, confidence=confidence, temperature=temperature, k=k,
     )  # fmt: skip
     per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+    exact = None
+    if not index.exact:
+        exact = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size).search(
+            query_fine, [c for c, _ in chosen], k
+        )
     top_conf = np.zeros((n_q, 2))
     for q, (_, top) in enumerate(chosen):
         top_conf[q, : len(top)] = top
@@ -208,6 +228,7 @@ def localize_hierarchical(
         topk,
         map_xy,
         per_query,
+        exact,
     )
     return Prediction(table, topk)
 
@@ -220,18 +241,22 @@ def localize_global(
     k: int = 5,
     backend: str = "auto",
     batch_size: int = 256,
+    index: IndexSpec = EXACT,
 ) -> Prediction:
     """Single-step retrieval: nearest neighbour over the whole map.
 
     Table columns: map_index, x_est, y_est, search_ms (room columns are left empty).
     Searched batched like the fine stage of localize_hierarchical (ties to the lower map
-    index; ``search_ms`` amortised over the queries).
+    index; ``search_ms`` amortised over the queries; ``index`` likewise).
     """
     n_q = len(query_fine)
-    index = FlatIndex(map_fine, backend, batch_size)
+    searcher = build_index(map_fine, index, backend, batch_size)
     start = time.perf_counter()
-    topk = rerank_many(query_fine, index.shortlist(query_fine, k), index.base, k)
+    topk = rerank_many(query_fine, searcher.shortlist(query_fine, k), searcher.base, k)
     per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+    exact = None
+    if not index.exact:
+        exact = search(query_fine, map_fine, k, backend=backend, batch_size=batch_size)
     table = _table(
         [""] * n_q,
         [""] * n_q,
@@ -240,5 +265,6 @@ def localize_global(
         topk,
         map_xy,
         per_query,
+        exact,
     )
     return Prediction(table, topk)

@@ -106,6 +106,11 @@ def score_queries(
     return records
 
 
+#: Per-query columns of a cell searched with an approximate index: whether its top 1 is
+#: the exact top 1, and the share of the exact top k it found (vprbench.approximate).
+INDEX_RECALL_COLUMNS = ("index_recall_1", "index_recall_k")
+
+
 def recall_columns(k: int) -> list[int]:
     """The recall@k cut-offs reported: always 1 and 5, and k when it differs."""
     return sorted({1, 5, k})
@@ -127,6 +132,9 @@ def summarize(records: pd.DataFrame, by: Sequence[str], k: int = 5) -> pd.DataFr
         row["median_error_m"] = float(group["error_m"].median())
         row["mean_rooms_fine"] = float(group["n_rooms_fine"].mean())
         row["search_ms_per_query"] = float(group["search_ms"].mean())
+        for column in INDEX_RECALL_COLUMNS:  # an approximate index's, against exact
+            if column in group:
+                row[column.replace("recall_", "recall_at_")] = float(group[column].mean() * 100)
         return pd.Series(row)
 
     out = records.groupby(list(by), sort=False).apply(one, include_groups=False).reset_index()

@@ -14,7 +14,7 @@ import hashlib
 import json
 from collections import Counter
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -28,6 +28,9 @@ from pydantic import (
 from vprbench.errors import ProtocolError, RegistryError, excerpt
 from vprbench.gate import GateRules
 from vprbench.plugins import check_describers, check_perturbations, check_trainable_cells
+
+if TYPE_CHECKING:
+    from vprbench.approximate import IndexSpec
 
 #: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
 SEED_MAX = 2**32 - 1
@@ -103,6 +106,49 @@ class ConfidenceConf(_Strict):
     temperature: float = Field(default=0.05, gt=0)
 
 
+#: the parameters each approximate index kind takes (vprbench/approximate.py)
+INDEX_PARAMS = {
+    "exact": (),
+    "hnsw": ("m", "ef_construction", "ef_search"),
+    "ivf": ("nlist", "nprobe"),
+}
+
+
+class IndexConf(_Strict):
+    """The fine stage's search index: exact (the default), or a faiss approximate index
+    for huge maps, which a run reports with its recall against exact (index_recall_*)."""
+
+    kind: Literal["exact", "hnsw", "ivf"] = "exact"
+    m: int = Field(default=32, ge=2, le=512, description="hnsw: links per node")
+    ef_construction: int = Field(default=40, ge=1, description="hnsw: build candidate list")
+    ef_search: int = Field(default=64, ge=1, description="hnsw: search candidate list (>= k)")
+    nlist: int | None = Field(
+        default=None, ge=1, description="ivf: lists (None: 4 sqrt(rows); at most rows / 39)"
+    )
+    nprobe: int = Field(default=16, ge=1, description="ivf: lists visited per query")
+
+    @model_validator(mode="after")
+    def _params_of_kind(self) -> IndexConf:
+        # against the defaults, not the fields set: a dumped protocol (a Dask task's) sets all
+        own = {"kind", *INDEX_PARAMS[self.kind]}
+        fields = type(self).model_fields
+        stray = [n for n, f in fields.items() if n not in own and getattr(self, n) != f.default]
+        if stray:
+            takes = ", ".join(INDEX_PARAMS[self.kind]) or "no parameters"
+            raise ValueError(f"{stray[0]} is not a parameter of index kind {self.kind!r} ({takes})")
+        if self.kind != "exact":
+            from vprbench.search import faiss_available
+
+            if not faiss_available():
+                raise ValueError(f"index kind {self.kind!r} needs faiss (pip install faiss-cpu)")
+        return self
+
+    def spec(self) -> IndexSpec:
+        from vprbench.approximate import IndexSpec
+
+        return IndexSpec(**self.model_dump())
+
+
 class LocalizationConf(_Strict):
     mode: Literal["auto", "hierarchical", "global"] = Field(
         default="auto", description="auto: hierarchical where the environment has rooms"
@@ -114,6 +160,13 @@ class LocalizationConf(_Strict):
     h2: float = Field(default=0.1, ge=0, le=1)
     confidence: ConfidenceConf = Field(default_factory=ConfidenceConf)
     k: int = Field(default=5, ge=1, description="recall@k is reported for this k")
+    index: IndexConf = Field(default_factory=IndexConf)
+
+    def identity(self, exclude: tuple[str, ...] = ()) -> dict[str, Any]:
+        """What of it can change a result: an exact index is left out, so protocols keep
+        the hash they had before the index option existed."""
+        out = set(exclude) | ({"index"} if self.index.kind == "exact" else set())
+        return self.model_dump(mode="json", exclude=out)
 
 
 class DescribeExecConf(_Strict):
@@ -361,6 +414,7 @@ class Protocol(_Strict):
         if all(pair.loss_id == "none" for pair in self.losses):
             exclude["training"] = True
         payload = self.model_dump(mode="json", exclude=exclude)
+        payload["localization"] = self.localization.identity()
         return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()
 
     def results_dir(self, root: Path | None = None) -> Path:
@@ -476,7 +530,7 @@ def parse_protocol(raw: Any, source: str = "<protocol>") -> Protocol:
     except ValidationError as exc:
         err = exc.errors()[0]
         loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-        msg = err["msg"]
+        msg = err["msg"].removeprefix("Value error, ")  # pydantic's prefix for a ValueError
         if err["type"] == "extra_forbidden":
             msg = "unknown key" + _suggest_key(loc)
         elif "input" in err and err["type"] not in ("missing",):

@@ -335,7 +335,7 @@ def cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[st
             "cell": cell.config(),
             "dataset": [protocol.dataset.model_dump(mode="json"), places.fingerprint],
             "selection": [protocol.map.sequences, protocol.queries.sequences],
-            "localization": protocol.localization.model_dump(mode="json", exclude={"d", "mode"}),
+            "localization": protocol.localization.identity(exclude=("d", "mode")),
             "training": {
                 stage: protocol.training.model_dump(mode="json")[stage]
                 for stage in stages
@@ -439,10 +439,12 @@ def _localize(
                 coarse[1][mask], fine[1][mask], coarse[0][reps.index.to_numpy()],
                 reps["room"].to_numpy(), fine[0], map_rows["room"].to_numpy(), map_xy,
                 h1=loc.h1, h2=loc.h2, confidence=loc.confidence.kind,
-                temperature=loc.confidence.temperature, k=depth,
+                temperature=loc.confidence.temperature, k=depth, index=loc.index.spec(),
             )  # fmt: skip
         else:
-            prediction = localize_global(fine[1][mask], fine[0], map_xy, k=depth)
+            prediction = localize_global(
+                fine[1][mask], fine[0], map_xy, k=depth, index=loc.index.spec()
+            )
         parts.append(score_queries(queries, map_rows, prediction, cell.setting.d))
     records = pd.concat(parts, ignore_index=True)
     keys = pd.DataFrame(cell.keys(), index=records.index)

@@ -28,6 +28,10 @@ def _markdown(table: pd.DataFrame, digits: int = 2) -> str:
     return table_markdown(table, "", digits).rstrip("\n")
 
 
+#: What an approximate index's recall table shows (vprbench.approximate).
+INDEX_RECALL_TITLE = "Approximate search index: queries whose top 1 is the exact search's (%)"
+
+
 def summary_markdown(
     summary: pd.DataFrame, conditions: Sequence[str], d: float, hierarchical: bool, title: str
 ) -> str:
@@ -57,4 +61,7 @@ def summary_markdown(
         ),
         "",
     ]
+    if "index_recall_at_1" in summary and summary["index_recall_at_1"].notna().any():
+        table = condition_table(summary, "index_recall_at_1", conditions, rows)
+        parts += [f"## {INDEX_RECALL_TITLE}", "", _markdown(table), ""]
     return "\n".join(parts)
