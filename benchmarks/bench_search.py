@@ -22,7 +22,8 @@ at once:
   each query), on a few queries only;
 - ``vprbench hnsw`` / ``vprbench ivf``: the approximate indexes a run can use
   (vprbench.approximate, its default parameters, built on one thread, float64 re-rank
-  included), with their Recall@k against exact (build time reported apart).
+  included), with the share of queries whose top 1 is the exact top 1 (what Recall@1
+  rests on) and the share of the exact top 5 they find (build time reported apart).
 
 ms/query is wall time divided by queries (amortised, index build excluded);
 "peak MB" is the largest resident-memory growth above the start of that step (sampled
@@ -202,8 +203,8 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
         build = time.perf_counter() - start
         found = add("global", f"vprbench {kind} (build {build:.1f} s)",
                     lambda a=approx: rerank_many(qf, a.shortlist(qf, K), a.base, K))  # fmt: skip
-        _, share = index_recall(found, exact)
-        rows[-1] = (*rows[-1][:5], f"{100 * share.mean():.1f}")
+        top1, share = index_recall(found, exact)
+        rows[-1] = (*rows[-1][:5], f"{100 * top1.mean():.1f} / {100 * share.mean():.1f}")
         del approx
     return rows
 
@@ -231,7 +232,7 @@ def main() -> None:
     print(f"D = {args.dim}, k = {K}, queries {args.queries} (fewer where marked in the "
           f"docstring), {args.rooms} rooms, faiss threads {args.threads}")  # fmt: skip
     print()
-    print("| map images | mode | method | ms/query | peak MB | Recall@5 vs exact % |")
+    print("| map images | mode | method | ms/query | peak MB | top 1 / top 5 as exact % |")
     print("|--:|---|---|--:|--:|--:|")
     for size, mode, method, ms, mb, recall in rows:
         print(f"| {size:,} | {mode} | {method} | {ms:.3f} | {mb:.0f} | {recall} |")

@@ -13,7 +13,13 @@ from vprbench.approximate import ApproxIndex, IndexSpec, build_index, index_reca
 from vprbench.cli import main
 from vprbench.errors import ProtocolError, VPRBenchError
 from vprbench.integrity import check_records
-from vprbench.localize import RoomIndex, localize_global, localize_hierarchical
+from vprbench.localize import (
+    GlobalLocalizer,
+    HierarchicalLocalizer,
+    RoomIndex,
+    localize_global,
+    localize_hierarchical,
+)
 from vprbench.protocol import Protocol, parse_protocol
 from vprbench.search import rerank_many, search
 
@@ -246,3 +252,40 @@ def test_a_run_with_an_approximate_index_reports_its_recall_and_repeats(tmp_path
     queries = pd.read_csv(tmp_path / "r0" / "tiny-ann" / "queries.csv")
     by_cell = queries.groupby(["cell", "condition"], sort=False)["index_recall_1"].mean() * 100
     assert np.allclose(by_cell.to_numpy(), summary["index_recall_at_1"].to_numpy())
+
+
+def test_a_localizer_serves_several_query_sets_as_the_one_call_does():
+    rng = np.random.default_rng(7)
+    base = clustered_rows(rng, 400, 16)
+    rooms = np.repeat(np.array(["a", "b"]), 200)
+    xy = rng.uniform(0, 10, size=(400, 2))
+    reps = base[[0, 200]]
+    spec = IndexSpec("ivf", nprobe=1)
+    localizer = HierarchicalLocalizer(reps, np.array(["a", "b"]), base, rooms, xy, index=spec)
+    single = GlobalLocalizer(base, xy, index=spec)
+    for n in (5, 40):
+        queries = clustered_rows(rng, n, 16)
+        one = localize_hierarchical(queries, queries, reps, np.array(["a", "b"]), base, rooms, xy,
+                                    index=spec)  # fmt: skip
+        got = localizer.locate(queries, queries)
+        drop = ["search_ms"]
+        pd.testing.assert_frame_equal(got.table.drop(columns=drop), one.table.drop(columns=drop))
+        flat = localize_global(queries, base, xy, index=spec)
+        pd.testing.assert_frame_equal(
+            single.locate(queries).table.drop(columns=drop), flat.table.drop(columns=drop)
+        )
+
+
+def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, monkeypatch):
+    built = []
+    original = RoomIndex.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(RoomIndex, "__init__", counting)
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(with_index(kind="ivf", nprobe=1)))  # 2 cells, 2 conditions
+    assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
+    assert len(built) == 2 * 2  # per cell: the approximate rooms and the exact reference

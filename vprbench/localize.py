@@ -23,13 +23,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import pandas as pd
 
 from vprbench.approximate import EXACT, IndexSpec, build_index, index_recall
 from vprbench.errors import VPRBenchError
-from vprbench.search import Candidates, ranks_within, rerank_many, search
+from vprbench.search import Candidates, FlatIndex, ranks_within, rerank_many
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -168,6 +169,111 @@ def search_hierarchical(
     return chosen, index.search(query_fine, [c for c, _ in chosen], k)
 
 
+class HierarchicalLocalizer:
+    """The hierarchical localizer of one map: its indexes built once (like the map, not
+    search time), then any number of query sets located against it.
+
+    Shapes: rep_coarse (R, Dc) with room names rep_rooms (R,), map_fine (M, Df) with
+    map_rooms (M,) and positions map_xy (M, 2). ``index``: the fine stage's index per
+    room; with an approximate one the exact indexes are built too, for its recall.
+    """
+
+    def __init__(
+        self,
+        rep_coarse: np.ndarray,
+        rep_rooms: np.ndarray,
+        map_fine: np.ndarray,
+        map_rooms: np.ndarray,
+        map_xy: np.ndarray,
+        *,
+        h1: float = 0.5,
+        h2: float = 0.1,
+        confidence: str = "softmax",
+        temperature: float = 0.05,
+        k: int = 5,
+        backend: str = "auto",
+        batch_size: int = 256,
+        index: IndexSpec = EXACT,
+    ) -> None:
+        self.rep_rooms = np.asarray(rep_rooms)
+        if len(np.unique(self.rep_rooms)) != len(self.rep_rooms):
+            raise VPRBenchError("room representatives must be one per room")
+        self.rep_coarse, self.map_xy, self.k = rep_coarse, map_xy, k
+        self.rule = {"h1": h1, "h2": h2, "confidence": confidence, "temperature": temperature}
+        self.rooms = RoomIndex(map_fine, map_rooms, self.rep_rooms, backend, batch_size, index)
+        self.exact = None
+        if not index.exact:
+            self.exact = RoomIndex(map_fine, map_rooms, self.rep_rooms, backend, batch_size)
+
+    def locate(self, query_coarse: np.ndarray, query_fine: np.ndarray) -> Prediction:
+        """See :func:`localize_hierarchical`."""
+        n_q = len(query_coarse)
+        start = time.perf_counter()
+        chosen, topk = search_hierarchical(
+            self.rooms, query_coarse, query_fine, self.rep_coarse, k=self.k, **self.rule
+        )
+        per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+        exact = None
+        if self.exact is not None:  # untimed: the reference, not the search
+            exact = self.exact.search(query_fine, [c for c, _ in chosen], self.k)
+        top_conf = np.zeros((n_q, 2))
+        for q, (_, top) in enumerate(chosen):
+            top_conf[q, : len(top)] = top
+        table = _table(
+            [str(self.rep_rooms[c[0]]) for c, _ in chosen],
+            [str(self.rep_rooms[c[1]]) if len(c) > 1 else "" for c, _ in chosen],
+            top_conf,
+            np.array([len(c) for c, _ in chosen], dtype=np.int64),
+            topk,
+            self.map_xy,
+            per_query,
+            exact,
+        )
+        return Prediction(table, topk)
+
+
+class GlobalLocalizer:
+    """The single-step localizer of one map (map_fine (M, D), map_xy (M, 2)): its index
+    built once, then any number of query sets located against it."""
+
+    def __init__(
+        self,
+        map_fine: np.ndarray,
+        map_xy: np.ndarray,
+        *,
+        k: int = 5,
+        backend: str = "auto",
+        batch_size: int = 256,
+        index: IndexSpec = EXACT,
+    ) -> None:
+        self.map_xy, self.k = map_xy, k
+        self.searcher = build_index(map_fine, index, backend, batch_size)
+        self.exact = None if index.exact else FlatIndex(map_fine, backend, batch_size)
+
+    def locate(self, query_fine: np.ndarray) -> Prediction:
+        """See :func:`localize_global`."""
+        n_q = len(query_fine)
+        start = time.perf_counter()
+        found = self.searcher.shortlist(query_fine, self.k)
+        topk = rerank_many(query_fine, found, self.searcher.base, self.k)
+        per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
+        exact = None
+        if self.exact is not None:  # untimed: the reference, not the search
+            shortlist = self.exact.shortlist(query_fine, self.k)
+            exact = rerank_many(query_fine, shortlist, self.exact.base, self.k)
+        table = _table(
+            [""] * n_q,
+            [""] * n_q,
+            np.full((n_q, 2), np.nan),
+            np.zeros(n_q, dtype=np.int64),
+            topk,
+            self.map_xy,
+            per_query,
+            exact,
+        )
+        return Prediction(table, topk)
+
+
 def localize_hierarchical(
     query_coarse: np.ndarray,
     query_fine: np.ndarray,
@@ -176,95 +282,34 @@ def localize_hierarchical(
     map_fine: np.ndarray,
     map_rooms: np.ndarray,
     map_xy: np.ndarray,
-    *,
-    h1: float = 0.5,
-    h2: float = 0.1,
-    confidence: str = "softmax",
-    temperature: float = 0.05,
-    k: int = 5,
-    backend: str = "auto",
-    batch_size: int = 256,
-    index: IndexSpec = EXACT,
+    **options: Any,
 ) -> Prediction:
     """Coarse room retrieval against one representative per room, then fine NN search.
 
-    Shapes: query_* (Q, D*), rep_coarse (R, Dc) with room names rep_rooms (R,),
-    map_fine (M, Df) with map_rooms (M,) and positions map_xy (M, 2).
-    Table columns: room_pred, room_pred2 ('' when only one room went on), confidence1,
-    confidence2, n_rooms_fine, map_index, x_est, y_est, search_ms.
+    Shapes: query_* (Q, D*), the map as for :class:`HierarchicalLocalizer`, whose
+    keyword options (h1, h2, confidence, temperature, k, backend, batch_size, index)
+    this takes. Table columns: room_pred, room_pred2 ('' when only one room went on),
+    confidence1, confidence2, n_rooms_fine, map_index, x_est, y_est, search_ms, and
+    with an approximate index index_recall_1 and index_recall_k (against the exact
+    search of the same rooms).
 
     All queries are searched together (vprbench.search: one exact index per room,
     float32 batches of ``batch_size`` queries, float64 re-rank); ties go to the first
     room sent on, then the lower map index. ``search_ms`` is the wall time of the
     whole search divided by the number of queries (amortised, not a one-query latency).
-    ``index``: the fine stage's index per room; an approximate one adds the columns
-    index_recall_1 and index_recall_k, against the exact search of the same rooms.
     """
-    rep_rooms = np.asarray(rep_rooms)
-    if len(np.unique(rep_rooms)) != len(rep_rooms):
-        raise VPRBenchError("room representatives must be one per room")
-    n_q = len(query_coarse)
-    # building the indexes is a one-off per map, like building the map: not search time
-    rooms = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size, index)
-    start = time.perf_counter()
-    chosen, topk = search_hierarchical(
-        rooms, query_coarse, query_fine, rep_coarse,
-        h1=h1, h2=h2, confidence=confidence, temperature=temperature, k=k,
-    )  # fmt: skip
-    per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
-    exact = None
-    if not index.exact:
-        exact = RoomIndex(map_fine, map_rooms, rep_rooms, backend, batch_size).search(
-            query_fine, [c for c, _ in chosen], k
-        )
-    top_conf = np.zeros((n_q, 2))
-    for q, (_, top) in enumerate(chosen):
-        top_conf[q, : len(top)] = top
-    table = _table(
-        [str(rep_rooms[c[0]]) for c, _ in chosen],
-        [str(rep_rooms[c[1]]) if len(c) > 1 else "" for c, _ in chosen],
-        top_conf,
-        np.array([len(c) for c, _ in chosen], dtype=np.int64),
-        topk,
-        map_xy,
-        per_query,
-        exact,
-    )
-    return Prediction(table, topk)
+    localizer = HierarchicalLocalizer(rep_coarse, rep_rooms, map_fine, map_rooms, map_xy, **options)
+    return localizer.locate(query_coarse, query_fine)
 
 
 def localize_global(
-    query_fine: np.ndarray,
-    map_fine: np.ndarray,
-    map_xy: np.ndarray,
-    *,
-    k: int = 5,
-    backend: str = "auto",
-    batch_size: int = 256,
-    index: IndexSpec = EXACT,
+    query_fine: np.ndarray, map_fine: np.ndarray, map_xy: np.ndarray, **options: Any
 ) -> Prediction:
     """Single-step retrieval: nearest neighbour over the whole map.
 
+    Keyword options as for :class:`GlobalLocalizer` (k, backend, batch_size, index).
     Table columns: map_index, x_est, y_est, search_ms (room columns are left empty).
     Searched batched like the fine stage of localize_hierarchical (ties to the lower map
     index; ``search_ms`` amortised over the queries; ``index`` likewise).
     """
-    n_q = len(query_fine)
-    searcher = build_index(map_fine, index, backend, batch_size)
-    start = time.perf_counter()
-    topk = rerank_many(query_fine, searcher.shortlist(query_fine, k), searcher.base, k)
-    per_query = (time.perf_counter() - start) * 1e3 / max(n_q, 1)
-    exact = None
-    if not index.exact:
-        exact = search(query_fine, map_fine, k, backend=backend, batch_size=batch_size)
-    table = _table(
-        [""] * n_q,
-        [""] * n_q,
-        np.full((n_q, 2), np.nan),
-        np.zeros(n_q, dtype=np.int64),
-        topk,
-        map_xy,
-        per_query,
-        exact,
-    )
-    return Prediction(table, topk)
+    return GlobalLocalizer(map_fine, map_xy, **options).locate(query_fine)

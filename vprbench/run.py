@@ -45,7 +45,7 @@ from vprbench.integrity import (
     seal,
     write_cell_records,
 )
-from vprbench.localize import Prediction, localize_global, localize_hierarchical
+from vprbench.localize import GlobalLocalizer, HierarchicalLocalizer, Prediction
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
 from vprbench.output_index import RUN_ONLY, unchanged_manifest
@@ -428,23 +428,28 @@ def _localize(
 ) -> pd.DataFrame:
     loc = protocol.localization
     map_xy = map_rows[["x", "y"]].to_numpy(dtype=np.float64)
-    depth = max(loc.k, 5)
+    options = {"k": max(loc.k, 5), "index": loc.index.spec()}
+    # one localizer per cell: its indexes are built once for every query condition
+    if coarse is not None and reps is not None:
+        rooms = HierarchicalLocalizer(
+            coarse[0][reps.index.to_numpy()], reps["room"].to_numpy(), fine[0],
+            map_rows["room"].to_numpy(), map_xy, h1=loc.h1, h2=loc.h2,
+            confidence=loc.confidence.kind, temperature=loc.confidence.temperature, **options,
+        )  # fmt: skip
+
+        def locate(mask: np.ndarray) -> Prediction:
+            return rooms.locate(coarse[1][mask], fine[1][mask])
+    else:
+        single = GlobalLocalizer(fine[0], map_xy, **options)
+
+        def locate(mask: np.ndarray) -> Prediction:
+            return single.locate(fine[1][mask])
+
     parts = []
     for condition in cell.setting.query_conditions:
         mask = (query_rows["condition"] == condition).to_numpy()
         queries = query_rows[mask].reset_index(drop=True)
-        prediction: Prediction
-        if coarse is not None and reps is not None:
-            prediction = localize_hierarchical(
-                coarse[1][mask], fine[1][mask], coarse[0][reps.index.to_numpy()],
-                reps["room"].to_numpy(), fine[0], map_rows["room"].to_numpy(), map_xy,
-                h1=loc.h1, h2=loc.h2, confidence=loc.confidence.kind,
-                temperature=loc.confidence.temperature, k=depth, index=loc.index.spec(),
-            )  # fmt: skip
-        else:
-            prediction = localize_global(
-                fine[1][mask], fine[0], map_xy, k=depth, index=loc.index.spec()
-            )
+        prediction = locate(mask)
         parts.append(score_queries(queries, map_rows, prediction, cell.setting.d))
     records = pd.concat(parts, ignore_index=True)
     keys = pd.DataFrame(cell.keys(), index=records.index)
