@@ -8,9 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vprbench import finetune
 from vprbench.data import ADAPTERS
 from vprbench.describe import build_describer
-from vprbench.finetune import split_validation
+from vprbench.finetune import split_validation, validation_score
 from vprbench.protocol import ValidationConf, parse_protocol
 from vprbench.run import run_protocol
 
@@ -200,3 +201,69 @@ def test_fine_radii_spacing_matches_the_brute_force_nearest_neighbour():
     conf = StageTraining(r_pos=0.1, r_neg=0.1)
     assert spacing > 0.1
     assert fine_radii(rows, conf) == (1.5 * spacing, 1.5 * spacing)  # bit for bit
+
+
+def brute_validation_score(stage, desc, train_rows, val_rows, room_centers, d):
+    """The validation rule one query at a time, in plain Python (math.fsum dot products)."""
+    import math
+
+    db, q = desc[: len(train_rows)], desc[len(train_rows) :]
+    if stage == "coarse":
+        refs = []
+        for room, rows in train_rows.groupby("room", sort=True):
+            cx, cy = room_centers[room]
+            refs.append((rows.index[np.argmin(np.hypot(rows["x"] - cx, rows["y"] - cy))], room))
+    else:
+        refs = list(train_rows.index)
+    hits, margins = [], []
+    for i, (_, val) in enumerate(val_rows.iterrows()):
+        scored = []
+        for ref in refs:
+            pos, ok = (
+                (ref[0], ref[1] == val["room"])
+                if stage == "coarse"
+                else (ref, math.hypot(val["x"] - train_rows.at[ref, "x"],
+                                      val["y"] - train_rows.at[ref, "y"]) < d)
+            )  # fmt: skip
+            sim = math.fsum(float(a) * float(b) for a, b in zip(q[i], db[pos], strict=True))
+            scored.append((math.sqrt(max(2.0 - 2.0 * sim, 0.0)), ok))
+        hits.append(min(scored, key=lambda t: t[0])[1])
+        right = [t for t, ok in scored if ok]
+        wrong = [t for t, ok in scored if not ok]
+        if right and wrong:
+            margins.append(min(wrong) - min(right))
+    return 100 * sum(hits) / len(hits), (sum(margins) / len(margins) if margins else 0.0)
+
+
+@pytest.mark.parametrize("stage", ["coarse", "fine"])
+def test_validation_score_a_block_at_a_time_equals_the_rule(stage, monkeypatch):
+    """Against a per-query loop, in blocks of 1, 3 or all queries."""
+    rng = np.random.default_rng(0)
+    n_train, n_val = 60, 23
+    rooms = np.array(["a", "b", "c"])
+    table = pd.DataFrame(
+        {
+            "id": [f"i{n}" for n in range(n_train + n_val)],
+            "room": rooms[rng.integers(0, 3, n_train + n_val)],
+            "x": rng.uniform(0, 4, n_train + n_val),
+            "y": rng.uniform(0, 4, n_train + n_val),
+        }
+    )
+    train_rows = table.iloc[:n_train].reset_index(drop=True)
+    val_rows = table.iloc[n_train:].reset_index(drop=True)
+    desc = rng.normal(size=(n_train + n_val, 8))
+    desc /= np.linalg.norm(desc, axis=1, keepdims=True)
+    centers = {"a": (1.0, 1.0), "b": (2.0, 3.0), "c": (3.0, 1.0)}
+
+    class Places:
+        room_centers = centers
+
+    got = {}
+    for per_block in (1, 3, n_val):
+        refs = 3 if stage == "coarse" else n_train
+        monkeypatch.setattr(finetune, "SCORE_BUDGET_BYTES", 16 * refs * per_block)
+        got[per_block] = validation_score(stage, desc, train_rows, val_rows, Places, 1.0)
+    score, margin = brute_validation_score(stage, desc, train_rows, val_rows, centers, 1.0)
+    for per_block in got:  # BLAS may round a one-row block's distances differently
+        assert got[per_block][0] == score
+        assert got[per_block][1] == pytest.approx(margin, abs=1e-12)

@@ -183,6 +183,10 @@ class _Embedder:
         return l2_normalize(np.concatenate(out))
 
 
+#: bytes of one (validation queries x training images) array scored at a time
+SCORE_BUDGET_BYTES = 32 * 2**20
+
+
 def _score(
     stage: str,
     embed: _Embedder,
@@ -191,32 +195,58 @@ def _score(
     places: PlaceSet,
     d: float,
 ) -> tuple[float, float]:
-    """(validation score %, mean validation margin) of the loaded checkpoint.
+    """(validation score %, mean validation margin) of the loaded checkpoint."""
+    return validation_score(stage, embed(), train_rows, val_rows, places, d)
+
+
+def validation_score(
+    stage: str,
+    desc: np.ndarray,
+    train_rows: pd.DataFrame,
+    val_rows: pd.DataFrame,
+    places: PlaceSet,
+    d: float,
+) -> tuple[float, float]:
+    """(validation score %, mean validation margin) from the descriptors of the training
+    images followed by those of the validation images.
 
     The margin of a validation query is the descriptor distance to its nearest wrong
     candidate minus the distance to its nearest right one (coarse: the representatives
     of other rooms vs its room's; fine: training images at >= d vs < d), averaged over
     the queries that have both; it breaks ties between checkpoints of equal score.
+    Queries are scored a block at a time (``SCORE_BUDGET_BYTES``), so memory does not
+    grow with validation x training images.
     """
-    desc = embed()
     db, q = desc[: len(train_rows)], desc[len(train_rows) :]
+    val_room = val_rows["room"].to_numpy()
     if stage == "coarse":
         reps = representatives(train_rows, places.room_centers, None)
-        dist = descriptor_distances(q, db[reps.index.to_numpy()])
-        right = reps["room"].to_numpy()[None, :] == val_rows["room"].to_numpy()[:, None]
+        ref, rep_room = db[reps.index.to_numpy()], reps["room"].to_numpy()
+
+        def right(rows: slice) -> np.ndarray:
+            return rep_room[None, :] == val_room[rows, None]
     else:
-        dist = descriptor_distances(q, db)
+        ref = db
         xy = train_rows[["x", "y"]].to_numpy(np.float64)
         val_xy = val_rows[["x", "y"]].to_numpy(np.float64)
-        right = np.linalg.norm(val_xy[:, None, :] - xy[None, :, :], axis=2) < d  # (Q, M)
-    dist = np.asarray(dist, dtype=np.float64)
-    score = float(right[np.arange(len(dist)), dist.argmin(axis=1)].mean() * 100)
-    both = right.any(axis=1) & (~right).any(axis=1)
-    if not both.any():
-        return score, 0.0
-    near_right = np.where(right, dist, np.inf).min(axis=1)
-    near_wrong = np.where(right, np.inf, dist).min(axis=1)
-    return score, float((near_wrong - near_right)[both].mean())
+
+        def right(rows: slice) -> np.ndarray:
+            return np.linalg.norm(val_xy[rows, None, :] - xy[None, :, :], axis=2) < d
+
+    step = max(1, SCORE_BUDGET_BYTES // (16 * max(len(ref), 1)))  # (rows, M, 2) offsets
+    hit = np.zeros(len(q), dtype=bool)
+    margin = np.full(len(q), np.nan)
+    for start in range(0, len(q), step):
+        rows = slice(start, start + step)
+        dist = np.asarray(descriptor_distances(q[rows], ref), dtype=np.float64)
+        ok = right(rows)
+        hit[rows] = ok[np.arange(len(dist)), dist.argmin(axis=1)]
+        both = ok.any(axis=1) & (~ok).any(axis=1)
+        gap = np.where(ok, np.inf, dist).min(axis=1) - np.where(ok, dist, np.inf).min(axis=1)
+        margin[rows] = np.where(both, gap, np.nan)
+    score = float(hit.mean() * 100)
+    measured = margin[~np.isnan(margin)]
+    return score, float(measured.mean()) if len(measured) else 0.0
 
 
 def _slug(text: str) -> str:
