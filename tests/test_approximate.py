@@ -16,7 +16,9 @@ from vprbench.integrity import check_records
 from vprbench.localize import (
     GlobalLocalizer,
     HierarchicalLocalizer,
+    LocalizerCache,
     RoomIndex,
+    content_key,
     localize_global,
     localize_hierarchical,
 )
@@ -289,3 +291,58 @@ def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, monke
     path.write_text(yaml.safe_dump(with_index(kind="ivf", nprobe=1)))  # 2 cells, 2 conditions
     assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
     assert len(built) == 2 * 2  # per cell: the approximate rooms and the exact reference
+
+
+def test_content_key_follows_values_shapes_dtypes_and_options():
+    a = np.arange(6, dtype=np.float32).reshape(2, 3)
+    rooms = np.array(["a", "b"], dtype=object)
+    key = content_key("X", (a, rooms), {"k": 5})
+    assert key == content_key("X", (a.copy(), rooms.copy()), {"k": 5})
+    changed = a.copy()
+    changed[1, 2] += 1
+    for other in (
+        content_key("X", (changed, rooms), {"k": 5}),
+        content_key("X", (a.reshape(3, 2), rooms), {"k": 5}),
+        content_key("X", (a.astype(np.float64), rooms), {"k": 5}),
+        content_key("X", (a, np.array(["a", "c"], dtype=object)), {"k": 5}),
+        content_key("X", (a, rooms), {"k": 6}),
+        content_key("Y", (a, rooms), {"k": 5}),
+    ):
+        assert other != key
+
+
+def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch):
+    """VPR-C-style cells share the clean map: the last localizer is reused for them."""
+    from vprbench import run as run_module
+
+    monkeypatch.setattr(run_module, "LOCALIZERS", LocalizerCache())
+    built = []
+    original = RoomIndex.__init__
+
+    def counting(self, *args, **kwargs):
+        built.append(1)
+        original(self, *args, **kwargs)
+
+    monkeypatch.setattr(RoomIndex, "__init__", counting)
+    data = with_index(kind="ivf", nprobe=1)
+    data["sweep"] = {
+        "perturbations": [{"name": "gaussian_noise", "levels": [0, 10, 20], "apply_to": "queries"}]
+    }
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(data))
+    assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
+    summary = pd.read_csv(tmp_path / "r" / "tiny-ann" / "summary.csv")
+    assert summary["cell"].nunique() == 6  # 2 describers x 3 levels
+    assert len(built) == 2 * 2  # per describer: the approximate rooms and the exact ones
+    # and the records are those of a run that builds every cell's own
+    monkeypatch.setattr(run_module, "LOCALIZERS", FreshLocalizers())
+    assert main(["run", str(path), "--results", str(tmp_path / "fresh"), "-q"]) == 0
+    reused = pd.read_csv(tmp_path / "r" / "tiny-ann" / "queries.csv").drop(columns="search_ms")
+    fresh = pd.read_csv(tmp_path / "fresh" / "tiny-ann" / "queries.csv").drop(columns="search_ms")
+    pd.testing.assert_frame_equal(reused, fresh)
+    assert len(built) == 2 * 2 + 6 * 2
+
+
+class FreshLocalizers(LocalizerCache):
+    def get(self, cls, *arrays, **options):
+        return cls(*arrays, **options)

@@ -21,9 +21,10 @@ to the fine stage with the first when c_2 > h2; otherwise only the first room do
 
 from __future__ import annotations
 
+import hashlib
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 import pandas as pd
@@ -272,6 +273,45 @@ class GlobalLocalizer:
             exact,
         )
         return Prediction(table, topk)
+
+
+L = TypeVar("L", "HierarchicalLocalizer", "GlobalLocalizer")
+
+
+class LocalizerCache:
+    """The localizer built last, reused while its map and options stay the same.
+
+    The cells of a query-only sweep (VPR-C, ``apply_to: queries``) share the map's
+    descriptors, so their indexes (an approximate one takes minutes at a million rows)
+    are built once, not once per cell. The key digests every array the localizer is
+    built from and its options, so any other map gets a new localizer.
+    """
+
+    def __init__(self) -> None:
+        self.key: str | None = None
+        self.localizer: Any = None
+
+    def get(self, cls: type[L], *arrays: np.ndarray, **options: Any) -> L:
+        """``cls(*arrays, **options)``, or the same localizer built last time."""
+        key = content_key(cls.__name__, arrays, options)
+        if key != self.key:
+            self.key, self.localizer = None, None  # the old indexes go before new ones come
+            self.localizer, self.key = cls(*arrays, **options), key
+        return self.localizer
+
+
+def content_key(name: str, arrays: tuple[np.ndarray, ...], options: dict[str, Any]) -> str:
+    """A digest of a name, the arrays' shapes, dtypes and values, and the options."""
+    text = repr((name, sorted(options.items())))
+    digest = hashlib.blake2b(text.encode(), digest_size=20)
+    for array in arrays:
+        array = np.asarray(array)
+        digest.update(f"|{array.shape}{array.dtype.str}|".encode())
+        if array.dtype == object:
+            digest.update("\0".join(map(str, array.ravel())).encode())
+        else:
+            digest.update(np.ascontiguousarray(array).data)
+    return digest.hexdigest()
 
 
 def localize_hierarchical(

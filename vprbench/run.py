@@ -45,7 +45,12 @@ from vprbench.integrity import (
     seal,
     write_cell_records,
 )
-from vprbench.localize import GlobalLocalizer, HierarchicalLocalizer, Prediction
+from vprbench.localize import (
+    GlobalLocalizer,
+    HierarchicalLocalizer,
+    LocalizerCache,
+    Prediction,
+)
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
 from vprbench.output_index import RUN_ONLY, unchanged_manifest
@@ -417,6 +422,10 @@ class CachedDescribe:
         return self.cache.get(key, rows["id"].tolist(), compute)
 
 
+#: this process's last localizer (vprbench.localize.LocalizerCache)
+LOCALIZERS = LocalizerCache()
+
+
 def _localize(
     cell: Cell,
     protocol: Protocol,
@@ -428,19 +437,24 @@ def _localize(
 ) -> pd.DataFrame:
     loc = protocol.localization
     map_xy = map_rows[["x", "y"]].to_numpy(dtype=np.float64)
-    options = {"k": max(loc.k, 5), "index": loc.index.spec()}
-    # one localizer per cell: its indexes are built once for every query condition
+    options: dict[str, Any] = {"k": max(loc.k, 5), "index": loc.index.spec()}
+    # one localizer per map: built once for every query condition, and for every cell
+    # of a query-only sweep (LOCALIZERS)
     if coarse is not None and reps is not None:
-        rooms = HierarchicalLocalizer(
-            coarse[0][reps.index.to_numpy()], reps["room"].to_numpy(), fine[0],
-            map_rows["room"].to_numpy(), map_xy, h1=loc.h1, h2=loc.h2,
-            confidence=loc.confidence.kind, temperature=loc.confidence.temperature, **options,
+        map_rooms = map_rows["room"].to_numpy()
+        rep_coarse, rep_rooms = coarse[0][reps.index.to_numpy()], reps["room"].to_numpy()
+        options.update(
+            h1=loc.h1, h2=loc.h2, confidence=loc.confidence.kind,
+            temperature=loc.confidence.temperature,
         )  # fmt: skip
+        rooms = LOCALIZERS.get(
+            HierarchicalLocalizer, rep_coarse, rep_rooms, fine[0], map_rooms, map_xy, **options
+        )
 
         def locate(mask: np.ndarray) -> Prediction:
             return rooms.locate(coarse[1][mask], fine[1][mask])
     else:
-        single = GlobalLocalizer(fine[0], map_xy, **options)
+        single = LOCALIZERS.get(GlobalLocalizer, fine[0], map_xy, **options)
 
         def locate(mask: np.ndarray) -> Prediction:
             return single.locate(fine[1][mask])
