@@ -8,6 +8,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from tests.test_cli import TINY as TINY_CLI
 from tests.test_search import brute_topk, tied_map, unit_rows
 from vprbench.approximate import ApproxIndex, IndexSpec, build_index, index_recall, ivf_lists
 from vprbench.cli import main
@@ -180,19 +181,7 @@ def test_records_with_a_bad_index_recall_are_rejected(value):
     assert check_records(records, {"cloudy": ["q0", "q1"]}) is None
 
 
-TINY = {
-    "name": "tiny-ann",
-    "seed": 0,
-    "dataset": {
-        "adapter": "synthetic",
-        "environment": "synth-office-a",
-        "params": {"height": 32, "width": 128, "map_spacing": 1.0, "query_spacing": 1.5},
-    },
-    "map": {"conditions": ["cloudy"]},
-    "queries": {"conditions": ["cloudy", "night"]},
-    "describers": ["raw", "hog"],
-    "localization": {"mode": "hierarchical", "d": 0.5},
-}
+TINY = {**TINY_CLI, "name": "tiny-ann", "describers": ["raw", "hog"]}
 
 
 def with_index(**index):
@@ -278,15 +267,24 @@ def test_a_localizer_serves_several_query_sets_as_the_one_call_does():
         )
 
 
-def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, monkeypatch):
-    built = []
+@pytest.fixture
+def built(monkeypatch):
+    """One entry per RoomIndex built (the last localizer forgotten first)."""
+    from vprbench import run as run_module
+
+    monkeypatch.setattr(run_module, "LOCALIZERS", LocalizerCache())
+    calls = []
     original = RoomIndex.__init__
 
     def counting(self, *args, **kwargs):
-        built.append(1)
+        calls.append(1)
         original(self, *args, **kwargs)
 
     monkeypatch.setattr(RoomIndex, "__init__", counting)
+    return calls
+
+
+def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, built):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(with_index(kind="ivf", nprobe=1)))  # 2 cells, 2 conditions
     assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
@@ -311,19 +309,10 @@ def test_content_key_follows_values_shapes_dtypes_and_options():
         assert other != key
 
 
-def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch):
+def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch, built):
     """VPR-C-style cells share the clean map: the last localizer is reused for them."""
     from vprbench import run as run_module
 
-    monkeypatch.setattr(run_module, "LOCALIZERS", LocalizerCache())
-    built = []
-    original = RoomIndex.__init__
-
-    def counting(self, *args, **kwargs):
-        built.append(1)
-        original(self, *args, **kwargs)
-
-    monkeypatch.setattr(RoomIndex, "__init__", counting)
     data = with_index(kind="ivf", nprobe=1)
     data["sweep"] = {
         "perturbations": [{"name": "gaussian_noise", "levels": [0, 10, 20], "apply_to": "queries"}]
