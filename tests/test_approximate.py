@@ -268,6 +268,17 @@ def test_a_localizer_serves_several_query_sets_as_the_one_call_does():
 
 
 @pytest.fixture
+def fast_switching():
+    """Threads switch every microsecond, so a race shows up within a short test."""
+    import sys
+
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)
+    yield
+    sys.setswitchinterval(before)
+
+
+@pytest.fixture
 def built(monkeypatch):
     """One entry per RoomIndex built (the last localizer forgotten first)."""
     from vprbench import run as run_module
@@ -335,3 +346,23 @@ def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch, bu
 class FreshLocalizers(LocalizerCache):
     def get(self, cls, *arrays, **options):
         return cls(*arrays, **options)
+
+
+def test_the_localizer_cache_gives_every_thread_the_localizer_of_its_map(fast_switching):
+    """Cell tasks of a multi-threaded Dask worker share the cache (its lock)."""
+    import time
+    from concurrent.futures import ThreadPoolExecutor
+
+    class Slow:
+        def __init__(self, map_fine):
+            time.sleep(0.002)  # a build long enough for the threads to interleave
+            self.map_fine = map_fine
+
+    cache = LocalizerCache()
+    maps = [np.full((3, 2), i, np.float32) for i in range(4)]
+
+    def task(i):
+        return all(np.array_equal(cache.get(Slow, maps[i]).map_fine, maps[i]) for _ in range(50))
+
+    with ThreadPoolExecutor(4) as pool:
+        assert all(pool.map(task, range(4)))

@@ -3,6 +3,7 @@ processes: the same tables as a local run, also when a worker is killed mid-run.
 
 import os
 import signal
+import sys
 import threading
 import time
 
@@ -206,3 +207,27 @@ def test_a_worker_keeps_its_last_environment_and_only_that(tmp_path, monkeypatch
     # another cache folder is another environment, and replaces the kept one
     other = graph._Environment.get(protocol, matrix, setting, tmp_path / "other")
     assert other is not kept and len(graph._Environment.shared) == 1
+
+
+def test_a_workers_shared_describers_hold_under_threads(monkeypatch):
+    """A worker with several threads (dask-jobqueue's cores=8, processes=1) runs tasks
+    at once: each gets the describer its key names, and the cache stays bounded."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from vprbench.run import Models
+
+    monkeypatch.setattr(Models, "shared", {})
+    models = Models.__new__(Models)  # _shared needs no run state
+
+    def task(i):
+        keys = [(f"k{(i + j) % 12}",) for j in range(60)]
+        return all(models._shared(key, lambda key=key: {"key": key})["key"] == key for key in keys)
+
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)  # threads switch every microsecond: races show sooner
+    try:
+        with ThreadPoolExecutor(4) as pool:
+            assert all(pool.map(task, range(8)))
+    finally:
+        sys.setswitchinterval(before)
+    assert len(Models.shared) <= Models.SHARED_MAX

@@ -17,6 +17,7 @@ which keeps a one-thread build of a million rows to minutes.
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -106,7 +107,16 @@ class ApproxIndex:
         return Candidates.concat(parts, len(q32))
 
 
+#: faiss's thread count is process-wide: two builds at once would restore each other's
+_BUILD_LOCK = threading.Lock()
+
+
 def _build(faiss: Any, base32: np.ndarray, spec: IndexSpec, nlist: int | None) -> Any:
+    with _BUILD_LOCK:
+        return _build_one_thread(faiss, base32, spec, nlist)
+
+
+def _build_one_thread(faiss: Any, base32: np.ndarray, spec: IndexSpec, nlist: int | None) -> Any:
     threads = faiss.omp_get_max_threads()
     faiss.omp_set_num_threads(1)  # a build order that is the same every time
     try:

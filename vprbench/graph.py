@@ -29,6 +29,7 @@ an explicit ``device: cuda...`` makes cell units ask too, since they load models
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -208,21 +209,26 @@ class _Environment:
     #: and cache folder), so a task does not load and read in again what the last one
     #: did; None (load every time) outside a worker.
     shared: dict[tuple[str, str, str], tuple[Any, ...]] | None = None
+    _lock = threading.Lock()  # tasks of one worker may run in several threads at once
 
     @classmethod
     def get(cls, protocol: Protocol, matrix: Any, setting: Any, cache_dir: Path) -> tuple:
         key = (protocol.hash(), setting.environment, str(cache_dir))
-        if cls.shared is not None and key in cls.shared:
-            return cls.shared[key]
+        shared = cls.shared
+        if shared is not None:
+            with cls._lock:
+                if key in shared:
+                    return shared[key]
         from vprbench.run import ImageStore, load_environment
 
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
         cells = [c for c in matrix.cells if c.setting.environment == setting.environment]
         store = ImageStore.for_cells(places, map_all, query_rows, cells)
         loaded = (places, map_all, query_rows, store)
-        if cls.shared is not None:
-            cls.shared.clear()  # one environment at a time: its images can be large
-            cls.shared[key] = loaded
+        if shared is not None:
+            with cls._lock:
+                shared.clear()  # one environment at a time: its images can be large
+                shared[key] = loaded
         return loaded
 
 

@@ -22,6 +22,7 @@ to the fine stage with the first when c_2 > h2; otherwise only the first room do
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
 from dataclasses import dataclass
 from typing import Any, TypeVar
@@ -290,14 +291,21 @@ class LocalizerCache:
     def __init__(self) -> None:
         self.key: str | None = None
         self.localizer: Any = None
+        # the cell tasks of a Dask worker with several threads share one cache: a task
+        # gets the localizer it asked for, never one another thread has just put here
+        self._lock = threading.Lock()
 
     def get(self, cls: type[L], *arrays: np.ndarray, **options: Any) -> L:
         """``cls(*arrays, **options)``, or the same localizer built last time."""
         key = content_key(cls.__name__, arrays, options)
-        if key != self.key:
+        with self._lock:
+            if key == self.key:
+                return self.localizer
             self.key, self.localizer = None, None  # the old indexes go before new ones come
-            self.localizer, self.key = cls(*arrays, **options), key
-        return self.localizer
+        localizer = cls(*arrays, **options)
+        with self._lock:
+            self.key, self.localizer = key, localizer
+        return localizer
 
 
 def content_key(name: str, arrays: tuple[np.ndarray, ...], options: dict[str, Any]) -> str:

@@ -17,6 +17,7 @@ import json
 import logging
 import resource
 import sys
+import threading
 import time
 import types
 from dataclasses import dataclass, field
@@ -179,16 +180,23 @@ class Models:
     #: None (no sharing) in a local run.
     shared: dict[tuple[str, ...], Describer] | None = None
     SHARED_MAX = 8
+    #: a worker with several threads runs several tasks at once (dask-jobqueue's
+    #: ``cores=8, processes=1``): each one's look-up and insert is whole
+    _lock = threading.Lock()
 
     def _shared(self, key: tuple[str, ...], build: Any) -> Describer:
-        if Models.shared is None:
+        shared = Models.shared
+        if shared is None:
             return build()
-        if key in Models.shared:
-            Models.shared[key] = Models.shared.pop(key)  # most recently used last
-            return Models.shared[key]
-        Models.shared[key] = describer = build()
-        while len(Models.shared) > self.SHARED_MAX:
-            Models.shared.pop(next(iter(Models.shared)))
+        with Models._lock:
+            if key in shared:
+                shared[key] = describer = shared.pop(key)  # most recently used last
+                return describer
+        describer = build()
+        with Models._lock:
+            shared[key] = describer
+            while len(shared) > self.SHARED_MAX:
+                shared.pop(next(iter(shared)))
         return describer
 
     def __init__(self, protocol: Protocol, checkpoint_root: Path, progress: bool) -> None:
