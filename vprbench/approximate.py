@@ -26,7 +26,13 @@ import numpy as np
 from vprbench.errors import VPRBenchError
 from vprbench.search import Candidates, FlatIndex
 
-KINDS = ("exact", "hnsw", "ivf")
+#: The index kinds and the IndexSpec parameters each one takes.
+PARAMS: dict[str, tuple[str, ...]] = {
+    "exact": (),
+    "hnsw": ("m", "ef_construction", "ef_search"),
+    "ivf": ("nlist", "nprobe"),
+}
+KINDS = tuple(PARAMS)
 #: faiss's minimum number of training points per IVF list (fewer: it warns)
 IVF_POINTS_PER_LIST = 39
 #: training points per IVF list at most (faiss's default, 256, trains 4x longer)

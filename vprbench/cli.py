@@ -68,7 +68,7 @@ def _cmd_plan(args: argparse.Namespace) -> int:
 
 def _cmd_run(args: argparse.Namespace) -> int:
     from vprbench.report import condition_table
-    from vprbench.report.tables import INDEX_RECALL_TITLE
+    from vprbench.report.tables import INDEX_RECALL_TITLE, has_index_recall
     from vprbench.run import run_protocol
     from vprbench.runlog import show_progress
 
@@ -103,7 +103,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
             d = result.manifest["dataset"]["environments"][env]["d"]
             print(f"Recall@1 (%) within d = {d:g} m")
             print(condition_table(rows, "recall_at_1", conditions).round(2).to_string())
-            if "index_recall_at_1" in rows and rows["index_recall_at_1"].notna().any():
+            if has_index_recall(rows):
                 print(f"\n{INDEX_RECALL_TITLE}")
                 print(condition_table(rows, "index_recall_at_1", conditions).round(2).to_string())
     cache = result.manifest["cache"]

@@ -14,7 +14,7 @@ import hashlib
 import json
 from collections import Counter
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal
+from typing import Annotated, Any, Literal
 
 from pydantic import (
     BaseModel,
@@ -25,12 +25,10 @@ from pydantic import (
     model_validator,
 )
 
+from vprbench.approximate import EXACT, PARAMS, IndexSpec
 from vprbench.errors import ProtocolError, RegistryError, excerpt
 from vprbench.gate import GateRules
 from vprbench.plugins import check_describers, check_perturbations, check_trainable_cells
-
-if TYPE_CHECKING:
-    from vprbench.approximate import IndexSpec
 
 #: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
 SEED_MAX = 2**32 - 1
@@ -106,35 +104,32 @@ class ConfidenceConf(_Strict):
     temperature: float = Field(default=0.05, gt=0)
 
 
-#: the parameters each approximate index kind takes (vprbench/approximate.py)
-INDEX_PARAMS = {
-    "exact": (),
-    "hnsw": ("m", "ef_construction", "ef_search"),
-    "ivf": ("nlist", "nprobe"),
-}
-
-
 class IndexConf(_Strict):
     """The fine stage's search index: exact (the default), or a faiss approximate index
     for huge maps, which a run reports with its recall against exact (index_recall_*)."""
 
     kind: Literal["exact", "hnsw", "ivf"] = "exact"
-    m: int = Field(default=32, ge=2, le=512, description="hnsw: links per node")
-    ef_construction: int = Field(default=40, ge=1, description="hnsw: build candidate list")
-    ef_search: int = Field(default=64, ge=1, description="hnsw: search candidate list (>= k)")
-    nlist: int | None = Field(
-        default=None, ge=1, description="ivf: lists (None: 4 sqrt(rows); at most rows / 39)"
+    # the defaults are IndexSpec's (vprbench/approximate.py), the one place they are set
+    m: int = Field(default=EXACT.m, ge=2, le=512, description="hnsw: links per node")
+    ef_construction: int = Field(
+        default=EXACT.ef_construction, ge=1, description="hnsw: build candidate list"
     )
-    nprobe: int = Field(default=16, ge=1, description="ivf: lists visited per query")
+    ef_search: int = Field(
+        default=EXACT.ef_search, ge=1, description="hnsw: search candidate list (>= k)"
+    )
+    nlist: int | None = Field(
+        default=EXACT.nlist, ge=1, description="ivf: lists (None: 4 sqrt(rows); at most rows / 39)"
+    )
+    nprobe: int = Field(default=EXACT.nprobe, ge=1, description="ivf: lists visited per query")
 
     @model_validator(mode="after")
     def _params_of_kind(self) -> IndexConf:
         # against the defaults, not the fields set: a dumped protocol (a Dask task's) sets all
-        own = {"kind", *INDEX_PARAMS[self.kind]}
+        own = {"kind", *PARAMS[self.kind]}
         fields = type(self).model_fields
         stray = [n for n, f in fields.items() if n not in own and getattr(self, n) != f.default]
         if stray:
-            takes = ", ".join(INDEX_PARAMS[self.kind]) or "no parameters"
+            takes = ", ".join(PARAMS[self.kind]) or "no parameters"
             raise ValueError(f"{stray[0]} is not a parameter of index kind {self.kind!r} ({takes})")
         if self.kind != "exact":
             from vprbench.search import faiss_available
@@ -144,8 +139,6 @@ class IndexConf(_Strict):
         return self
 
     def spec(self) -> IndexSpec:
-        from vprbench.approximate import IndexSpec
-
         return IndexSpec(**self.model_dump())
 
 

@@ -440,7 +440,7 @@ def _bars_caption(ctx: _Context, rows: pd.DataFrame, environment: str) -> str:
 
 def _condition_blocks(ctx: _Context) -> list[Block]:
     """A plain run's headline: per environment, its bars and the two paper tables."""
-    from vprbench.report.tables import INDEX_RECALL_TITLE, condition_table
+    from vprbench.report.tables import INDEX_RECALL_TITLE, condition_table, has_index_recall
 
     blocks = [Block("heading", "Results")]
     summary = ctx.summary
@@ -458,7 +458,7 @@ def _condition_blocks(ctx: _Context) -> list[Block]:
         metrics = [("recall_at_1", f"Recall@1 (%) within d = {d:g} m" if d else "Recall@1 (%)")]
         if rows["room_accuracy"].notna().any():
             metrics.insert(0, ("room_accuracy", "Room retrieval accuracy (%) of the coarse stage"))
-        if "index_recall_at_1" in rows and rows["index_recall_at_1"].notna().any():
+        if has_index_recall(rows):
             metrics.append(("index_recall_at_1", INDEX_RECALL_TITLE))
         for metric, label in metrics:
             table = condition_table(rows, metric, conditions)

@@ -32,6 +32,12 @@ def _markdown(table: pd.DataFrame, digits: int = 2) -> str:
 INDEX_RECALL_TITLE = "Approximate search index: queries whose top 1 is the exact search's (%)"
 
 
+def has_index_recall(summary: pd.DataFrame) -> bool:
+    """Whether any cell of ``summary`` searched with an approximate index (and so has
+    its recall against exact search)."""
+    return "index_recall_at_1" in summary and bool(summary["index_recall_at_1"].notna().any())
+
+
 def summary_markdown(
     summary: pd.DataFrame, conditions: Sequence[str], d: float, hierarchical: bool, title: str
 ) -> str:
@@ -61,7 +67,7 @@ def summary_markdown(
         ),
         "",
     ]
-    if "index_recall_at_1" in summary and summary["index_recall_at_1"].notna().any():
+    if has_index_recall(summary):
         table = condition_table(summary, "index_recall_at_1", conditions, rows)
         parts += [f"## {INDEX_RECALL_TITLE}", "", _markdown(table), ""]
     return "\n".join(parts)
