@@ -289,8 +289,9 @@ def _loss_blocks(ctx: _Context) -> list[Block]:
     drawn = ctx.figure(
         "plots/loss_tables.png",
         "Tables 4 (room retrieval accuracy) and 5 (Recall@1) drawn: one bar per condition, "
-        "the mean over seeds, with the standard deviation over seeds as error bars; the "
-        "diamond is the row's average (plots/loss_tables.png).",
+        "the table's value; a row with two or more seeds has their mean and, as error bars, "
+        "their standard deviation. The diamond is the row's average "
+        "(plots/loss_tables.png).",
     )
     bars = ctx.figure("plots/bars.png", _bars_caption(ctx, ctx.summary, ""))
     blocks += [b for b in (drawn, bars) if b]
