@@ -152,6 +152,13 @@ def test_input_digest_is_by_content_and_type():
     assert input_digest([(0.5, np.arange(4, dtype=np.uint8))]) != input_digest(
         [(0.5, np.arange(1, 5, dtype=np.uint8))]
     )
+    strings = np.array(["a", "b,c"], dtype=object)  # hashed in one go
+    assert input_digest(strings) != input_digest(np.array(["a,b", "c"], dtype=object))
+    assert input_digest(strings) != input_digest(np.array(["a", None], dtype=object))
+    assert input_digest(np.array(["a", None], dtype=object)) != input_digest(
+        np.array(["a", "None"], dtype=object)
+    )
+    assert input_digest(strings) == input_digest(np.array(["a", "b,c"], dtype=object))
 
 
 def test_output_index_redraws_on_a_new_input_and_ignores_a_foreign_index(tmp_path):

@@ -53,9 +53,15 @@ def _feed(h: Any, value: Any) -> None:
         _feed(h, value.to_frame())
     elif isinstance(value, np.ndarray):
         h.update(f"array{value.dtype.str}{value.shape}".encode())
-        if value.dtype == object:  # strings, None, mixed: by their repr, one per element
-            for item in value.reshape(-1):
-                _feed(h, item)
+        if value.dtype == object:
+            items = value.reshape(-1).tolist()
+            if all(type(item) is str for item in items):
+                # a column of strings in one go (a per-element walk was a warm rerun's
+                # largest cost); the NUL starts no per-element encoding, so none collide
+                h.update(b"\0strs" + json.dumps(items).encode())
+            else:  # None, NaN, mixed: by type and repr, one per element
+                for item in items:
+                    _feed(h, item)
         else:
             h.update(np.ascontiguousarray(value).tobytes())
     elif isinstance(value, Mapping):
