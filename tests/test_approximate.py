@@ -302,6 +302,24 @@ def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, built
     assert len(built) == 2 * 2  # per cell: the approximate rooms and the exact reference
 
 
+def test_a_local_run_lets_its_last_localizer_go(tmp_path, built):
+    from vprbench import run as run_module
+
+    kept = []
+    original = LocalizerCache.get
+
+    def spy(self, cls, *arrays, **options):
+        kept.append(original(self, cls, *arrays, **options))
+        return kept[-1]
+
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(with_index(kind="ivf", nprobe=1)))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(LocalizerCache, "get", spy)
+        assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
+    assert kept and run_module.LOCALIZERS.key is None and run_module.LOCALIZERS.localizer is None
+
+
 def test_content_key_follows_values_shapes_dtypes_and_options():
     a = np.arange(6, dtype=np.float32).reshape(2, 3)
     rooms = np.array(["a", "b"], dtype=object)

@@ -307,6 +307,11 @@ class LocalizerCache:
             self.key, self.localizer = key, localizer
         return localizer
 
+    def clear(self) -> None:
+        """Let the last localizer go (its indexes can hold gigabytes at a million rows)."""
+        with self._lock:
+            self.key, self.localizer = None, None
+
 
 def content_key(name: str, arrays: tuple[np.ndarray, ...], options: dict[str, Any]) -> str:
     """A digest of a name, the arrays' shapes, dtypes and values, and the options."""

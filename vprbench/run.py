@@ -762,7 +762,12 @@ def _logged_run(
         if removed:
             log.info("--overwrite: removed %d old outputs from %s", len(removed), out_dir)
         log.debug("run %s (protocol hash %s) into %s", protocol.name, protocol.hash()[:12], out_dir)
-        result = _run(protocol, out_dir, overrides, cache_dir, progress, source, profile)
+        try:
+            result = _run(protocol, out_dir, overrides, cache_dir, progress, source, profile)
+        finally:
+            # a local run's last map is not needed after it; a Dask worker's task (which
+            # does not come here) keeps it for the next cell of the same map
+            LOCALIZERS.clear()
         log.info("results in %s (%d files)", out_dir, len(result.files))
         return result
 
