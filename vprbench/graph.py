@@ -87,18 +87,18 @@ def build_graph(
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
     matrix = expand(protocol, source)
-    helper = Models(protocol, out_dir / "checkpoints", progress=False)
+    helper = Models(protocol, out_dir / "checkpoints", progress=False, cache_dir=cache_dir)
     gpu = wants_gpu(protocol)
     units: dict[str, Unit] = {}
     for env, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == env]
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
-        base = {
-            getattr(c.describers, s).label: helper.untrained(getattr(c.describers, s))
+        confs = {
+            getattr(c.describers, s).label: getattr(c.describers, s)
             for c in cells
             for s in Models.stages(c)
         }
-        base_fps = {label: d.fingerprint() for label, d in base.items()}
+        base_fps = {label: helper.base_fingerprint(conf) for label, conf in confs.items()}
         for cell in cells:
             tag = cell_tag(protocol, cell, places, base_fps)
             if is_finished(out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv", tag):
@@ -118,7 +118,7 @@ def build_graph(
                         map_rows, places, protocol.training.validation
                     )
                     directory = checkpoint_dir(
-                        base[conf.label], stage, spec, training, protocol.training.validation,
+                        helper.untrained(conf), stage, spec, training, protocol.training.validation,
                         places, train_rows, val_rows, seed=cell.seed, d=setting.d,
                         root=out_dir / "checkpoints",
                     )  # fmt: skip
@@ -139,7 +139,7 @@ def build_graph(
                         key,
                         Unit(key, "describe", {**where, "kind": "describe", "which": which},
                              [train_key] if train_key else [],
-                             gpu=gpu and _is_torch(base[conf.label])),
+                             gpu=gpu and _is_torch(helper.untrained(conf))),
                     )  # fmt: skip
                     needs.append(key)
             key = f"vprbench-cell-{tag[:32]}"

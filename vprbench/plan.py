@@ -184,7 +184,7 @@ def plan_protocol(
     matrix = expand(protocol, source)
     adapter = ADAPTERS.get(protocol.dataset.adapter)
     models: dict[str, ModelPlan] = {}
-    helper = Models(protocol, out_dir / "checkpoints", progress=False)
+    helper = Models(protocol, out_dir / "checkpoints", progress=False, cache_dir=cache_dir)
     finished = 0
     first_image = None
     for env, setting in matrix.settings.items():
@@ -257,7 +257,7 @@ def plan_protocol(
                     fingerprint = model.fingerprint
                 else:
                     conf = _conf(cells, model.describer)
-                    fingerprint = None if conf is None else helper.untrained(conf).fingerprint()
+                    fingerprint = None if conf is None else helper.base_fingerprint(conf)
                 if fingerprint is None:
                     continue  # not trained yet: nothing of it can be cached
                 by_perturbation: dict[str, list[str]] = {}

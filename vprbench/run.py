@@ -33,7 +33,15 @@ from tqdm import tqdm
 from vprbench.cache import DescriptorCache
 from vprbench.data import ADAPTERS, PlaceSet, representatives, select
 from vprbench.describe import Describer, build_describer
-from vprbench.describe.backend import backend_of, configure, set_threads, tune_allocator
+from vprbench.describe.backend import (
+    backend_of,
+    configure,
+    set_threads,
+    thread_count,
+    tune_allocator,
+)
+from vprbench.describe.memo import FingerprintMemo
+from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.finetune import finetune
@@ -57,6 +65,7 @@ from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
 from vprbench.output_index import RUN_ONLY, unchanged_manifest
 from vprbench.outputs import write_outputs
 from vprbench.pipeline import describe_stream
+from vprbench.plugins import describer_class
 from vprbench.protocol import Protocol
 from vprbench.results import (
     git_commit,
@@ -97,13 +106,9 @@ class RunResult:
 
 def _peak_memory_mb() -> dict[str, float]:
     peak = {"cpu_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-    try:
-        import torch
-
-        if torch.cuda.is_available():
-            peak["cuda_mb"] = torch.cuda.max_memory_allocated() / 2**20
-    except ImportError:
-        pass
+    torch = sys.modules.get("torch")  # not imported: this run put nothing on a GPU
+    if torch is not None and torch.cuda.is_available():
+        peak["cuda_mb"] = torch.cuda.max_memory_allocated() / 2**20
     return peak
 
 
@@ -199,8 +204,15 @@ class Models:
                 shared.pop(next(iter(shared)))
         return describer
 
-    def __init__(self, protocol: Protocol, checkpoint_root: Path, progress: bool) -> None:
+    def __init__(
+        self,
+        protocol: Protocol,
+        checkpoint_root: Path,
+        progress: bool,
+        cache_dir: Path | None = None,
+    ) -> None:
         self.protocol, self.root, self.progress = protocol, checkpoint_root, progress
+        self.memo = FingerprintMemo(cache_dir)  # None: no memo, every describer is built
         self.base: dict[str, Describer] = {}
         self.trained: dict[str, Describer] = {}
         self.info: dict[str, dict[str, Any]] = {}
@@ -234,6 +246,17 @@ class Models:
                 lambda: build_describer(conf.name, conf.conf, device=self.protocol.device),
             )
         return self.base[conf.label]
+
+    def base_fingerprint(self, conf: Any) -> str:
+        """The untrained describer's fingerprint; remembered in the cache where its class
+        declares its build inputs, so a rerun of finished cells builds no network."""
+        if conf.label in self.base:
+            return self.base[conf.label].fingerprint()
+        device = self.protocol.device
+        if device not in ("auto", "cpu"):
+            resolve_device(device)  # a missing accelerator is an error, built or not
+        cls = describer_class(conf.name)
+        return self.memo.fingerprint(cls, conf.conf, device, lambda: self.untrained(conf))
 
     def get(
         self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
@@ -521,12 +544,13 @@ def _run_environment(
     state: dict[str, Any],
 ) -> dict[str, pd.DataFrame]:
     # The describers first: a bad conf or weights file fails before any rendering.
-    models = Models(protocol, out_dir / "checkpoints", progress)
+    models = Models(protocol, out_dir / "checkpoints", progress, cache_dir)
     base_fps: dict[str, str] = {}
     for cell in cells:
         for stage in Models.stages(cell):
             conf = getattr(cell.describers, stage)
-            base_fps.setdefault(conf.label, models.untrained(conf).fingerprint())
+            if conf.label not in base_fps:
+                base_fps[conf.label] = models.base_fingerprint(conf)
     with timer("load"), log_stage(f"load {setting.environment}"):
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir, progress)
     done: dict[str, pd.DataFrame] = {}
@@ -566,6 +590,7 @@ def _run_environment(
     )  # fmt: skip
     if not pending:
         return done
+    set_threads(protocol.describe.threads)
     _seed_everything(protocol.seed)
     models.count([cell for cell, _, _ in pending])
     store = ImageStore.for_cells(places, map_all, query_rows, [c for c, _, _ in pending])
@@ -785,7 +810,8 @@ def _run(
 ) -> RunResult:
     started = datetime.now(timezone.utc)
     timer = _Timer()
-    threads = set_threads(protocol.describe.threads)
+    # applied to torch when a cell is to run: a rerun of finished cells imports no torch
+    threads = thread_count(protocol.describe.threads)
     allocator = tune_allocator()  # no mmap/munmap of every large activation
     cache = DescriptorCache(cache_dir / "descriptors")
     matrix: Matrix = expand(protocol, source)

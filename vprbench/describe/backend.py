@@ -45,11 +45,17 @@ def cpu_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def set_threads(threads: int | None) -> int:
-    """Give torch (intra-op) ``threads`` threads, all usable cores when None; returns it."""
+def thread_count(threads: int | None) -> int:
+    """The intra-op thread count a run uses: ``threads``, all usable cores when None."""
     n = cpu_threads() if threads is None else int(threads)
     if n < 1:
         raise VPRBenchError(f"describe.threads must be at least 1, got {threads}")
+    return n
+
+
+def set_threads(threads: int | None) -> int:
+    """Give torch (intra-op) ``threads`` threads, all usable cores when None; returns it."""
+    n = thread_count(threads)
     import torch
 
     if torch.get_num_threads() != n:

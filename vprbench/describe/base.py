@@ -220,6 +220,17 @@ class Describer:
             out[start : start + len(batch)] = desc
         return l2_normalize(out)
 
+    @classmethod
+    def build_inputs(cls, conf: dict[str, Any]) -> dict[str, Any] | None:
+        """Optional: what a describer built with the resolved ``conf`` depends on besides
+        its class's code and the conf: digests of the files it loads, versions and code
+        of the libraries that build it. Declared, they let a run know the fingerprint
+        without building the describer (:mod:`vprbench.describe.memo`): a rerun of
+        finished cells loads no network. They must cover everything the built tensors
+        depend on; None (the default) builds the describer to fingerprint it.
+        """
+        return None
+
     def weights_hash(self) -> str:
         """Optional: a hash of state the harness cannot see (weights outside ``model``).
 

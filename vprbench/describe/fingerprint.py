@@ -192,6 +192,33 @@ def _file_code_at(path: Path, stamp: tuple[int, int]) -> bytes | None:
         return None
 
 
+def library_inputs(*distributions: str, packages: tuple[str, ...] = ()) -> dict[str, str]:
+    """The installed versions of ``distributions`` and the code of ``packages`` (import
+    names, read from their files, not imported), for a describer's ``build_inputs``."""
+    import importlib.util
+    from importlib import metadata
+
+    out: dict[str, str] = {}
+    for name in distributions:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "none"
+    for name in packages:
+        spec = importlib.util.find_spec(name)  # a top-level name: found, not imported
+        if spec is None or not spec.origin:
+            out[f"{name} code"] = "none"
+            continue
+        roots = [Path(r) for r in spec.submodule_search_locations or []]
+        files = [(p.relative_to(r).as_posix(), p) for r in roots for p in sorted(r.rglob("*.py"))]
+        digest = hashlib.sha256()
+        for rel, path in files or [(Path(spec.origin).name, Path(spec.origin))]:
+            data = path.read_bytes()
+            digest.update(f"{rel}|{len(data)}|".encode() + data)
+        out[f"{name} code"] = digest.hexdigest()
+    return out
+
+
 def _is_torch_module(obj: Any) -> bool:
     torch = sys.modules.get("torch")  # no torch imported: no torch model to hash
     return torch is not None and isinstance(obj, torch.nn.Module)

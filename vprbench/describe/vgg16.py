@@ -38,7 +38,7 @@ import torch
 from torch import nn
 
 from vprbench.describe.base import TrainableDescriber
-from vprbench.describe.efficientnet import _mismatch
+from vprbench.describe.efficientnet_net import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.describe.torchnet import read_state_dict
 from vprbench.device import resolve_device

@@ -164,7 +164,7 @@ def to_tensor(images: np.ndarray) -> torch.Tensor:
 def freeze_units(model: nn.Module) -> list[list[nn.Module]]:
     """The leading units ``freeze=k`` counts, in forward order, each a list of modules.
 
-    - an EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet.VPRNet` (a
+    - an EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet_net.VPRNet` (a
       ``backbone`` with ``_blocks``): ``[stem (conv + BN), block 0, ..., block 15, head
       (1x1 conv + BN)]`` (fewer blocks and no head for a network cut at a block);
     - another model with a ``backbone`` attribute: the backbone's children;
@@ -223,7 +223,7 @@ def split_frozen(model: nn.Module, freeze: int) -> tuple[Stage, Stage]:
     the model's own modules (no copies), so they follow its weights and train/eval
     modes. Three kinds of model split:
 
-    - the EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet.VPRNet`: ``prefix``
+    - the EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet_net.VPRNet`: ``prefix``
       runs the stem and blocks ``0..freeze-2``, ``rest`` the remaining blocks (each with
       its drop-connect rate from its index in the full network), the head and
       ``model.aggregation``;
