@@ -181,3 +181,37 @@ def _write(folder: Path, data: dict) -> str:
     path = folder / "p.yaml"
     path.write_text(yaml.safe_dump(data))
     return str(path)
+
+
+def _folder_dataset(root: Path) -> dict:
+    """A folder dataset of four 64x256 images, the third of which does not decode."""
+    import cv2
+    import numpy as np
+
+    (root / "env").mkdir(parents=True)
+    rows = ["path,x,y,room,condition,sequence,split"]
+    for i in range(4):
+        image = np.random.default_rng(i).integers(0, 255, (64, 256, 3), dtype=np.uint8)
+        cv2.imwrite(str(root / "env" / f"{i}.jpg"), image)
+        rows.append(f"env/{i}.jpg,{i},0,r1,cloudy,s1,map")
+    (root / "env" / "2.jpg").write_bytes(b"not an image")
+    (root / "manifest.csv").write_text("\n".join(rows) + "\n")
+    return {
+        "name": "bad-image",
+        "dataset": {"adapter": "folder", "environment": root.name, "params": {"root": str(root)}},
+        "map": {"conditions": ["cloudy"]},
+        "queries": {"conditions": ["cloudy"]},
+        "describers": ["efficientnet-lite0"],
+        "localization": {"mode": "global", "d": 0.5},
+    }
+
+
+@pytest.mark.parametrize("where", ["local", "dask"])
+def test_bad_input_after_fingerprinting_leaves_no_folder(tmp_path, where, capsys):
+    """The fingerprints come first; an image that does not decode fails after them, and
+    the folders this run made (the cache with what it remembered) go again."""
+    protocol = _write(tmp_path, _folder_dataset(tmp_path / "data"))
+    extra = ["--cluster", "local:1"] if where == "dask" else []
+    assert main(["run", protocol, "--results", str(tmp_path / "r"), "-q", *extra]) == 2
+    assert "2.jpg" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()

@@ -27,6 +27,7 @@ import re
 from pathlib import Path
 from typing import Any
 
+from vprbench.describe.memo import FingerprintMemo
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.folder import MARKER, claim
@@ -74,6 +75,7 @@ def run_distributed(
     # The folder is this protocol's before any worker writes into it (another
     # protocol's folder is refused here, or cleared with --overwrite).
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
+    new_cache = not cache.exists()
     try:
         with folder_lock(out_dir, "results folder", local.get("lock_timeout")):
             clean_stale_temporaries(out_dir)
@@ -86,6 +88,9 @@ def run_distributed(
         # again if they hold nothing but its marker and lock (nothing half-written stays)
         if created:
             (out_dir / MARKER).unlink(missing_ok=True)
+        if new_cache:  # only the fingerprints it remembered: cheap to remake
+            FingerprintMemo(cache).clear()
+            remove_if_only_lock(cache)
         for folder in created:
             remove_if_only_lock(folder)
             if folder.exists():

@@ -764,7 +764,8 @@ def run_protocol(
             for name in (MARKER, LOG_FILE):
                 with contextlib.suppress(OSError):  # e.g. the folder could not be made
                     (out_dir / name).unlink(missing_ok=True)
-        if new_cache:
+        if new_cache:  # remembered fingerprints are cheap to remake: they go with it
+            FingerprintMemo(cache_dir).clear()
             remove_if_only_lock(cache_dir)
         for folder in created:
             remove_if_only_lock(folder)

@@ -21,6 +21,7 @@ declare them) is built every time, as before.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import logging
@@ -85,6 +86,15 @@ class FingerprintMemo:
         if key is not None:
             self._write(key, cls, fingerprint)
         return fingerprint
+
+    def clear(self) -> None:
+        """Forget every remembered fingerprint (the folder goes too)."""
+        if self.dir is None or not self.dir.is_dir():
+            return
+        for path in self.dir.glob("*.json"):
+            path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):  # something else in it: not ours to remove
+            self.dir.rmdir()
 
     def _path(self, key: str) -> Path:
         assert self.dir is not None
