@@ -11,6 +11,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from tests.test_rerun import TWO_CELLS
 from vprbench.cli import main
 from vprbench.describe.memo import FingerprintMemo, memo_key
 from vprbench.errors import VPRBenchError
@@ -20,18 +21,12 @@ torch = pytest.importorskip("torch")
 
 from vprbench.describe.efficientnet import EfficientNetLite0, default_weights_path  # noqa: E402
 
+# the rerun tests' tiny world, with the CNN beside a handcrafted describer
 TINY = {
+    **TWO_CELLS,
     "name": "tiny-memo",
-    "seed": 0,
-    "dataset": {
-        "adapter": "synthetic",
-        "environment": "synth-office-a",
-        "params": {"height": 32, "width": 128, "map_spacing": 1.5, "query_spacing": 2.0},
-    },
-    "map": {"conditions": ["cloudy"]},
     "queries": {"conditions": ["night"]},
     "describers": ["efficientnet-lite0", "raw"],
-    "localization": {"mode": "hierarchical", "d": 0.5},
 }
 
 
