@@ -210,3 +210,26 @@ def test_bad_input_after_fingerprinting_leaves_no_folder(tmp_path, where, capsys
     assert main(["run", protocol, "--results", str(tmp_path / "r"), "-q", *extra]) == 2
     assert "2.jpg" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
+
+
+def test_a_zoo_models_fingerprint_is_remembered_by_its_weights_file(tmp_path):
+    from tests.test_zoo import cosplace, random_state
+    from vprbench.describe.zoo import CosPlace, TorchHub
+
+    weights = tmp_path / "c.pth"
+    torch.save(random_state(cosplace(512)), weights)
+    conf = {"weights": str(weights), "size": [64, 256]}
+    calls = []
+
+    def build():
+        calls.append(1)
+        return CosPlace(conf, device="cpu")
+
+    memo = FingerprintMemo(tmp_path / "cache")
+    first = memo.fingerprint(CosPlace, conf, "auto", build)
+    assert memo.fingerprint(CosPlace, conf, "auto", build) == first and len(calls) == 1
+    assert first == CosPlace(conf, device="cpu").fingerprint()
+    torch.save(random_state(cosplace(512), seed=1), weights)  # other weights, same path
+    assert memo.fingerprint(CosPlace, conf, "auto", build) != first and len(calls) == 2
+    # a torch.hub model is built by its repository's code: never remembered
+    assert TorchHub.build_inputs(TorchHub.defaults()) is None

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vprbench.describe.base import TrainableDescriber
-from vprbench.describe.weights import expand_weights
+from vprbench.describe.weights import expand_weights, weights_file_inputs
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 
@@ -220,6 +220,11 @@ class ZooDescriber(TrainableDescriber):
     #: False: the subclass loads what it needs itself in build_net (torchhub).
     weights_required: ClassVar[bool] = True
     min_size = 32
+
+    @classmethod
+    def build_inputs(cls, conf: dict[str, Any]) -> dict[str, Any] | None:
+        """The weights file sets every tensor (the net is built without init)."""
+        return weights_file_inputs(conf["weights"]) if cls.weights_required else None
 
     def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
         super().__init__(conf, device)

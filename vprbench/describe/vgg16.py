@@ -41,6 +41,7 @@ from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.efficientnet_net import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
 from vprbench.describe.torchnet import read_state_dict
+from vprbench.describe.weights import weights_file_inputs
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 
@@ -200,6 +201,11 @@ class EigenPlacesVGG16(TrainableDescriber):
     }
     #: Four 2x2 max-pools before conv5_3: smaller inputs pool to nothing.
     min_size = 16
+
+    @classmethod
+    def build_inputs(cls, conf: dict[str, Any]) -> dict[str, Any] | None:
+        """The weights file sets every tensor, or the backbone's with the seeded Linear."""
+        return weights_file_inputs(conf["weights"])
 
     def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
         super().__init__(conf, device)

@@ -46,3 +46,16 @@ def missing_weights(name: str, conf: dict[str, Any] | None) -> str:
         return ""
     names = ", ".join(m.group(1) for m in _VAR.finditer(value))
     return f"describer '{name}' has no weights file ({names} not set; or --set its conf.weights)"
+
+
+def weights_file_inputs(value: Any) -> dict[str, str] | None:
+    """``build_inputs`` of a describer whose tensors all come from the local weights file
+    ``value`` (its conf ``weights``): the file's sha256 and torch's version (its reader).
+    None when ``value`` names no file: building the describer then says what is wrong."""
+    from vprbench.describe.fingerprint import library_inputs
+    from vprbench.integrity import file_sha256
+
+    path = expand_weights(value) if isinstance(value, (str, Path)) else None
+    if path is None or not path.is_file():
+        return None
+    return {"weights": file_sha256(path), **library_inputs("torch")}
