@@ -105,6 +105,15 @@ def test_a_damaged_or_misfiled_entry_is_not_used(tmp_path, damage):
     assert build.calls == 1
 
 
+def test_a_memo_that_cannot_be_written_costs_a_build_not_the_run(tmp_path, caplog):
+    (tmp_path / "fingerprints").write_text("a file where the folder should be")
+    memo, build = FingerprintMemo(tmp_path), Builds()
+    right = EfficientNetLite0({}, device="cpu").fingerprint()
+    assert memo.fingerprint(EfficientNetLite0, {}, "auto", build) == right
+    assert memo.fingerprint(EfficientNetLite0, {}, "auto", build) == right
+    assert build.calls == 2 and "fingerprint memo not written" in caplog.text
+
+
 def test_a_class_without_build_inputs_is_always_built(tmp_path):
     from vprbench.describe.raw import Raw
 

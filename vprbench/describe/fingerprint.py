@@ -194,7 +194,8 @@ def _file_code_at(path: Path, stamp: tuple[int, int]) -> bytes | None:
 
 def library_inputs(*distributions: str, packages: tuple[str, ...] = ()) -> dict[str, str]:
     """The installed versions of ``distributions`` and the code of ``packages`` (import
-    names, read from their files, not imported), for a describer's ``build_inputs``."""
+    names, read from their files, not imported; code as :func:`code_hash` reads it), for
+    a describer's ``build_inputs``."""
     import importlib.util
     from importlib import metadata
 
@@ -213,8 +214,8 @@ def library_inputs(*distributions: str, packages: tuple[str, ...] = ()) -> dict[
         files = [(p.relative_to(r).as_posix(), p) for r in roots for p in sorted(r.rglob("*.py"))]
         digest = hashlib.sha256()
         for rel, path in files or [(Path(spec.origin).name, Path(spec.origin))]:
-            data = path.read_bytes()
-            digest.update(f"{rel}|{len(data)}|".encode() + data)
+            code = _file_code(path) or b""
+            digest.update(f"{rel}|{len(code)}|".encode() + code)
         out[f"{name} code"] = digest.hexdigest()
     return out
 
