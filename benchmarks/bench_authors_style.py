@@ -73,11 +73,11 @@ def authors_style(protocol: Any, cache_dir: Path, work: Path) -> dict[str, Any]:
     """The Exp 2 slice as the authors' pipeline does it; returns predictions and counts."""
     from PIL import Image
 
+    from vprbench.cells import load_environment
     from vprbench.data import representatives
     from vprbench.describe import build_describer
     from vprbench.localize import choose_rooms, room_confidences
     from vprbench.matrix import expand
-    from vprbench.run import load_environment
 
     matrix = expand(protocol)
     cell = matrix.cells[0]
@@ -178,9 +178,10 @@ def main() -> None:
     args = parser.parse_args()
     import torch
 
+    from vprbench.cells import load_environment
     from vprbench.matrix import expand
     from vprbench.protocol import parse_protocol
-    from vprbench.run import load_environment, run_protocol
+    from vprbench.run import run_protocol
 
     torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.split("x"))

@@ -123,8 +123,9 @@ def child(config: dict[str, Any]) -> dict[str, Any]:
     """One measurement in this (fresh) process; returns its memory figures."""
     import torch  # imported before the baseline: every kind pays for it
 
+    from vprbench.data.store import ImageStore
     from vprbench.protocol import parse_protocol
-    from vprbench.run import ImageStore, run_protocol
+    from vprbench.run import run_protocol
 
     torch.set_num_threads(config["threads"])
     if config["store"] == "streamed":
@@ -134,7 +135,7 @@ def child(config: dict[str, Any]) -> dict[str, Any]:
     if config["kind"] == "train":
         from vprbench.data import ADAPTERS, select
         from vprbench.matrix import expand
-        from vprbench.run import Models
+        from vprbench.models import Models
 
     baseline = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     start = time.perf_counter()

@@ -281,9 +281,9 @@ def fast_switching():
 @pytest.fixture
 def built(monkeypatch):
     """One entry per RoomIndex built (the last localizer forgotten first)."""
-    from vprbench import run as run_module
+    from vprbench import cells
 
-    monkeypatch.setattr(run_module, "LOCALIZERS", LocalizerCache())
+    monkeypatch.setattr(cells, "LOCALIZERS", LocalizerCache())
     calls = []
     original = RoomIndex.__init__
 
@@ -303,7 +303,7 @@ def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, built
 
 
 def test_a_local_run_lets_its_last_localizer_go(tmp_path, built):
-    from vprbench import run as run_module
+    from vprbench import cells
 
     kept = []
     original = LocalizerCache.get
@@ -317,7 +317,7 @@ def test_a_local_run_lets_its_last_localizer_go(tmp_path, built):
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(LocalizerCache, "get", spy)
         assert main(["run", str(path), "--results", str(tmp_path / "r"), "-q"]) == 0
-    assert kept and run_module.LOCALIZERS.key is None and run_module.LOCALIZERS.localizer is None
+    assert kept and cells.LOCALIZERS.key is None and cells.LOCALIZERS.localizer is None
 
 
 def test_content_key_follows_values_shapes_dtypes_and_options():
@@ -340,7 +340,7 @@ def test_content_key_follows_values_shapes_dtypes_and_options():
 
 def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch, built):
     """VPR-C-style cells share the clean map: the last localizer is reused for them."""
-    from vprbench import run as run_module
+    from vprbench import cells
 
     data = with_index(kind="ivf", nprobe=1)
     data["sweep"] = {
@@ -353,7 +353,7 @@ def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch, bu
     assert summary["cell"].nunique() == 6  # 2 describers x 3 levels
     assert len(built) == 2 * 2  # per describer: the approximate rooms and the exact ones
     # and the records are those of a run that builds every cell's own
-    monkeypatch.setattr(run_module, "LOCALIZERS", FreshLocalizers())
+    monkeypatch.setattr(cells, "LOCALIZERS", FreshLocalizers())
     assert main(["run", str(path), "--results", str(tmp_path / "fresh"), "-q"]) == 0
     reused = pd.read_csv(tmp_path / "r" / "tiny-ann" / "queries.csv").drop(columns="search_ms")
     fresh = pd.read_csv(tmp_path / "fresh" / "tiny-ann" / "queries.csv").drop(columns="search_ms")

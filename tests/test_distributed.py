@@ -214,7 +214,7 @@ def test_a_workers_shared_describers_hold_under_threads(monkeypatch):
     at once: each gets the describer its key names, and the cache stays bounded."""
     from concurrent.futures import ThreadPoolExecutor
 
-    from vprbench.run import Models
+    from vprbench.models import Models
 
     monkeypatch.setattr(Models, "shared", {})
     models = Models.__new__(Models)  # _shared needs no run state

@@ -3,7 +3,7 @@
 import numpy as np
 import pandas as pd
 
-from vprbench.run import ImageStore
+from vprbench.data.store import ImageStore
 
 
 class FakePlaces:

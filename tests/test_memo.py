@@ -160,8 +160,8 @@ def test_a_rerun_of_finished_cells_imports_no_torch_and_keeps_the_tables(tmp_pat
 def test_a_missing_accelerator_is_still_an_error_with_a_remembered_fingerprint(tmp_path):
     if torch.cuda.is_available():
         pytest.skip("needs a machine without CUDA")
+    from vprbench.models import Models
     from vprbench.protocol import parse_protocol
-    from vprbench.run import Models
 
     protocol = parse_protocol({**TINY, "device": "cuda"})
     conf = protocol.describers[0].fine

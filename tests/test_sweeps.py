@@ -8,9 +8,10 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from vprbench.cells import subsample_map
 from vprbench.plan import plan_protocol
 from vprbench.protocol import parse_protocol
-from vprbench.run import run_protocol, subsample_map
+from vprbench.run import run_protocol
 
 WORLD = {"height": 32, "width": 128, "map_spacing": 1.0, "query_spacing": 1.0}
 SWEEP = {

@@ -80,9 +80,10 @@ def build_graph(
 
     Cells already finished (stored with their tag) add nothing.
     """
+    from vprbench.cells import cell_tag, is_finished, load_environment, subsample_map
     from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
+    from vprbench.models import Models
     from vprbench.plan import perturbation_key
-    from vprbench.run import Models, cell_tag, is_finished, load_environment, subsample_map
 
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
@@ -96,7 +97,7 @@ def build_graph(
         confs = {
             getattr(c.describers, s).label: getattr(c.describers, s)
             for c in cells
-            for s in Models.stages(c)
+            for s in c.stages
         }
         base_fps = {label: helper.base_fingerprint(conf) for label, conf in confs.items()}
         for cell in cells:
@@ -107,7 +108,7 @@ def build_graph(
                 map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed
             )
             needs: list[str] = []
-            for stage in Models.stages(cell):
+            for stage in cell.stages:
                 conf = getattr(cell.describers, stage)
                 loss = cell.stage_loss(stage)
                 where = {"environment": env, "cell": cell.cell_id, "stage": stage}
@@ -163,7 +164,8 @@ def run_unit(
     cell unit stores with its records so the run still reports time per image.
     """
     from vprbench.describe.backend import set_threads, tune_allocator
-    from vprbench.run import Models, run_protocol
+    from vprbench.models import Models
+    from vprbench.run import run_protocol
 
     if Models.shared is None and _on_worker():
         Models.shared = {}  # this worker's later tasks reuse the describers it built
@@ -219,7 +221,8 @@ class _Environment:
             with cls._lock:
                 if key in shared:
                     return shared[key]
-        from vprbench.run import ImageStore, load_environment
+        from vprbench.cells import load_environment
+        from vprbench.data.store import ImageStore
 
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
         cells = [c for c in matrix.cells if c.setting.environment == setting.environment]
@@ -236,8 +239,9 @@ def _model_unit(
     protocol: Protocol, spec: dict[str, Any], root: Path | None, cache_dir: Path | None
 ) -> dict[str, Any]:
     """A train or describe unit: what ``_run_environment`` does for that part of one cell."""
+    from vprbench.cells import CachedDescribe, subsample_map
     from vprbench.folder import owner
-    from vprbench.run import CachedDescribe, Models, subsample_map
+    from vprbench.models import Models
     from vprbench.timing import StageTimer
 
     out_dir = protocol.results_dir(root)

@@ -121,6 +121,11 @@ class Cell:
     def hierarchical(self) -> bool:
         return self.setting.mode == "hierarchical"
 
+    @property
+    def stages(self) -> tuple[str, ...]:
+        """The stages that have a model: coarse and fine, or fine alone (global mode)."""
+        return ("coarse", "fine") if self.hierarchical else ("fine",)
+
     def stage_loss(self, stage: str) -> Any:
         return getattr(self.losses, stage)
 

@@ -20,11 +20,12 @@ import numpy as np
 import pandas as pd
 
 from vprbench.cache import DescriptorCache
+from vprbench.cells import cell_tag, is_finished, subsample_map
 from vprbench.data import ADAPTERS, select
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
+from vprbench.models import Models
 from vprbench.protocol import Protocol
-from vprbench.run import Models, cell_tag, is_finished, subsample_map
 
 __all__ = ["Plan", "plan_protocol"]
 
@@ -136,7 +137,7 @@ def _rates(
             cell.describers, stage
         )
         for cell in cells
-        for stage in Models.stages(cell)
+        for stage in cell.stages
     }
     set_threads(protocol.describe.threads)
     for label, conf in confs.items():
@@ -201,7 +202,7 @@ def plan_protocol(
                 getattr(c.describers, stage)
             ).fingerprint()
             for c in cells
-            for stage in Models.stages(c)
+            for stage in c.stages
         }
         # finished = stored with the tag a run would accept (same check as run.py)
         finished += sum(
@@ -213,7 +214,7 @@ def plan_protocol(
             map_rows = subsample_map(
                 map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed
             )
-            for stage in Models.stages(cell):
+            for stage in cell.stages:
                 key = f"{helper.key(cell, stage)}@{env}"
                 conf = getattr(cell.describers, stage)
                 trained = cell.stage_loss(stage) != "none"

@@ -17,7 +17,6 @@ import json
 import logging
 import resource
 import sys
-import threading
 import time
 import types
 from dataclasses import dataclass, field
@@ -30,54 +29,37 @@ import pandas as pd
 import yaml
 from tqdm import tqdm
 
+from vprbench import cells as cell_steps
 from vprbench.cache import DescriptorCache
-from vprbench.data import ADAPTERS, PlaceSet, representatives, select
-from vprbench.describe import Describer, build_describer
-from vprbench.describe.backend import (
-    backend_of,
-    configure,
-    set_threads,
-    thread_count,
-    tune_allocator,
+from vprbench.cells import (
+    CachedDescribe,
+    add_timing,
+    cell_tag,
+    finished_cell,
+    load_environment,
+    localize_cell,
+    subsample_map,
 )
+from vprbench.data import representatives
+from vprbench.data.store import ImageStore
+from vprbench.describe.backend import set_threads, thread_count, tune_allocator
 from vprbench.describe.memo import FingerprintMemo
-from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
-from vprbench.finetune import finetune
 from vprbench.folder import MARKER, FolderInUse, claim, owner
-from vprbench.integrity import (
-    check_descriptors,
-    check_records,
-    file_sha256,
-    read_cell_records,
-    seal,
-    write_cell_records,
-)
-from vprbench.localize import (
-    GlobalLocalizer,
-    HierarchicalLocalizer,
-    LocalizerCache,
-    Prediction,
-)
+from vprbench.integrity import file_sha256, seal, write_cell_records
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
-from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
+from vprbench.metrics import CELL_KEYS
+from vprbench.models import Models
 from vprbench.output_index import RUN_ONLY, unchanged_manifest
 from vprbench.outputs import write_outputs
-from vprbench.pipeline import describe_stream
-from vprbench.plugins import describer_class
 from vprbench.protocol import Protocol
-from vprbench.results import (
-    git_commit,
-    package_versions,
-    write_json,
-    write_text,
-)
+from vprbench.results import git_commit, package_versions, write_json, write_text
 from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
 
-__all__ = ["RunResult", "is_finished", "load_environment", "run_protocol", "subsample_map"]
+__all__ = ["RunResult", "run_protocol", "write_results_json"]
 
 logger = logging.getLogger(__name__)
 
@@ -112,225 +94,6 @@ def _peak_memory_mb() -> dict[str, float]:
     return peak
 
 
-def subsample_map(
-    map_rows: pd.DataFrame, size: int | str, sampling: str, seed: int
-) -> pd.DataFrame:
-    """``size`` map images: evenly spaced along the trajectory, or at random with ``seed``."""
-    n = len(map_rows)
-    if size == "all" or int(size) >= n:
-        return map_rows
-    if sampling == "even":
-        keep = np.unique(np.round(np.linspace(0, n - 1, int(size))).astype(int))
-    else:
-        keep = np.sort(np.random.default_rng(seed).choice(n, int(size), replace=False))
-    return map_rows.iloc[keep].reset_index(drop=True)
-
-
-class ImageStore:
-    """The pixels of an environment's images: up to ``KEEP_MAX`` images are loaded once
-    on first use and kept; a larger environment streams, each request loading (from the
-    adapter's render or pixel cache) only the rows asked for, so memory does not grow
-    with the number of images. Fine-tuning reads through it too, a batch at a time
-    (:class:`~vprbench.data.lazy.LazyImages`)."""
-
-    #: Above this many images (about 800 MB at 128x512) nothing is held.
-    KEEP_MAX = 4096
-
-    def __init__(self, places: PlaceSet, rows: pd.DataFrame) -> None:
-        self.places, self.rows = places, rows.drop_duplicates("id").reset_index(drop=True)
-        self.streaming = len(self.rows) > self.KEEP_MAX
-        self._images: np.ndarray | None = None
-        self._index: dict[str, int] = {}
-        self._width: int | None = None
-
-    def ensure(self) -> None:
-        """Load (render) every image, the first time any is needed (unless streaming)."""
-        if self._images is None and not self.streaming:
-            self._images = self.places.load(self.rows)
-            self._index = {image_id: i for i, image_id in enumerate(self.rows["id"])}
-            self._width = int(self._images.shape[2])
-
-    def __call__(self, rows: pd.DataFrame) -> np.ndarray:
-        if self.streaming:
-            images = self.places.load(rows)
-            self._width = int(images.shape[2])
-            return images
-        self.ensure()
-        assert self._images is not None
-        return self._images[[self._index[i] for i in rows["id"]]]
-
-    @property
-    def width(self) -> int | None:
-        return self._width
-
-    @classmethod
-    def for_cells(
-        cls, places: PlaceSet, map_all: pd.DataFrame, query_rows: pd.DataFrame, cells: list[Cell]
-    ) -> ImageStore:
-        """The store ``cells`` read from: map and queries, and the validation images when
-        one of them fine-tunes (checkpoint selection), so those are rendered only then."""
-        trains = any(c.stage_loss(s) != "none" for c in cells for s in Models.stages(c))
-        validation = places.table[places.table["role"] == "validation"]
-        return cls(places, pd.concat([map_all, query_rows, *([validation] if trains else [])]))
-
-
-class Models:
-    """The describer of each (cell, stage): untrained ones shared, trained ones fine-tuned once.
-
-    A model is dropped once the last pending cell that uses it is done.
-    """
-
-    #: A Dask worker process (vprbench.graph) keeps its last few describers here across
-    #: tasks, so a task does not rebuild, reload or re-export what the last one used;
-    #: None (no sharing) in a local run.
-    shared: dict[tuple[str, ...], Describer] | None = None
-    SHARED_MAX = 8
-    #: a worker with several threads runs several tasks at once (dask-jobqueue's
-    #: ``cores=8, processes=1``): each one's look-up and insert is whole
-    _lock = threading.Lock()
-
-    def _shared(self, key: tuple[str, ...], build: Any) -> Describer:
-        shared = Models.shared
-        if shared is None:
-            return build()
-        with Models._lock:
-            if key in shared:
-                shared[key] = describer = shared.pop(key)  # most recently used last
-                return describer
-        describer = build()
-        with Models._lock:
-            shared[key] = describer
-            while len(shared) > self.SHARED_MAX:
-                shared.pop(next(iter(shared)))
-        return describer
-
-    def __init__(
-        self,
-        protocol: Protocol,
-        checkpoint_root: Path,
-        progress: bool,
-        cache_dir: Path | None = None,
-    ) -> None:
-        self.protocol, self.root, self.progress = protocol, checkpoint_root, progress
-        self.memo = FingerprintMemo(cache_dir)  # None: no memo, every describer is built
-        self.base: dict[str, Describer] = {}
-        self.trained: dict[str, Describer] = {}
-        self.info: dict[str, dict[str, Any]] = {}
-        self.uses: dict[str, int] = {}
-
-    def count(self, cells: list[Cell]) -> None:
-        """Count the pending cells that use each model, so each is dropped after its last."""
-        for cell in cells:
-            for stage in self.stages(cell):
-                self.uses[self.key(cell, stage)] = self.uses.get(self.key(cell, stage), 0) + 1
-
-    @staticmethod
-    def stages(cell: Cell) -> tuple[str, ...]:
-        return ("coarse", "fine") if cell.hierarchical else ("fine",)
-
-    @staticmethod
-    def key(cell: Cell, stage: str) -> str:
-        conf = getattr(cell.describers, stage)
-        loss = cell.stage_loss(stage)
-        if loss == "none":
-            return f"{conf.label}"
-        return config_hash(
-            [conf.model_dump(mode="json"), stage, loss, cell.setting.environment,
-             cell.train_size, cell.seed]
-        )  # fmt: skip
-
-    def untrained(self, conf: Any) -> Describer:
-        if conf.label not in self.base:
-            self.base[conf.label] = self._shared(
-                ("base", config_hash(conf.model_dump(mode="json")), self.protocol.device),
-                lambda: build_describer(conf.name, conf.conf, device=self.protocol.device),
-            )
-        return self.base[conf.label]
-
-    def base_fingerprint(self, conf: Any) -> str:
-        """The untrained describer's fingerprint; remembered in the cache where its class
-        declares its build inputs, so a rerun of finished cells builds no network."""
-        if conf.label in self.base:
-            return self.base[conf.label].fingerprint()
-        device = self.protocol.device
-        if device not in ("auto", "cpu"):
-            resolve_device(device)  # a missing accelerator is an error, built or not
-        cls = describer_class(conf.name)
-        return self.memo.fingerprint(cls, conf.conf, device, lambda: self.untrained(conf))
-
-    def get(
-        self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
-    ) -> Describer:
-        conf, loss = getattr(cell.describers, stage), cell.stage_loss(stage)
-        if loss == "none":
-            return self.untrained(conf)
-        key = self.key(cell, stage)
-        if key not in self.trained and Models.shared is not None:
-            shared = ("trained", self.protocol.hash(), str(self.root), key)
-            self.trained[key] = self._shared(
-                shared, lambda: self._finetune(cell, stage, places, map_rows, store)
-            )
-        if key not in self.trained:
-            self.trained[key] = self._finetune(cell, stage, places, map_rows, store)
-        return self.trained[key]
-
-    def _finetune(
-        self, cell: Cell, stage: str, places: PlaceSet, map_rows: pd.DataFrame, store: ImageStore
-    ) -> Describer:
-        conf, loss = getattr(cell.describers, stage), cell.stage_loss(stage)
-        training = self.protocol.training
-        name = f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size}"
-        log.info("fine-tuning %s with %s: started", name, loss)
-        start = time.perf_counter()
-        model = finetune(
-            conf, stage, loss, getattr(training, stage), training.validation, places,
-            map_rows, store, seed=cell.seed, d=cell.setting.d,
-            checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
-        )  # fmt: skip
-        log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
-        self.info[f"{name} seed={cell.seed}"] = model.info
-        return model.describer
-
-    def done(self, cell: Cell) -> None:
-        for stage in self.stages(cell):
-            key = self.key(cell, stage)
-            self.uses[key] -= 1
-            if self.uses[key] <= 0:
-                self.trained.pop(key, None)
-
-
-def is_finished(path: Path, tag: str) -> bool:
-    """A cell's records are stored at ``path`` with this run's tag and an intact checksum."""
-    meta = path.with_suffix(".json")
-    try:
-        cell = json.loads(meta.read_text()).get("cell")
-    except (OSError, ValueError, AttributeError):
-        return False
-    return read_cell_records(path, tag, str(cell))[0] is not None
-
-
-def _finished_cell(
-    path: Path, tag: str, cell: Cell, query_rows: pd.DataFrame, state: dict[str, Any]
-) -> pd.DataFrame | None:
-    """The stored records of ``cell`` if they are intact and complete; else None (recompute).
-
-    Damage is reported in ``state["recomputed"]`` (manifest) and on stderr.
-    """
-    records, meta, why = read_cell_records(path, tag, cell.cell_id)
-    if records is not None:
-        expected = {
-            c: query_rows.loc[query_rows["condition"] == c, "id"].astype(str).tolist()
-            for c in cell.setting.query_conditions
-        }
-        why = check_records(records, expected)
-    if why is not None:
-        _note_recomputed(state, f"cell records {path.name}", why)
-        return None
-    for name, entry in (meta.get("describe") or {}).items():
-        _add_timing(state, name, entry)
-    return records
-
-
 def _rooms_absent_from_map(map_rows: pd.DataFrame, query_rows: pd.DataFrame) -> dict[str, int]:
     """{room: number of queries} for query rooms that no map image has."""
     rooms = query_rows["room"].astype(str)
@@ -351,156 +114,6 @@ def _check_counts(records: pd.DataFrame, datasets: dict[str, dict[str, Any]]) ->
             )
 
 
-def _note_recomputed(state: dict[str, Any], what: str, why: str) -> None:
-    state["recomputed"].append({"what": what, "why": why})
-    logger.warning("vprbench: %s: %s; recomputing it", what, why)
-
-
-def _add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None:
-    total = state["describers"].setdefault(name, {"seconds": 0.0, "images": 0})
-    total["seconds"] += float(entry.get("seconds", 0.0))
-    total["images"] += int(entry.get("images", 0))
-    if "backend" in entry:  # stored with the cell, so a resumed run reports it too
-        total["backend"] = entry["backend"]
-
-
-def cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[str, str]) -> str:
-    stages = Models.stages(cell)
-    return config_hash(
-        {
-            "cell": cell.config(),
-            "dataset": [protocol.dataset.model_dump(mode="json"), places.fingerprint],
-            "selection": [protocol.map.sequences, protocol.queries.sequences],
-            "localization": protocol.localization.identity(exclude=("d", "mode")),
-            "training": {
-                stage: protocol.training.model_dump(mode="json")[stage]
-                for stage in stages
-                if cell.stage_loss(stage) != "none"
-            },
-            "validation": protocol.training.validation.model_dump(mode="json"),
-            "train_sampling": protocol.sweep.train_sampling,
-            "describers": {s: base_fps[getattr(cell.describers, s).label] for s in stages},
-            "scoring": [SCORING_VERSION, CELL_KEYS],
-        }
-    )
-
-
-class CachedDescribe:
-    """Descriptors of table rows by one model under a cell's perturbation, through the cache."""
-
-    def __init__(
-        self,
-        cache: DescriptorCache,
-        places: PlaceSet,
-        store: ImageStore,
-        progress: bool,
-        timer: _Timer,
-        workers: int = 1,
-        execution: Any = None,
-    ) -> None:
-        self.cache, self.places, self.store, self.progress = cache, places, store, progress
-        self.timer, self.workers = timer, workers
-        self.execution = execution  # protocol.describe: backend and threads
-        self.seconds: dict[str, float] = {}
-        self.images: dict[str, int] = {}
-        self.backends: dict[str, str] = {}
-
-    def __call__(
-        self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
-    ) -> np.ndarray:
-        perturbation = (
-            cell.perturbation.build().bind(self.places.meta)  # a view needs the camera model
-            if cell.perturbation.touches(which)
-            else None
-        )
-        identity = perturbation is None or perturbation.is_identity(self.store.width)
-        key = self.cache.key(
-            describer.fingerprint(),  # the weights' hash: a fine-tuned model is a new one
-            self.places.fingerprint,
-            "none" if identity else perturbation.fingerprint(),
-            None if identity else cell.seed,
-        )
-
-        def compute(positions: np.ndarray) -> np.ndarray:
-            sub = rows.iloc[positions]
-
-            def load(idx: np.ndarray) -> np.ndarray:
-                images = self.store(sub.iloc[idx])
-                if identity:
-                    return images
-                ids = sub["id"].iloc[idx].tolist()
-                return perturbation.apply_batch(images, ids, cell.seed, n_jobs=self.workers)
-
-            with self.timer("render"):
-                self.store.ensure()
-            start = time.perf_counter()
-            if self.execution is not None and not hasattr(describer, "_backend"):
-                root = self.cache.root  # the exports live beside the descriptors
-                onnx_dir = None if root is None else root.parent / "onnx"
-                configure(describer, self.execution.backend, onnx_dir, self.execution.threads)
-            # The next batch is read and perturbed while this one goes through the model.
-            out = describe_stream(
-                describer, len(sub), load, progress=self.progress, desc=describer.name
-            )
-            check_descriptors(out, describer, sub["id"].tolist())
-            self.backends[describer.name] = backend_of(describer)
-            self.seconds[describer.name] = (
-                self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
-            )
-            self.images[describer.name] = self.images.get(describer.name, 0) + len(sub)
-            return out
-
-        return self.cache.get(key, rows["id"].tolist(), compute)
-
-
-#: this process's last localizer (vprbench.localize.LocalizerCache)
-LOCALIZERS = LocalizerCache()
-
-
-def _localize(
-    cell: Cell,
-    protocol: Protocol,
-    map_rows: pd.DataFrame,
-    query_rows: pd.DataFrame,
-    coarse: tuple[np.ndarray, np.ndarray] | None,
-    fine: tuple[np.ndarray, np.ndarray],
-    reps: pd.DataFrame | None,
-) -> pd.DataFrame:
-    loc = protocol.localization
-    map_xy = map_rows[["x", "y"]].to_numpy(dtype=np.float64)
-    options: dict[str, Any] = {"k": max(loc.k, 5), "index": loc.index.spec()}
-    # one localizer per map: built once for every query condition, and for every cell
-    # of a query-only sweep (LOCALIZERS)
-    if coarse is not None and reps is not None:
-        map_rooms = map_rows["room"].to_numpy()
-        rep_coarse, rep_rooms = coarse[0][reps.index.to_numpy()], reps["room"].to_numpy()
-        options.update(
-            h1=loc.h1, h2=loc.h2, confidence=loc.confidence.kind,
-            temperature=loc.confidence.temperature,
-        )  # fmt: skip
-        rooms = LOCALIZERS.get(
-            HierarchicalLocalizer, rep_coarse, rep_rooms, fine[0], map_rooms, map_xy, **options
-        )
-
-        def locate(mask: np.ndarray) -> Prediction:
-            return rooms.locate(coarse[1][mask], fine[1][mask])
-    else:
-        single = LOCALIZERS.get(GlobalLocalizer, fine[0], map_xy, **options)
-
-        def locate(mask: np.ndarray) -> Prediction:
-            return single.locate(fine[1][mask])
-
-    parts = []
-    for condition in cell.setting.query_conditions:
-        mask = (query_rows["condition"] == condition).to_numpy()
-        queries = query_rows[mask].reset_index(drop=True)
-        prediction = locate(mask)
-        parts.append(score_queries(queries, map_rows, prediction, cell.setting.d))
-    records = pd.concat(parts, ignore_index=True)
-    keys = pd.DataFrame(cell.keys(), index=records.index)
-    return pd.concat([keys[CELL_KEYS], records], axis=1)
-
-
 def _seed_everything(seed: int) -> None:
     np.random.seed(seed)
     try:
@@ -509,27 +122,6 @@ def _seed_everything(seed: int) -> None:
         torch.manual_seed(seed)
     except ImportError:
         pass
-
-
-def load_environment(
-    protocol: Protocol, setting: Setting, cache_dir: Path, progress: bool = False
-) -> tuple[PlaceSet, pd.DataFrame, pd.DataFrame]:
-    """(places, map rows, query rows) of one environment, as every run and task selects them."""
-    adapter = ADAPTERS.get(protocol.dataset.adapter)
-    places = adapter.load(
-        setting.environment, protocol.dataset.params, cache_dir, progress=progress
-    )
-    map_all = select(
-        places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
-    )
-    query_rows = select(
-        places.table,
-        "query",
-        list(setting.query_conditions),
-        protocol.queries.sequences,
-        "queries",
-    )
-    return places, map_all, query_rows
 
 
 def _run_environment(
@@ -547,7 +139,7 @@ def _run_environment(
     models = Models(protocol, out_dir / "checkpoints", progress, cache_dir)
     base_fps: dict[str, str] = {}
     for cell in cells:
-        for stage in Models.stages(cell):
+        for stage in cell.stages:
             conf = getattr(cell.describers, stage)
             if conf.label not in base_fps:
                 base_fps[conf.label] = models.base_fingerprint(conf)
@@ -558,7 +150,7 @@ def _run_environment(
     for cell in cells:
         path = out_dir / "cells" / f"{cell_slug(cell.cell_id)}.csv"
         tag = cell_tag(protocol, cell, places, base_fps)
-        finished = _finished_cell(path, tag, cell, query_rows, state)
+        finished = finished_cell(path, tag, cell, query_rows, state)
         if finished is not None:
             done[cell.cell_id] = finished
         else:
@@ -609,9 +201,7 @@ def _run_environment(
         before = {n: (describe.seconds[n], describe.images[n]) for n in describe.seconds}
         map_rows = subsample_map(map_all, cell.train_size, protocol.sweep.train_sampling, cell.seed)
         with timer("train"):
-            stage_models = {
-                s: models.get(cell, s, places, map_rows, store) for s in Models.stages(cell)
-            }
+            stage_models = {s: models.get(cell, s, places, map_rows, store) for s in cell.stages}
         with timer("describe"):
             desc = {
                 stage: (
@@ -626,7 +216,7 @@ def _run_environment(
                 reps = representatives(
                     map_rows, places.room_centers, places.meta.get("representatives")
                 )
-            records = _localize(
+            records = localize_cell(
                 cell, protocol, map_rows, query_rows, desc.get("coarse"), desc["fine"], reps
             )
         # The describing time of this cell is stored with its records, so a resumed
@@ -655,7 +245,7 @@ def _run_environment(
         state["ran"].append(cell.cell_id)
         models.done(cell)
         for name, entry in timing.items():
-            _add_timing(state, name, entry)
+            add_timing(state, name, entry)
     state["training"].update(models.info)
     for name, info in models.info.items():
         for why in info.get("recomputed", []):
@@ -793,7 +383,7 @@ def _logged_run(
         finally:
             # a local run's last map is not needed after it; a Dask worker's task (which
             # does not come here) keeps it for the next cell of the same map
-            LOCALIZERS.clear()
+            cell_steps.LOCALIZERS.clear()
         log.info("results in %s (%d files)", out_dir, len(result.files))
         return result
 

@@ -4,7 +4,7 @@ Fine-tuning used to take the pixels of every training image as one array, so an
 environment of 8,000 panoramas was in memory at once (6-7 GB). :class:`LazyImages`
 stands where that array stood: indexing it with the batch's indices loads just those
 rows through ``load(rows)``, the same image path describing reads through (the run's
-:class:`~vprbench.run.ImageStore`: the adapter's render or pixel cache, decoded at
+:class:`~vprbench.data.store.ImageStore`: the adapter's render or pixel cache, decoded at
 reduced size when the file is much larger than the working size). A step then holds
 its ``3 * batch_size`` images, not the environment's; the pixels are the same, so
 training gives the same weights bit for bit.
