@@ -28,7 +28,6 @@ import cv2
 import numpy as np
 import pandas as pd
 
-from vprbench.data import ADAPTERS, select
 from vprbench.errors import ProtocolError, VPRBenchError
 from vprbench.protocol import Protocol
 from vprbench.results import write_atomic, write_json
@@ -72,6 +71,7 @@ def export_corruptions(
     protocol: Protocol, out_dir: Path, cache_dir: Path, source: str = ""
 ) -> dict[str, Any]:
     """Write the protocol's perturbed query sets under ``out_dir``; return the manifest."""
+    from vprbench.cells import load_environment
     from vprbench.matrix import expand
 
     if not protocol.sweep.perturbations:
@@ -83,19 +83,8 @@ def export_corruptions(
     out_dir = Path(out_dir)
     files: dict[str, dict[str, Any]] = {}
     environments: dict[str, Any] = {}
-    adapter = ADAPTERS.get(protocol.dataset.adapter)
     for env, setting in matrix.settings.items():
-        places = adapter.load(env, protocol.dataset.params, cache_dir)
-        map_rows = select(
-            places.table, "map", list(setting.map_conditions), protocol.map.sequences, "map"
-        )
-        queries = select(
-            places.table,
-            "query",
-            list(setting.query_conditions),
-            protocol.queries.sequences,
-            "queries",
-        )
+        places, map_rows, queries = load_environment(protocol, setting, cache_dir)
         environments[env] = {"fingerprint": places.fingerprint, "camera": places.meta.get("camera")}
         rows = pd.concat([map_rows, queries], ignore_index=True)
         paths = dict(zip(rows["id"], layout_paths(rows, protocol.dataset.adapter), strict=True))
