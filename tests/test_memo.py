@@ -179,6 +179,15 @@ def test_plan_and_run_agree_on_the_fingerprint(tmp_path):
     assert main(["run", _write(tmp_path, TINY), "--results", str(tmp_path / "r"), "-q"]) == 0
     plan = plan_protocol(protocol, results_root=tmp_path / "r", measure=False)
     assert plan.to_describe == 0 and plan.finished == 2
+    # and, as a rerun, the plan of a finished run builds no network to know that
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(EfficientNetLite0, "__init__", _no_build)
+        plan = plan_protocol(protocol, results_root=tmp_path / "r", measure=False)
+    assert plan.to_describe == 0 and plan.finished == 2
+
+
+def _no_build(self, *args, **kwargs):
+    raise AssertionError("the describer was built")
 
 
 def _write(folder: Path, data: dict) -> str:

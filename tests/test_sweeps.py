@@ -173,3 +173,19 @@ def test_plan_and_report_commands(swept, capsys, tmp_path):
     assert "robustness" in html.lower() and (root / "r" / "sweep" / "report.md").exists()
     assert main(["report", str(tmp_path)]) == 2  # not a results folder: bad input, one line
     assert "not a vprbench results folder" in capsys.readouterr().err
+
+
+def test_plan_and_run_name_the_same_field_for_an_empty_map(tmp_path):
+    from vprbench.errors import ProtocolError
+
+    protocol = parse_protocol({**SWEEP, "map": {"sequences": ["no-such-sequence"]}})
+    with pytest.raises(ProtocolError) as planned:
+        plan_protocol(
+            protocol, results_root=tmp_path / "r", cache_dir=tmp_path / "c", measure=False
+        )
+    with pytest.raises(ProtocolError) as ran:
+        run_protocol(
+            protocol, results_root=tmp_path / "r", cache_dir=tmp_path / "c", progress=False
+        )
+    assert str(planned.value) == str(ran.value)
+    assert str(ran.value).startswith("map: no map images")

@@ -20,8 +20,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.cache import DescriptorCache
-from vprbench.cells import cell_tag, is_finished, subsample_map
-from vprbench.data import ADAPTERS, select
+from vprbench.cells import cell_tag, is_finished, load_environment, subsample_map
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
 from vprbench.models import Models
@@ -183,27 +182,22 @@ def plan_protocol(
     cache_dir = cache_dir or (out_dir.parent / "cache")
     cache = DescriptorCache(cache_dir / "descriptors", memory=False)
     matrix = expand(protocol, source)
-    adapter = ADAPTERS.get(protocol.dataset.adapter)
     models: dict[str, ModelPlan] = {}
     helper = Models(protocol, out_dir / "checkpoints", progress=False, cache_dir=cache_dir)
     finished = 0
     first_image = None
     for env, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == env]
-        places = adapter.load(env, protocol.dataset.params, cache_dir, progress=False)
-        map_all = select(places.table, "map", list(setting.map_conditions), protocol.map.sequences)
-        queries = select(
-            places.table, "query", list(setting.query_conditions), protocol.queries.sequences
-        )
+        places, map_all, queries = load_environment(protocol, setting, cache_dir)
         if first_image is None and measure:
             first_image = places.load(map_all.iloc[:1])[0]
-        base_fps = {
-            getattr(c.describers, stage).label: helper.untrained(
-                getattr(c.describers, stage)
-            ).fingerprint()
+        # as a run fingerprints them: remembered, so a finished run's plan builds no network
+        confs = {
+            getattr(c.describers, s).label: getattr(c.describers, s)
             for c in cells
-            for stage in c.stages
+            for s in c.stages
         }
+        base_fps = {label: helper.base_fingerprint(conf) for label, conf in confs.items()}
         # finished = stored with the tag a run would accept (same check as run.py)
         finished += sum(
             is_finished(out_dir / "cells" / f"{cell_slug(c.cell_id)}.csv",
