@@ -2,6 +2,7 @@
 
     python benchmarks/bench_authors_style.py [--size 64x256] [--sigma 20]
                                              [--conditions cloudy,night,sunny] [--threads 1]
+                                             [--profile N]
 
 The work: one Gaussian-noise level (sigma, applied to map and queries, as the authors'
 code does), the untrained EfficientNet-Lite0 as coarse and fine model, hierarchical
@@ -29,8 +30,11 @@ Runtime loop (the largest ratio any pipeline running those passes could reach).
 from __future__ import annotations
 
 import argparse
+import cProfile
 import os
+import pstats
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -175,6 +179,11 @@ def main() -> None:
     parser.add_argument("--sigma", type=float, default=20.0)
     parser.add_argument("--conditions", default="cloudy,night,sunny")
     parser.add_argument("--threads", type=int, default=1, help="torch / ORT threads, both")
+    parser.add_argument(
+        "--profile", type=int, default=0, metavar="N",
+        help="also profile vprbench's run (cProfile; its times then include the profiler's) "
+        "and print its N largest cumulative entries",
+    )  # fmt: skip
     args = parser.parse_args()
     import torch
 
@@ -195,8 +204,13 @@ def main() -> None:
     places.load(map_rows)  # fill the render cache: both sides start from stored images
     places.load(query_rows)
 
+    profiler = cProfile.Profile() if args.profile else None
     start, cpu = time.perf_counter(), cpu_seconds()
+    if profiler is not None:
+        profiler.enable()
     ours = run_protocol(protocol, results_root=tmp / "r", cache_dir=cache, progress=False)
+    if profiler is not None:
+        profiler.disable()
     ours_wall, ours_cpu = time.perf_counter() - start, cpu_seconds() - cpu
     n_ours = ours.manifest["cache"]["described"]
 
@@ -242,6 +256,9 @@ def main() -> None:
     )
     stages = ", ".join(f"{k} {v:.1f}" for k, v in ours.manifest["stage_seconds"].items())
     print(f"vprbench's stages (s): {stages}")
+    if profiler is not None:
+        print(f"\nvprbench's run, its {args.profile} largest cumulative entries (cProfile):")
+        pstats.Stats(profiler, stream=sys.stdout).sort_stats("cumulative").print_stats(args.profile)
     shutil.rmtree(tmp, ignore_errors=True)
 
 
