@@ -251,3 +251,21 @@ def test_a_zoo_models_fingerprint_is_remembered_by_its_weights_file(tmp_path):
     assert memo.fingerprint(CosPlace, conf, "auto", build) != first and len(calls) == 2
     # a torch.hub model is built by its repository's code: never remembered
     assert TorchHub.build_inputs(TorchHub.defaults()) is None
+
+
+def test_clearing_a_memo_that_cannot_be_removed_raises_nothing(tmp_path, monkeypatch):
+    """A failed run clears what it remembered; a file that will not go must not replace
+    the run's own error with another."""
+    memo = FingerprintMemo(tmp_path)
+    memo.fingerprint(EfficientNetLite0, {}, "auto", Builds())
+    (entry,) = (tmp_path / "fingerprints").glob("*.json")
+
+    def refuse(self, missing_ok=False):
+        raise PermissionError(13, "Permission denied", str(self))
+
+    monkeypatch.setattr(Path, "unlink", refuse)
+    memo.clear()  # no exception
+    assert entry.exists()
+    monkeypatch.undo()
+    memo.clear()
+    assert not (tmp_path / "fingerprints").exists()

@@ -88,11 +88,16 @@ class FingerprintMemo:
         return fingerprint
 
     def clear(self) -> None:
-        """Forget every remembered fingerprint (the folder goes too)."""
+        """Forget every remembered fingerprint (the folder goes too).
+
+        Called while a failed run cleans up: a file that cannot go stays (a sound entry,
+        and only a shortcut), so the run's own error is the one reported.
+        """
         if self.dir is None or not self.dir.is_dir():
             return
-        for path in self.dir.glob("*.json"):
-            path.unlink(missing_ok=True)
+        with contextlib.suppress(OSError):
+            for path in self.dir.glob("*.json"):
+                path.unlink(missing_ok=True)
         with contextlib.suppress(OSError):  # something else in it: not ours to remove
             self.dir.rmdir()
 
