@@ -192,3 +192,46 @@ def test_vit_position_embeddings_and_transformer_layers_export(tmp_path):
     assert backend_of(d) == "onnxruntime", d._backend.notes
     assert np.abs(got - eager).max() <= TOLERANCE
     assert torch.backends.mha.get_fastpath_enabled()  # restored after the export
+
+
+def _flip_middle_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x01  # inside the weights: the file still loads and runs
+    path.write_bytes(bytes(data))
+    return bytes(data)
+
+
+def test_every_export_is_sealed_and_damaged_bytes_are_never_loaded(tmp_path, monkeypatch):
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    want = d.describe(images())
+    (path,) = tmp_path.glob("*.onnx")
+    seal = path.with_name(path.name + ".sha256")
+    assert seal.read_text().split()[0] == hashlib.sha256(path.read_bytes()).hexdigest()
+    damaged = _flip_middle_byte(path)
+    loaded = []
+    real_load = backend._load
+    monkeypatch.setattr(backend, "_load", lambda data, t: loaded.append(data) or real_load(data, t))
+    fresh = TinyNet()
+    configure(fresh, "onnxruntime", tmp_path)
+    got = fresh.describe(images())
+    assert damaged not in loaded and len(loaded) == 1  # the fresh export only
+    assert backend_of(fresh) == "onnxruntime" and np.abs(got - want).max() <= TOLERANCE
+    (entry,) = fresh._backend.recomputed
+    assert path.name in entry["what"] and "checksum mismatch" in entry["why"]
+    # the export on disk is a sound one again, vouched for by its seal
+    assert seal.read_text().split()[0] == hashlib.sha256(path.read_bytes()).hexdigest()
+    assert path.read_bytes() != damaged
+
+
+def test_an_export_without_its_seal_is_exported_again(tmp_path):
+    d = TinyNet()
+    configure(d, "onnxruntime", tmp_path)
+    d.describe(images())
+    (path,) = tmp_path.glob("*.onnx")
+    path.with_name(path.name + ".sha256").unlink()  # as an older vprbench left it
+    fresh = TinyNet()
+    configure(fresh, "onnxruntime", tmp_path)
+    fresh.describe(images())
+    assert [e["why"] for e in fresh._backend.recomputed] == ["no checksum; exported again"]
+    assert path.with_name(path.name + ".sha256").is_file()

@@ -34,12 +34,12 @@ from vprbench.faults import (
 from vprbench.integrity import (
     check_descriptors,
     check_records,
-    checkpoint_damage,
     read_cell_records,
     seal,
+    sidecar_damage,
     unseal,
     write_cell_records,
-    write_checkpoint_digest,
+    write_sidecar_digest,
 )
 from vprbench.results import write_text
 
@@ -223,17 +223,17 @@ def test_cache_refuses_to_store_or_load_non_finite(tmp_path):
 def test_checkpoint_digest_detects_a_flipped_bit(tmp_path):
     path = tmp_path / "step_000002.pt"
     path.write_bytes(b"\x00" * 64)
-    assert checkpoint_damage(path) == "no checksum"
+    assert sidecar_damage(path) == "no checksum"
     import hashlib
 
-    write_checkpoint_digest(path, hashlib.sha256(path.read_bytes()).hexdigest())
-    assert checkpoint_damage(path) is None
+    write_sidecar_digest(path, hashlib.sha256(path.read_bytes()).hexdigest())
+    assert sidecar_damage(path) is None
     blob = bytearray(path.read_bytes())
     blob[10] ^= 0x40
     path.write_bytes(bytes(blob))
-    assert checkpoint_damage(path) == "checksum mismatch"
+    assert sidecar_damage(path) == "checksum mismatch"
     path.unlink()
-    assert checkpoint_damage(path) == "missing"
+    assert sidecar_damage(path) == "missing"
 
 
 def _train_toy(tmp_path, **extra):
@@ -264,7 +264,7 @@ def test_damaged_last_checkpoint_is_retrained_not_used(tmp_path):
     assert result.resumed_from == 6
     for a, b in zip(model.state_dict().values(), ref.state_dict().values(), strict=True):
         assert torch.equal(a, b)
-    assert checkpoint_damage(last) is None  # written again
+    assert sidecar_damage(last) is None  # written again
 
 
 def test_selection_whose_chosen_checkpoint_is_gone_is_redone(tmp_path):

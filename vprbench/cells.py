@@ -19,6 +19,7 @@ from vprbench.data import ADAPTERS, PlaceSet, select
 from vprbench.data.store import ImageStore
 from vprbench.describe import Describer
 from vprbench.describe.backend import backend_of, configure
+from vprbench.finetune import training_code
 from vprbench.integrity import check_descriptors, check_records, read_cell_records
 from vprbench.localize import GlobalLocalizer, HierarchicalLocalizer, LocalizerCache, Prediction
 from vprbench.matrix import Cell, Setting, config_hash
@@ -75,7 +76,10 @@ def cell_tag(protocol: Protocol, cell: Cell, places: PlaceSet, base_fps: dict[st
             "selection": [protocol.map.sequences, protocol.queries.sequences],
             "localization": protocol.localization.identity(exclude=("d", "mode")),
             "training": {
-                stage: protocol.training.model_dump(mode="json")[stage]
+                stage: {
+                    **protocol.training.model_dump(mode="json")[stage],
+                    "code": training_code(cell.stage_loss(stage)),  # an edit trains again
+                }
                 for stage in stages
                 if cell.stage_loss(stage) != "none"
             },
@@ -153,6 +157,8 @@ class CachedDescribe:
         self.seconds: dict[str, float] = {}
         self.images: dict[str, int] = {}
         self.backends: dict[str, str] = {}
+        #: damaged artifacts of describing made anew (ONNX exports), for the manifest
+        self.recomputed: list[dict[str, str]] = []
 
     def __call__(
         self, describer: Describer, rows: pd.DataFrame, cell: Cell, which: str
@@ -193,6 +199,10 @@ class CachedDescribe:
             )
             check_descriptors(out, describer, sub["id"].tolist())
             self.backends[describer.name] = backend_of(describer)
+            backend = getattr(describer, "_backend", None)
+            if backend is not None and backend.recomputed:
+                self.recomputed.extend(backend.recomputed)
+                backend.recomputed.clear()
             self.seconds[describer.name] = (
                 self.seconds.get(describer.name, 0.0) + time.perf_counter() - start
             )

@@ -24,6 +24,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,11 +36,11 @@ from vprbench.data import PlaceSet, representatives
 from vprbench.data.lazy import LazyImages
 from vprbench.describe import Describer, build_describer, describe_images
 from vprbench.errors import ProtocolError
-from vprbench.integrity import checkpoint_damage, file_sha256, remove_checkpoint, seal, unseal
 from vprbench.localize import descriptor_distances
 from vprbench.matrix import config_hash
 from vprbench.protocol import DescriberConf, StageTraining, ValidationConf, loss_label
 from vprbench.results import write_json, write_table
+from vprbench.seals import file_sha256, remove_with_sidecar, seal, sidecar_damage, unseal
 
 __all__ = ["TrainedModel", "finetune", "resolve_stage", "split_validation"]
 
@@ -249,6 +250,53 @@ def validation_score(
     return score, float(measured.mean()) if len(measured) else 0.0
 
 
+#: The modules every fine-tuning runs besides its describer's and its losses': samplers,
+#: trainer, checkpoint selection, validation scoring, curricula and parameter sets,
+#: with what they import ...
+TRAINING_MODULES = (
+    "vprbench.data.lazy",
+    "vprbench.data.places",
+    "vprbench.localize",
+    "vprbench.losses",
+    "vprbench.losses.base",
+    "vprbench.losses.curriculum",
+    "vprbench.losses.paramsets",
+    "vprbench.losses.schedule",
+    "vprbench.train",
+    "vprbench.train.sampling",
+    "vprbench.train.select",
+    "vprbench.train.trainer",
+)
+#: ... and this module's own code (what else it imports, the protocol's schema and the
+#: matrix, is the protocol's identity, which keys a training already).
+TRAINING_ALONE = ("vprbench.finetune",)
+
+
+def _loss_names(spec: Any) -> list[str]:
+    """The loss names (registered or ``"module:attr"``) a loss spec builds."""
+    if isinstance(spec, str):
+        return [spec]
+    if isinstance(spec, Mapping):
+        if isinstance(spec.get("curriculum"), Mapping):
+            parts = spec["curriculum"]
+            return _loss_names(parts.get("easy")) + _loss_names(parts.get("hard"))
+        return _loss_names(spec.get("name"))
+    return []
+
+
+def training_code(loss_spec: Any) -> str:
+    """sha256 of the code a fine-tuning with ``loss_spec`` runs (built-in or plug-in):
+    :data:`TRAINING_MODULES` and the modules of its losses, with what they import
+    (:func:`~vprbench.describe.fingerprint.modules_code_hash`). It keys checkpoints and
+    trained cells, so an edited sampler, trainer, selection rule, curriculum or loss
+    trains again instead of reusing what the old code trained. Nothing is imported."""
+    from vprbench.describe.fingerprint import modules_code_hash
+    from vprbench.losses import LOSSES
+
+    losses = [LOSSES.module_of(name) for name in _loss_names(loss_spec) if name != "none"]
+    return modules_code_hash([*TRAINING_MODULES, *filter(None, losses)], TRAINING_ALONE)
+
+
 def _slug(text: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.=+-]+", "_", text).strip("_")[:40]
 
@@ -277,6 +325,7 @@ def checkpoint_dir(
         "training": conf.model_dump(mode="json"),
         "validation": validation.model_dump(mode="json"),
         "d": d,
+        "code": training_code(loss_spec),
     }
     data = config_hash([places.fingerprint, list(train_rows["id"]), list(val_rows["id"])])
     key = checkpoint_key(config, data, seed)
@@ -383,7 +432,7 @@ def finetune(
         write_json(selection, seal(chosen))
         for path in saved:
             if path not in keep:
-                remove_checkpoint(path)
+                remove_with_sidecar(path)
     load_checkpoint(directory / chosen["checkpoint"], model)
     model.eval()
     if chosen.get("fingerprint") != describer.fingerprint():
@@ -447,7 +496,7 @@ def _check_stored(directory: Path) -> list[str]:
                 problem = f"selection.json: {problem}"
             else:
                 for name in chosen.get("checkpoints", []):
-                    damage = checkpoint_damage(directory / name)
+                    damage = sidecar_damage(directory / name)
                     if damage is not None:
                         problem = f"{name} (listed by selection.json): {damage}"
                         break
@@ -460,7 +509,7 @@ def _check_stored(directory: Path) -> list[str]:
     if problem is not None:
         logger.warning("%s: %s; training again and validating again", directory, problem)
         for path in saved:
-            remove_checkpoint(path)
+            remove_with_sidecar(path)
         for orphan in directory.glob("step_*.pt.sha256"):  # of a checkpoint already gone
             orphan.unlink(missing_ok=True)
         selection.unlink(missing_ok=True)
@@ -468,11 +517,11 @@ def _check_stored(directory: Path) -> list[str]:
     if selection.exists():
         return []
     for n, path in enumerate(saved):
-        damage = checkpoint_damage(path)
+        damage = sidecar_damage(path)
         if damage is not None:
             # this and every later checkpoint are trained again (each is a candidate)
             for later in saved[n:]:
-                remove_checkpoint(later)
+                remove_with_sidecar(later)
             logger.warning("%s: %s; training again from the checkpoint before it", path, damage)
             return [f"{directory.name}/{path.name}: {damage}; retrained from step before"]
     return []

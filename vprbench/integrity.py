@@ -9,7 +9,8 @@ and recomputed, never reused:
   "cell", "rows", "records_sha256", ...}``; that digest covers tag, cell id and the CSV
   bytes. On read the records must also be one row per expected query
   (:func:`check_records`);
-- training checkpoints (``step_XXXXXX.pt``): the sidecar ``step_XXXXXX.pt.sha256``;
+- training checkpoints (``step_XXXXXX.pt``) and ONNX exports (``<key>.onnx``): the
+  sidecar ``<file>.sha256`` (:func:`write_sidecar_digest`, :func:`sidecar_damage`);
 - ``selection.json`` and ``manifest.json``: sealed JSON, an embedded ``"sha256"`` over
   the canonical JSON of every other key (:func:`seal`, :func:`unseal`).
 
@@ -30,20 +31,28 @@ import pandas as pd
 
 from vprbench.metrics import INDEX_RECALL_COLUMNS
 from vprbench.results import write_atomic, write_json
+from vprbench.seals import (
+    file_sha256,
+    read_sidecar_digest,
+    seal,
+    sidecar_damage,
+    unseal,
+    write_sidecar_digest,
+)
 
 __all__ = [
     "RECORD_FORMAT",
     "check_descriptors",
     "check_records",
-    "checkpoint_damage",
     "file_sha256",
     "read_cell_records",
-    "read_checkpoint_digest",
+    "read_sidecar_digest",
     "record_digest",
     "seal",
+    "sidecar_damage",
     "unseal",
     "write_cell_records",
-    "write_checkpoint_digest",
+    "write_sidecar_digest",
 ]
 
 #: bump when the record sidecar's meaning changes (old sidecars then fail verification)
@@ -196,81 +205,3 @@ def check_descriptors(desc: Any, describer: Any, ids: list[str]) -> None:
             f"describer '{name}' returned non-finite (NaN or inf) descriptors for "
             f"{len(bad)} of {len(ids)} images, first: {first}"
         )
-
-
-# ----------------------------------------------------------------------------- sealed JSON
-
-
-def _canonical(data: Any) -> bytes:
-    return json.dumps(data, sort_keys=True, separators=(",", ":"), default=str).encode()
-
-
-def seal(data: dict[str, Any]) -> dict[str, Any]:
-    """``data`` plus ``"sha256"``: the digest of the canonical JSON of the other keys."""
-    body = {k: v for k, v in data.items() if k != "sha256"}
-    # round trip first, so the digest is that of what a reader will parse
-    body = json.loads(json.dumps(body, default=str))
-    return {**body, "sha256": hashlib.sha256(_canonical(body)).hexdigest()}
-
-
-def unseal(data: Any, *, required: bool = True) -> str | None:
-    """What is wrong with a sealed object, or None when its digest matches.
-
-    ``required=False`` accepts an object with no seal at all (files of older versions).
-    """
-    if not isinstance(data, dict):
-        return "not a JSON object"
-    if "sha256" not in data:
-        return "no checksum" if required else None
-    body = {k: v for k, v in data.items() if k != "sha256"}
-    if hashlib.sha256(_canonical(body)).hexdigest() != data["sha256"]:
-        return "checksum mismatch (edited or damaged)"
-    return None
-
-
-# ----------------------------------------------------------------------------- checkpoints
-
-
-def file_sha256(path: Path) -> str:
-    hasher = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            hasher.update(block)
-    return hasher.hexdigest()
-
-
-def _digest_path(path: Path) -> Path:
-    return Path(path).with_name(Path(path).name + ".sha256")
-
-
-def write_checkpoint_digest(path: Path, digest: str) -> None:
-    """The sidecar ``<checkpoint>.sha256`` (written after the checkpoint itself)."""
-    write_atomic(_digest_path(path), lambda tmp: tmp.write_text(f"{digest}  {Path(path).name}\n"))
-
-
-def read_checkpoint_digest(path: Path) -> str | None:
-    try:
-        text = _digest_path(path).read_text().split()
-    except (OSError, UnicodeDecodeError):
-        return None
-    return text[0] if text and len(text[0]) == 64 else None
-
-
-def checkpoint_damage(path: Path) -> str | None:
-    """Why the checkpoint at ``path`` must not be used, or None when it matches its digest."""
-    path = Path(path)
-    if not path.is_file():
-        return "missing"
-    expected = read_checkpoint_digest(path)
-    if expected is None:
-        return "no checksum"
-    try:
-        actual = file_sha256(path)
-    except OSError as exc:
-        return f"unreadable ({exc.strerror or exc})"
-    return None if actual == expected else "checksum mismatch"
-
-
-def remove_checkpoint(path: Path) -> None:
-    Path(path).unlink(missing_ok=True)
-    _digest_path(path).unlink(missing_ok=True)

@@ -175,6 +175,18 @@ class Registry(Generic[T]):
         self.check(name)
         return "?"
 
+    def module_of(self, name: str) -> str:
+        """The module ``name``'s entry comes from, found without importing it ("" when it
+        is an object without one)."""
+        self.check(name)
+        entry = self._entries.get(name, name)
+        if isinstance(entry, str):
+            return entry.partition(":")[0]
+        module = getattr(entry, "__module__", None)
+        if not isinstance(module, str) or isinstance(entry, type):
+            return module if isinstance(module, str) else ""
+        return getattr(type(entry), "__module__", module)  # an instance: its class's
+
     def names(self) -> list[str]:
         self._load_entry_points()
         return sorted(self._entries)

@@ -6,6 +6,7 @@ import contextlib
 import json
 import os
 import platform
+import re
 import subprocess
 import tempfile
 from collections.abc import Callable
@@ -133,8 +134,38 @@ def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
     )
 
 
+#: The CPU flags that change which vector kernels numpy, torch and ONNX Runtime run
+#: (and so the last bits of a float sum): x86 SIMD and its extensions, ARM's.
+_VECTOR_FLAG = re.compile(r"^(sse\w*|ssse3|avx\w*|fma\w*|f16c|amx\w*|neon|asimd\w*|sve\w*)$")
+
+
+def cpu_info() -> dict[str, str]:
+    """The CPU's model and its vector extensions, so a difference between machines can
+    be told from a difference in code (Linux's /proc/cpuinfo; elsewhere what
+    :mod:`platform` says)."""
+    model, flags = platform.processor() or platform.machine(), ""
+    try:
+        text = Path("/proc/cpuinfo").read_text(errors="replace")
+    except OSError:
+        text = ""
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        key = key.strip().lower()
+        if key in ("model name", "hardware", "cpu model") and value.strip():
+            model = value.strip()
+        elif key in ("flags", "features") and not flags:
+            flags = " ".join(f for f in value.split() if _VECTOR_FLAG.match(f))
+        if key == "" and model and flags:
+            break  # the first processor says it for all
+    return {"cpu": model or "unknown", "cpu_vector_extensions": flags or "unknown"}
+
+
 def package_versions() -> dict[str, str]:
-    versions = {"python": platform.python_version(), "platform": platform.platform()}
+    versions = {
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+        **cpu_info(),
+    }
     for name in TRACKED_PACKAGES:
         try:
             versions[name] = metadata.version(name)

@@ -236,6 +236,8 @@ def _run_environment(
             mine["images"] += int(entry["images"])
             if "backend" in entry:
                 mine.setdefault("backend", entry["backend"])
+        state["recomputed"].extend(describe.recomputed)
+        describe.recomputed.clear()
         write_cell_records(path, records, tag, cell.cell_id, describe=timing)
         done[cell.cell_id] = records
         log.info(

@@ -7,9 +7,12 @@ A trainable describer (``TrainableDescriber._describe`` calls :func:`preprocess`
 - through ONNX Runtime (CPU) under ``auto`` and ``onnxruntime``: the network is
   exported once per (describer fingerprint, input shape), the fingerprint carrying the
   weights' hash so a fine-tuned model gets its own export, to ``<cache>/onnx/`` beside
-  the descriptors, and checked against eager on the first batch it sees. A difference
-  above ``TOLERANCE`` (or an export ORT cannot load) falls back to eager for that
-  network, with one warning that says so.
+  the descriptors, and checked against eager on the first batch it sees. Every export
+  is sealed: its sha256 is written beside it (``<key>.onnx.sha256``) and verified each
+  time it is loaded, so a damaged export (a flipped bit in its weights passes the eager
+  check only too easily) is exported again and listed in the manifest's ``recomputed``.
+  A difference above ``TOLERANCE`` (or an export ORT cannot load) falls back to eager
+  for that network, with one warning that says so.
 
 The backend and thread count are not part of the protocol hash: both only change speed
 (and descriptors by at most ``TOLERANCE``).
@@ -17,6 +20,7 @@ The backend and thread count are not part of the protocol hash: both only change
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import ctypes.util
 import hashlib
@@ -30,6 +34,7 @@ import numpy as np
 
 from vprbench.errors import ResourceError, VPRBenchError
 from vprbench.results import write_atomic
+from vprbench.seals import remove_with_sidecar, sidecar_damage, write_sidecar_digest
 
 BACKENDS = ("auto", "torch", "onnxruntime")
 #: Largest |eager - ONNX Runtime| accepted on any element of a unit-norm descriptor.
@@ -108,6 +113,8 @@ class _Backend:
         self.kind, self.cache_dir, self.threads = kind, cache_dir, threads
         self.sessions: dict[str, Any] = {}  # key -> ort session, or None: use eager
         self.notes: list[str] = []
+        #: damaged exports found and made again ({"what", "why"}), for the manifest
+        self.recomputed: list[dict[str, str]] = []
 
 
 def backend_of(describer: Any) -> str:
@@ -163,10 +170,11 @@ def forward(describer: Any, x: Any) -> np.ndarray:
 def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> Any:
     """Load the cached export (or export), and verify it against eager on ``x``.
 
-    A cached file that fails to load or to match is exported again, once; only a fresh
-    export that fails falls back to eager. A fresh export is stored only once it
-    matches, and a cache that cannot take it (a full or read-only disk) costs the next
-    run an export, not this one its session.
+    A cached file whose bytes are not those its sidecar digest vouches for is never
+    loaded; it, or one that fails to load or to match, is exported again, once; only a
+    fresh export that fails falls back to eager. A fresh export is stored (and then
+    sealed) only once it matches, and a cache that cannot take it (a full or read-only
+    disk) costs the next run an export, not this one its session.
     """
     name = getattr(describer, "name", type(describer).__name__)
     path = None if state.cache_dir is None else Path(state.cache_dir) / f"{key}.onnx"
@@ -175,26 +183,45 @@ def _session(describer: Any, model: Any, x: Any, key: str, state: _Backend) -> A
     for cached in (True, False):
         if cached and (path is None or not path.is_file()):
             continue
-        try:
-            data = path.read_bytes() if cached else _export(model, x)
-            session = _load(data, state.threads)
-            got = session.run(None, {"images": x.contiguous().numpy()})[0]
-        except Exception as exc:  # any exporter or ORT failure: eager still works
-            problem = f"ONNX export/load failed ({type(exc).__name__}: {exc})"
-            continue
-        diff = float(np.max(np.abs(got - want))) if got.shape == want.shape else np.inf
-        if np.isfinite(diff) and diff <= TOLERANCE:
-            if not cached and path is not None:
-                _store(path, data, state)
-            return session
-        problem = f"ONNX Runtime differs from torch by {diff:.2e} (> {TOLERANCE:g})"
+        problem = _try_session(path, model, x, want, cached, state)
+        if not isinstance(problem, str):
+            return problem
+        if cached:  # damaged or stale: never used again, made anew below
+            assert path is not None
+            what = f"ONNX export {path.name} of describer {name!r}"
+            state.recomputed.append({"what": what, "why": f"{problem}; exported again"})
+            with contextlib.suppress(OSError):  # a read-only cache keeps it, still unused
+                remove_with_sidecar(path)
     _warn(state, f"describer {name!r}: {problem} on {len(x)} images; using torch")
     return None
 
 
+def _try_session(
+    path: Path | None, model: Any, x: Any, want: np.ndarray, cached: bool, state: _Backend
+) -> Any:
+    """A verified session of the cached (or a fresh) export, or why there is none."""
+    try:
+        data = path.read_bytes() if cached and path is not None else _export(model, x)
+        damage = sidecar_damage(path, data) if cached and path is not None else None
+        if damage is not None:
+            return damage
+        session = _load(data, state.threads)
+        got = session.run(None, {"images": x.contiguous().numpy()})[0]
+    except Exception as exc:  # any exporter or ORT failure: eager still works
+        return f"ONNX export/load failed ({type(exc).__name__}: {exc})"
+    diff = float(np.max(np.abs(got - want))) if got.shape == want.shape else np.inf
+    if not (np.isfinite(diff) and diff <= TOLERANCE):
+        return f"ONNX Runtime differs from torch by {diff:.2e} (> {TOLERANCE:g})"
+    if not cached and path is not None:
+        _store(path, data, state)
+    return session
+
+
 def _store(path: Path, data: bytes, state: _Backend) -> None:
+    digest = hashlib.sha256(data).hexdigest()
     try:
         write_atomic(path, lambda tmp: tmp.write_bytes(data))
+        write_sidecar_digest(path, digest)  # the seal goes last, as a checkpoint's
     except ResourceError as exc:  # write_atomic's OSError
         _warn(state, f"could not cache the ONNX export at {path} ({exc}); using it unstored")
 

@@ -35,7 +35,9 @@ The contract
 mode. :func:`vprbench.describe.contract.trainability_problem` says in one line what a
 class or instance misses. The harness derives the :meth:`Describer.fingerprint` (the
 cache key of a describer's outputs) itself: class, version, conf, the code of the
-plug-in's package or folder, and a hash of ``model``'s actual tensors.
+plug-in's package or folder and every module it imports from outside the standard
+library and installed distributions, a hash of ``model``'s actual tensors, and the
+content of every file its ``__init__`` read (:mod:`vprbench.describe.reads`).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ import numpy as np
 from tqdm import tqdm
 
 from vprbench.describe.fingerprint import code_hash, tensor_hash
+from vprbench.describe.reads import BUILD_READS, watched
 from vprbench.errors import VPRBenchError, excerpt
 
 Loader = Callable[[np.ndarray], np.ndarray]
@@ -131,7 +134,10 @@ class Describer:
         super().__init_subclass__(**kwargs)
         if not cls.__dict__.get("name"):
             cls.name = cls.__name__
+        if "__init__" in cls.__dict__:  # every build notes the files it reads
+            cls.__init__ = watched(cls.__dict__["__init__"])  # type: ignore[method-assign]
 
+    @watched
     def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
         self.conf: dict[str, Any] = self.check_conf(conf)
         self.device = device
@@ -248,8 +254,9 @@ class Describer:
         Derived by the harness, not by the plug-in: class, ``version``, resolved conf,
         the code of the class (:func:`~vprbench.describe.fingerprint.code_hash`: its
         package or folder, or the ``vprbench`` modules it imports), the actual tensors of
-        ``self.model`` when it is a torch module (so fine-tuning changes it), and
-        :meth:`weights_hash` for anything else a plug-in wants covered.
+        ``self.model`` when it is a torch module (so fine-tuning changes it), the
+        content of every file read while it was built (:mod:`~vprbench.describe.reads`),
+        and :meth:`weights_hash` for anything else a plug-in wants covered.
         """
         payload = {
             "describer": f"{type(self).__module__}.{type(self).__qualname__}",
@@ -259,6 +266,9 @@ class Describer:
             "tensors": tensor_hash(self),
             "code": code_hash(type(self)),
         }
+        reads = self.__dict__.get(BUILD_READS)
+        if reads:  # by content: the same weights moved elsewhere are the same describer
+            payload["reads"] = sorted(reads.values())
         text = json.dumps(payload, sort_keys=True, default=_json_default)
         return hashlib.sha256(text.encode()).hexdigest()
 

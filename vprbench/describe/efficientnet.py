@@ -18,7 +18,7 @@ from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.fingerprint import library_inputs
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError, excerpt
-from vprbench.integrity import file_sha256
+from vprbench.seals import file_sha256
 
 if TYPE_CHECKING:
     import torch

@@ -18,6 +18,7 @@ them:
 from __future__ import annotations
 
 import ast
+import contextlib
 import functools
 import hashlib
 import inspect
@@ -28,16 +29,6 @@ from typing import Any
 #: A package with more files than this is hashed through its imports only (a plug-in
 #: that lives inside some huge package should not read all of it).
 MAX_PACKAGE_FILES = 2000
-
-
-def _module_file(root: Path, name: str) -> Path | None:
-    """The file of module ``name`` under ``root`` (a ``sys.path``-style folder), if any."""
-    parts = name.split(".")
-    base = root.joinpath(*parts)
-    for candidate in (base.with_suffix(".py"), base / "__init__.py"):
-        if candidate.is_file():
-            return candidate
-    return None
 
 
 def _stamp(path: Path) -> tuple[int, int]:
@@ -82,60 +73,167 @@ def _imported_names_at(path: Path, module: str, stamp: tuple[int, int]) -> froze
     return frozenset(names)
 
 
-def _import_closure(root: Path, module: str, allowed: Any) -> list[Path]:
-    """Files of ``module`` and of the modules under ``root`` it imports, transitively."""
-    seen: dict[str, Path] = {}
-    todo = [module]
+@functools.cache
+def _installation() -> tuple[tuple[Path, ...], tuple[Path, ...]]:
+    """(the standard library's folders, the folders installed distributions live in)."""
+    import site
+    import sysconfig
+
+    paths = sysconfig.get_paths()
+    stdlib = {paths[k] for k in ("stdlib", "platstdlib") if k in paths}
+    installed = {paths[k] for k in ("purelib", "platlib") if k in paths}
+    with contextlib.suppress(AttributeError):  # virtualenv's old site.py lacks these
+        installed.update(site.getsitepackages())
+        installed.add(site.getusersitepackages())
+    resolved = [tuple(sorted(Path(p).resolve() for p in group)) for group in (stdlib, installed)]
+    return resolved[0], resolved[1]
+
+
+def _under(path: Path, roots: tuple[Path, ...]) -> bool:
+    return any(path == r or r in path.parents for r in roots)
+
+
+def installation_file(path: Path) -> bool:
+    """Whether ``path`` belongs to the Python installation: the standard library or an
+    installed distribution (which count by name and version, not by their files)."""
+    stdlib, installed = _installation()
+    return _under(path, stdlib) or _under(path, installed)
+
+
+@functools.cache
+def _distributions() -> dict[str, list[str]]:
+    from importlib import metadata
+
+    return metadata.packages_distributions()
+
+
+def _distribution_versions(top: str) -> dict[str, str] | None:
+    """{distribution: version} of the installed distributions providing package ``top``."""
+    from importlib import metadata
+
+    names = _distributions().get(top)
+    if not names:
+        return None
+    out = {}
+    for name in names:
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "none"
+    return out
+
+
+def _find_module(name: str) -> Path | None:
+    """The file module ``name`` is (or would be) imported from; found through the import
+    system without importing anything. None: a builtin, frozen or missing module."""
+    from importlib.machinery import PathFinder
+
+    module = sys.modules.get(name)
+    spec = getattr(module, "__spec__", None) if module is not None else None
+    if spec is None:
+        parts = name.split(".")
+        spec = PathFinder.find_spec(parts[0])
+        for i in range(1, len(parts)):
+            parent = sys.modules.get(".".join(parts[:i]))
+            locations = getattr(parent, "__path__", None) or (
+                spec.submodule_search_locations if spec is not None else None
+            )
+            if not locations:
+                return None
+            spec = PathFinder.find_spec(".".join(parts[: i + 1]), list(locations))
+    origin = getattr(spec, "origin", None)
+    if spec is None or not spec.has_location or not origin:
+        return None
+    return Path(origin).resolve()
+
+
+def code_closure(modules: Any) -> tuple[list[Path], dict[str, str]]:
+    """(source files, {distribution: version}) of ``modules`` and of what they import,
+    transitively, found through the import system (any folder on ``sys.path``).
+
+    A module of the standard library counts for nothing (the Python version is
+    recorded with every result); one of an installed distribution counts by the
+    distribution's name and version, and is not followed further; any other module (a
+    plug-in's, a helper's anywhere on ``sys.path``, vprbench's own) counts by its code,
+    and its imports are followed. Within vprbench only vprbench modules are followed:
+    a built-in's libraries are its declared build inputs.
+    """
+    stdlib_names = getattr(sys, "stdlib_module_names", frozenset())
+    files: set[Path] = set()
+    dists: dict[str, str] = {}
+    seen: set[str] = set()
+    todo = list(modules)
     while todo:
         name = todo.pop()
-        if name in seen or not allowed(name):
+        if name in seen:
             continue
-        path = _module_file(root, name)
+        seen.add(name)
+        top = name.split(".")[0]
+        if not top or top in sys.builtin_module_names or top in stdlib_names:
+            continue
+        path = _find_module(name)
         if path is None:
             continue
-        seen[name] = path
-        todo.extend(_imported_names(path, name))
-    return sorted(set(seen.values()))
+        inside = top == "vprbench"
+        if not inside and installation_file(path):
+            # a venv's standard-library folder holds its site-packages: ask that first
+            found = _distribution_versions(top) if _under(path, _installation()[1]) else {}
+            if found is not None:
+                dists.update(found)
+                continue  # else a module dropped into site-packages: by its code
+        files.add(path)
+        if path.suffix != ".py":
+            continue
+        names = _imported_names(path, name)
+        if inside:
+            names = frozenset(n for n in names if n.split(".")[0] == "vprbench")
+        else:  # importing a.b.c runs a/__init__.py and a/b/__init__.py too
+            parts = name.split(".")
+            todo.extend(".".join(parts[:i]) for i in range(1, len(parts)))
+        todo.extend(names)
+    return sorted(files), dict(sorted(dists.items()))
 
 
-def _source_root(module: str, path: Path) -> Path:
-    """The ``sys.path`` folder ``module`` was imported from."""
-    root = path.parent
-    for _ in range(module.count(".") + (path.name == "__init__.py")):
-        root = root.parent
-    return root
+def _package_modules(module: str) -> list[str] | None:
+    """Every module of the top-level package of ``module`` (None: not a package, or a
+    huge one, which is then hashed through its imports only)."""
+    top = module.split(".")[0]
+    package_dir = getattr(sys.modules.get(top), "__path__", None)
+    if not package_dir:
+        return None
+    root = Path(next(iter(package_dir))).resolve()
+    found = sorted(p for p in root.rglob("*.py") if "__pycache__" not in p.parts)
+    if len(found) > MAX_PACKAGE_FILES:
+        return None
+    names = []
+    for path in found:
+        rel = path.relative_to(root).with_suffix("").parts
+        rel = rel[:-1] if rel[-1] == "__init__" else rel
+        names.append(".".join((top, *rel)))
+    return names
 
 
-def files_of(cls: type) -> list[Path]:
-    """The source files :func:`code_hash` reads for ``cls`` (see the module docstring)."""
-    files: set[Path] = set()
+def code_inputs(cls: type) -> tuple[list[Path], dict[str, str]]:
+    """(files, distributions) :func:`code_hash` reads for ``cls`` (the module docstring)."""
+    modules: set[str] = set()
     for klass in cls.__mro__:
         if klass is object:
             continue
-        module = klass.__module__
         try:
-            source = inspect.getsourcefile(klass)
+            if not inspect.getsourcefile(klass):
+                continue
         except TypeError:  # a builtin or C extension class
             continue
-        if not source:
-            continue
-        path = Path(source).resolve()
-        root = _source_root(module, path)
-        top = module.split(".")[0]
-        if top == "vprbench":
-            files.update(_import_closure(root, module, lambda n: n.split(".")[0] == "vprbench"))
-            continue
-        mod = sys.modules.get(top)
-        package_dir = root / top
-        if getattr(mod, "__path__", None) and package_dir.is_dir():
-            found = sorted(p for p in package_dir.rglob("*.py") if "__pycache__" not in p.parts)
-            if len(found) <= MAX_PACKAGE_FILES:
-                files.update(p.resolve() for p in found)
-                continue
-        # A single module (or a huge package): it and what it imports from its folder.
-        files.update(_import_closure(root, module, lambda n: n.split(".")[0] != "vprbench"))
-        files.add(path)
-    return sorted(files)
+        module = klass.__module__
+        modules.add(module)
+        if module.split(".")[0] != "vprbench":
+            modules.update(_package_modules(module) or [])
+    return code_closure(sorted(modules))
+
+
+def files_of(cls: type) -> list[Path]:
+    """The source files :func:`code_hash` reads for ``cls``."""
+    return code_inputs(cls)[0]
 
 
 def _code_of(data: bytes) -> bytes:
@@ -164,18 +262,39 @@ def _code_of(data: bytes) -> bytes:
 
 @functools.cache
 def code_hash(cls: type) -> str:
-    """sha256 over the code (:func:`_code_of`) of the files of :func:`files_of`.
+    """sha256 over the code (:func:`_code_of`) of the files of :func:`code_inputs`, and
+    the names and versions of the installed distributions it imports.
 
     Cached per class for the process: the code that runs is the code imported at
     start, whatever happens to the files later.
     """
+    return _digest(*code_inputs(cls))
+
+
+def modules_code_hash(modules: Any, alone: Any = ()) -> str:
+    """:func:`code_hash` for modules named, not a class (e.g. the training path's):
+    ``modules`` with what they import, and the files of ``alone`` without what they
+    import. Cached for the process as :func:`code_hash` is."""
+    return _modules_code_hash(tuple(sorted(set(modules))), tuple(sorted(set(alone))))
+
+
+@functools.cache
+def _modules_code_hash(modules: tuple[str, ...], alone: tuple[str, ...]) -> str:
+    files, dists = code_closure(modules)
+    own = [p for p in map(_find_module, alone) if p is not None]
+    return _digest(sorted(set(files) | set(own)), dists)
+
+
+def _digest(files: list[Path], dists: dict[str, str]) -> str:
     digest = hashlib.sha256()
-    for path in files_of(cls):
+    for path in files:
         code = _file_code(path)
         if code is None:
             continue
         digest.update(f"{path.name}|{len(code)}|".encode())
         digest.update(code)
+    for name, version in dists.items():
+        digest.update(f"distribution|{name}|{version}|".encode())
     return digest.hexdigest()
 
 

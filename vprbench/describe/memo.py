@@ -15,6 +15,11 @@ and hashed again. The value stored is the fingerprint of a describer actually bu
 it is the one a build would give. An entry is sealed; one that is damaged, edited or
 filed under another key is not used (the describer is built, and the entry rewritten).
 
+Declared inputs are not trusted to be all: the entry also lists every file the build
+read (:mod:`vprbench.describe.reads`, e.g. a subclass's own weights file beside the
+built-in's declared one) with its sha256, and an entry whose files are not all still
+those bytes is not used either.
+
 A class with no ``build_inputs`` (the default, and every plug-in that does not
 declare them) is built every time, as before.
 """
@@ -31,14 +36,15 @@ from pathlib import Path
 from typing import Any
 
 from vprbench.describe.fingerprint import code_hash
+from vprbench.describe.reads import BUILD_READS
 from vprbench.errors import VPRBenchError
-from vprbench.integrity import seal, unseal
 from vprbench.results import write_json
+from vprbench.seals import file_sha256, seal, unseal
 
 log = logging.getLogger(__name__)
 
 #: Bumped when what a key covers changes: entries of another version are not read.
-MEMO_VERSION = 1
+MEMO_VERSION = 2
 _HEX64 = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -82,9 +88,10 @@ class FingerprintMemo:
             known = self._read(key)
             if known is not None:
                 return known
-        fingerprint = build().fingerprint()
+        describer = build()
+        fingerprint = describer.fingerprint()
         if key is not None:
-            self._write(key, cls, fingerprint)
+            self._write(key, cls, fingerprint, describer.__dict__.get(BUILD_READS) or {})
         return fingerprint
 
     def clear(self) -> None:
@@ -120,19 +127,36 @@ class FingerprintMemo:
         value = data.get("fingerprint") if problem is None else None
         if problem is None and not (isinstance(value, str) and _HEX64.match(value)):
             problem = "no fingerprint in it"
+        if problem is None:
+            problem = _changed_read(data.get("reads"))
         if problem is not None:
             log.warning("vprbench: fingerprint memo %s: %s; rebuilding", path, problem)
             return None
         return value
 
-    def _write(self, key: str, cls: type, fingerprint: str) -> None:
+    def _write(self, key: str, cls: type, fingerprint: str, reads: dict[str, str]) -> None:
         entry = {
             "memo": MEMO_VERSION,
             "key": key,
             "describer": f"{cls.__module__}.{cls.__qualname__}",
             "fingerprint": fingerprint,
+            "reads": reads,
         }
         try:
             write_json(self._path(key), seal(entry))
         except (OSError, VPRBenchError) as exc:  # a memo is only a shortcut
             log.warning("vprbench: fingerprint memo not written (%s)", exc)
+
+
+def _changed_read(reads: Any) -> str | None:
+    """Why the files a remembered build read are not what it read, or None."""
+    if not isinstance(reads, dict):
+        return "no list of the files its build read"
+    for path, digest in reads.items():
+        try:
+            now = file_sha256(Path(path))
+        except OSError:
+            return f"{path}, read by its build, is unreadable now"
+        if now != digest:
+            return f"{path}, read by its build, has changed"
+    return None

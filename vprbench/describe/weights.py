@@ -53,7 +53,7 @@ def weights_file_inputs(value: Any) -> dict[str, str] | None:
     ``value`` (its conf ``weights``): the file's sha256 and torch's version (its reader).
     None when ``value`` names no file: building the describer then says what is wrong."""
     from vprbench.describe.fingerprint import library_inputs
-    from vprbench.integrity import file_sha256
+    from vprbench.seals import file_sha256
 
     path = expand_weights(value) if isinstance(value, (str, Path)) else None
     if path is None or not path.is_file():

@@ -84,13 +84,13 @@ from tqdm import tqdm
 from vprbench.data.lazy import LazyImages
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
-from vprbench.integrity import (
-    checkpoint_damage,
-    file_sha256,
-    remove_checkpoint,
-    write_checkpoint_digest,
-)
 from vprbench.results import write_atomic
+from vprbench.seals import (
+    file_sha256,
+    remove_with_sidecar,
+    sidecar_damage,
+    write_sidecar_digest,
+)
 
 #: The run's logger (vprbench.runlog): a long training reports its progress in run.log
 #: and, without a terminal, on the console.
@@ -302,7 +302,7 @@ def load_checkpoint(path: Path, model: nn.Module | None = None) -> dict[str, Any
 
     A checkpoint whose ``.sha256`` sidecar does not match its bytes is refused.
     """
-    damage = checkpoint_damage(Path(path))
+    damage = sidecar_damage(Path(path))
     if damage is not None and damage != "no checksum":
         raise VPRBenchError(f"cannot read checkpoint '{path}': {damage}")
     try:
@@ -513,10 +513,10 @@ def _run(
     start = 0
     discarded: list[str] = []
     found = checkpoints(checkpoint_dir) if checkpoint_dir is not None else []
-    while found and (damage := checkpoint_damage(found[-1])) is not None:
+    while found and (damage := sidecar_damage(found[-1])) is not None:
         # never resume from a damaged checkpoint: drop it and go on from the one before
         discarded.append(f"{found[-1].name}: {damage}")
-        remove_checkpoint(found.pop())
+        remove_with_sidecar(found.pop())
     if found:
         state = load_checkpoint(found[-1])
         if state["config_hash"] != config_hash:
@@ -550,7 +550,7 @@ def _run(
 
         write_atomic(path, write)
         # the digest goes last: a kill between the two leaves a checkpoint that is not used
-        write_checkpoint_digest(path, digest[0])
+        write_sidecar_digest(path, digest[0])
 
     cache, rows, cache_seconds = None, None, 0.0
     if split is not None and start < total_steps:
