@@ -81,6 +81,10 @@ def _installation() -> tuple[tuple[Path, ...], tuple[Path, ...]]:
 
     paths = sysconfig.get_paths()
     stdlib = {paths[k] for k in ("stdlib", "platstdlib") if k in paths}
+    # the interpreter itself and what it ships beside the standard library
+    prefixes = {sys.prefix, sys.base_prefix, sys.exec_prefix, sys.base_exec_prefix}
+    stdlib.update(str(Path(p) / sub) for p in prefixes for sub in ("bin", "include", "lib"))
+    stdlib.add(str(Path(sys.executable).resolve().parent))
     installed = {paths[k] for k in ("purelib", "platlib") if k in paths}
     with contextlib.suppress(AttributeError):  # virtualenv's old site.py lacks these
         installed.update(site.getsitepackages())
