@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import errno
 import json
+import logging
 import os
 import signal
 import sys
@@ -558,6 +559,46 @@ def test_full_results_disk_gives_one_line(workspace, monkeypatch, capsys):
     cause = "no space left on the device (ENOSPC)"
     assert err == f"vprbench: error: cannot write {out_dir / 'summary.csv'}: {cause}\n"
     assert not list(out_dir.glob(".summary.csv.*"))
+
+
+def test_a_failed_rerun_leaves_the_finished_runs_log_and_writes_its_own_beside(
+    workspace, monkeypatch, capsys
+):
+    root, _, args = workspace
+    results, out_dir = _copy_reference(root, "full-log")
+    finished = (out_dir / "run.log").read_bytes()
+    real = results_module.write_atomic
+
+    def full_for_summary(path, write):
+        if Path(path).name == "summary.csv":
+            return real(path, lambda tmp: (_ for _ in ()).throw(OSError(errno.ENOSPC, "full")))
+        return real(path, write)
+
+    monkeypatch.setattr(results_module, "write_atomic", full_for_summary)
+    assert main([*args, "--results", str(results)]) == 2
+    assert (out_dir / "run.log").read_bytes() == finished  # the finished run's, untouched
+    assert "summary and figures: stopped" in (out_dir / "run.failed.log").read_text()
+    assert not (out_dir / "run.log.partial").exists()
+    monkeypatch.setattr(results_module, "write_atomic", real)
+    assert main([*args, "--results", str(results)]) == 0  # a run that finishes: its log
+    assert (out_dir / "run.log").read_bytes() != finished
+    assert not (out_dir / "run.failed.log").exists()
+
+
+def test_a_log_file_on_a_full_disk_prints_no_tracebacks(tmp_path, capsys, monkeypatch):
+    from vprbench.runlog import log, run_log
+
+    monkeypatch.setattr(log, "handlers", [])  # no console handler of an earlier test
+    with run_log(tmp_path):
+        handler = next(h for h in log.handlers if isinstance(h, logging.FileHandler))
+
+        def full(text):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        handler.stream.write = full
+        for _ in range(3):
+            log.warning("a line the disk cannot take")
+    assert "Traceback" not in capsys.readouterr().err
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -11,7 +11,9 @@ Progress bars are for an interactive terminal only: without one (CI, a pipe) or 
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import sys
 import time
 from collections.abc import Iterator
@@ -20,6 +22,8 @@ from pathlib import Path
 
 LOGGER = "vprbench"
 LOG_FILE = "run.log"
+PARTIAL_LOG = "run.log.partial"  # the log of a run still at work
+FAILED_LOG = "run.failed.log"  # the log of a run that failed beside a finished one
 FORMAT = "%(asctime)s %(levelname)-7s %(message)s"
 
 log = logging.getLogger(LOGGER)
@@ -49,12 +53,27 @@ def show_progress(requested: bool) -> bool:
     return requested and sys.stderr.isatty()
 
 
+class _LogFile(logging.FileHandler):
+    """A log file whose failed writes (a full disk) are dropped, not printed as a
+    traceback per record: the run's own one-line error is what the user should read."""
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        self.failed = True
+
+
 @contextmanager
 def run_log(out_dir: Path) -> Iterator[Path]:
-    """Write ``out_dir/run.log`` (replaced at each run) while the block runs."""
-    path = Path(out_dir) / LOG_FILE
+    """Log this run to ``out_dir/run.log`` while the block runs.
+
+    The log is written as ``run.log.partial`` and becomes ``run.log`` when the block
+    finishes, or fails where no run has finished before: nothing a finished run wrote
+    changes unless the new run finishes too. A run that fails beside a finished run's
+    log leaves that log as it was and its own beside it, as ``run.failed.log``.
+    """
+    out_dir = Path(out_dir)
+    path, live = out_dir / LOG_FILE, out_dir / PARTIAL_LOG
     path.parent.mkdir(parents=True, exist_ok=True)
-    handler = logging.FileHandler(path, mode="w", encoding="utf-8")
+    handler = _LogFile(live, mode="w", encoding="utf-8")
     handler.setFormatter(logging.Formatter(FORMAT))
     handler.setLevel(logging.DEBUG)
     if log.level == logging.NOTSET or log.level > logging.DEBUG:
@@ -63,13 +82,20 @@ def run_log(out_dir: Path) -> Iterator[Path]:
     logging.captureWarnings(True)
     log.addHandler(handler)
     warnings_logger.addHandler(handler)
+    finished = False
     try:
         yield path
+        finished = True
     finally:
         log.removeHandler(handler)
         warnings_logger.removeHandler(handler)
         logging.captureWarnings(False)
         handler.close()
+        target = path if finished or not path.exists() else out_dir / FAILED_LOG
+        with contextlib.suppress(OSError):  # a log is not worth the run's own error
+            os.replace(live, target)
+            if finished:
+                (out_dir / FAILED_LOG).unlink(missing_ok=True)  # of an earlier failure
 
 
 @contextmanager
