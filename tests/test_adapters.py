@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import re
 from pathlib import Path
@@ -20,8 +22,26 @@ from vprbench.data.unwrap import unwrap_omni
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
 from vprbench.matrix import resolve_setting
 from vprbench.protocol import parse_protocol
+from vprbench.runlog import configure_console, log
 from vprbench.world import get_world
 from vprbench.world.export import write_cold_layout
+
+
+@contextlib.contextmanager
+def logged_warning(pattern: str):
+    """The block logs a warning matching ``pattern`` on the vprbench logger."""
+    records: list[logging.LogRecord] = []
+    handler = logging.Handler(logging.WARNING)
+    handler.emit = records.append  # type: ignore[method-assign]
+    log.addHandler(handler)
+    try:
+        yield records
+    finally:
+        log.removeHandler(handler)
+    assert any(re.search(pattern, r.getMessage()) for r in records), [
+        r.getMessage() for r in records
+    ]
+
 
 SIZE = [8, 32]
 
@@ -270,13 +290,20 @@ def test_cold_unreadable_image_is_an_error_naming_the_file(tmp_path):
         COLD.load("FR-A", {"root": str(root)}, tmp_path / "cache")
 
 
-def test_cold_skips_unreadable_images_and_lists_them(tmp_path):
+def test_cold_skips_unreadable_images_and_lists_them(tmp_path, capsys):
     root = cold_tree(tmp_path / "c")
     bad = root / "FR-A" / "TestNight" / "kitchen" / "n_2_x3.4_y-2.2_a178.jpeg"
     bad.write_bytes(b"")
     params = {"root": str(root), "on_bad_image": "skip", "size": SIZE}
-    with pytest.warns(UserWarning, match="skipped 1 unreadable image"):
+    console = configure_console(-1)  # as the CLI's -q: warnings still show
+    capsys.readouterr()
+    try:
         places = COLD.load("FR-A", params, tmp_path / "cache")
+    finally:
+        log.removeHandler(console)  # it writes to this test's captured stderr
+    (line,) = capsys.readouterr().err.splitlines()  # one line, on the console
+    assert "skipped 1 unreadable image(s): n_2_x3.4_y-2.2_a178.jpeg" in line
+    assert line.startswith("vprbench: warning:") and "empty file" in line
     assert len(places.table) == 11
     assert places.meta["skipped_images"] == [
         {
@@ -296,8 +323,7 @@ def test_truncated_png_header_check_then_full_check(tmp_path):
     assert places.meta["skipped_images"] == []
     with pytest.raises(VPRBenchError, match=re.escape(str(bad)) + ".*check=full"):
         places.load(places.table)
-    with pytest.warns(UserWarning, match="skipped 1"):
-        places = COLD.load("FR-A", {**params, "check": "full"}, tmp_path / "cache")
+    places = COLD.load("FR-A", {**params, "check": "full"}, tmp_path / "cache")
     assert [s["path"] for s in places.meta["skipped_images"]] == [str(bad)]
     assert "decode" in places.meta["skipped_images"][0]["reason"]
     with pytest.raises(VPRBenchError, match=re.escape(str(bad)) + ".*decode"):
@@ -596,7 +622,7 @@ def test_360loc_unreadable_image_skip(tmp_path):
     bad.write_text("garbage")
     with pytest.raises(VPRBenchError, match=r"00001\.png \(listed in atrium/pose/query_gt_360_day"):
         LOC360.load("atrium", {"root": str(root)}, tmp_path / "cache")
-    with pytest.warns(UserWarning):
+    with logged_warning("skipped 1 unreadable image"):
         places = LOC360.load("atrium", {"root": str(root), "on_bad_image": "skip"}, tmp_path)
     assert [s["id"] for s in places.meta["skipped_images"]] == [
         "query_360/daytime_360_1/image/00001.png"
@@ -691,7 +717,7 @@ def test_folder_skips_unreadable_images(tmp_path):
     truncate(root / "map" / "0002.png")
     (root / "q" / "night" / "0001.jpeg").write_text("text")
     params = {"root": str(root), "on_bad_image": "skip", "check": "full"}
-    with pytest.warns(UserWarning, match="skipped 2"):
+    with logged_warning("skipped 2"):
         places = FOLDER.load("mine", params, tmp_path / "cache")
     assert places.table["id"].tolist() == ["map/0001.jpg"]
     assert {s["id"] for s in places.meta["skipped_images"]} == {"map/0002.png", "q/night/0001.jpeg"}

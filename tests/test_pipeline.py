@@ -13,6 +13,7 @@ import joblib
 import numpy as np
 import pytest
 
+from tests.test_adapters import logged_warning
 from vprbench.data.folder import FOLDER
 from vprbench.data.images import BadImageError, ImageReader, ImageRecord, _decode_all
 from vprbench.describe import build_describer, describe_images
@@ -306,7 +307,7 @@ def test_folder_check_full_is_the_same_for_1_and_2_workers(tmp_path, on_bad_imag
                 FOLDER.load("mine", params, None)
             results.append(str(info.value))
             continue
-        with pytest.warns(UserWarning, match="skipped 3"):
+        with logged_warning("skipped 3"):
             places = FOLDER.load("mine", params, None)
         images = places.load(places.table)
         results.append((places.table.to_csv(), places.meta["skipped_images"], images.tobytes()))

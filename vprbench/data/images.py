@@ -42,7 +42,6 @@ import io
 import json
 import os
 import stat
-import warnings
 from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -58,6 +57,7 @@ from vprbench.data.places import COLUMNS, EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
 from vprbench.pipeline import effective_jobs, ordered_map
 from vprbench.results import write_atomic
+from vprbench.runlog import log
 
 #: File name extensions taken to be images when a layout is scanned.
 IMAGE_EXTENSIONS = frozenset(
@@ -482,12 +482,14 @@ def build_placeset(
             f"{adapter} environment '{info.name}': none of its {len(records)} images is readable"
         )
     if skipped:
-        warnings.warn(
-            f"{adapter} '{info.name}': skipped {len(skipped)} unreadable image(s), e.g. "
-            f"{skipped[0]['path']} ({skipped[0]['reason']}); all are listed in the "
-            "run manifest under dataset.skipped_images",
-            stacklevel=3,
-        )
+        # on the console (a warning shows even with -q) as in run.log: the query count drops
+        names = ", ".join(Path(s["path"]).name for s in skipped[:3])
+        more = f" and {len(skipped) - 3} more" if len(skipped) > 3 else ""
+        log.warning(
+            "warning: %s '%s': skipped %d unreadable image(s): %s%s (first: %s); all are "
+            "listed in the run manifest under dataset.skipped_images",
+            adapter, info.name, len(skipped), names, more, skipped[0]["reason"],
+        )  # fmt: skip
 
     table = pd.DataFrame(
         {
