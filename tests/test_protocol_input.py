@@ -312,3 +312,155 @@ def test_random_overrides_only_ever_raise_protocol_error(tmp_path, sets):
         load_protocol(path, overrides)
     except ProtocolError as exc:
         assert "\n" not in str(exc)
+
+
+# ----------------------------------------------------------------------------- mutations
+# Each case below once escaped as a traceback (exit 1) or broke the one-line contract;
+# found by mutating the shipped protocols. validate, plan and run share parse_protocol.
+
+
+def one_line_naming(capsys, path, field, *extra) -> str:
+    """``validate`` exits 2 with one line that names the file and the field."""
+    line = cli_error(capsys, "validate", path, *extra)
+    assert str(path) in line and field in line, line
+    return line
+
+
+@pytest.mark.parametrize(
+    "losses, message",
+    [
+        ("[{seeds: [0]}]", "needs a 'name'"),  # an entry's name deleted: was KeyError
+        ("[{}]", "needs a 'name'"),
+        ("[{curriculum: {easy: TL}}]", "curriculum spec needs 'hard'"),  # was KeyError
+        ("[{curriculum: TL}]", "curriculum spec must be a mapping"),  # was AttributeError
+        ("[{curriculum: {easy: TL, hard: {margin: 1}}}]", "needs a 'name'"),
+        ("[{name: 5}]", "loss name must be a string"),
+    ],
+)
+def test_a_loss_spec_of_the_wrong_shape_is_one_line(tmp_path, capsys, losses, message):
+    path = write(tmp_path, GOOD + f"losses: {losses}\n")
+    assert message in one_line_naming(capsys, path, "losses.0.coarse")
+
+
+@pytest.mark.parametrize(
+    "axis, message",
+    [
+        (
+            "{name: albumentations, levels: [0, 1], params: {transform: 5}}",
+            "transform must be a class name",  # was AttributeError
+        ),
+        (
+            "{albumentations: {name: RandomFog, params: x}}",
+            "params must be a mapping",  # was ValueError
+        ),
+        (
+            "{albumentations: {name: RandomFog, params: {fog_coef_range: x}}}",
+            "fog_coef_range: Input should be a valid tuple",  # was several lines of pydantic
+        ),
+    ],
+)
+def test_a_bad_albumentations_axis_is_one_line(tmp_path, capsys, axis, message):
+    path = write(tmp_path, GOOD + f"sweep: {{perturbations: [{axis}]}}\n")
+    assert message in one_line_naming(capsys, path, "sweep.perturbations.0")
+
+
+def test_a_perturbation_constructor_that_raises_is_one_line(tmp_path, capsys, monkeypatch):
+    from vprbench.perturb import GaussianNoise
+
+    def broken(self, *args, **kwargs):
+        raise TypeError("a plug-in's own bug")
+
+    monkeypatch.setattr(GaussianNoise, "__init__", broken)
+    path = write(tmp_path, GOOD + "sweep: {perturbations: [{name: gaussian_noise, levels: [0]}]}\n")
+    line = one_line_naming(capsys, path, "sweep.perturbations.0")
+    assert "TypeError: a plug-in's own bug" in line
+
+
+@pytest.mark.parametrize(
+    "sweep, field",
+    [
+        ("{seeds: []}", "sweep.seeds"),  # was IndexError in matrix.expand
+        ("{zip: [[]]}", "sweep.zip.0"),  # was IndexError in matrix.expand
+        ("{zip: [[seeds, seeds]]}", "sweep.zip"),
+        ("{zip: [[describers], [describers]]}", "sweep.zip"),  # message lacked the file
+        ("{seeds: [1, 2, 3], zip: [[describers, seeds]]}", "sweep.zip"),  # lacked the file
+        ("{workers: 0}", "sweep.workers"),  # passed validate, failed the run
+    ],
+)
+def test_an_empty_or_inconsistent_sweep_is_one_line(tmp_path, capsys, sweep, field):
+    path = write(tmp_path, "name: t\ndescribers: [raw, hog]\n" + f"sweep: {sweep}\n")
+    one_line_naming(capsys, path, field)
+
+
+@pytest.mark.parametrize("bad", [-1, SEED_MAX + 1])
+def test_a_losses_entry_seed_must_fit_the_rngs(tmp_path, capsys, bad):
+    path = write(tmp_path, GOOD + f"losses: [{{name: TL, seeds: [{bad}]}}]\n")
+    one_line_naming(capsys, path, "losses.0.seeds.0")
+
+
+def test_empty_sequences_are_refused(tmp_path, capsys):
+    one_line_naming(capsys, write(tmp_path, GOOD + "map: {sequences: []}\n"), "map.sequences")
+
+
+@pytest.mark.parametrize(
+    "profiles, field",
+    [
+        ("paper", "profiles"),  # was TypeError (a str "contains" the profile name)
+        ("5", "profiles"),
+        ("{paper: {'': 1}}", "profiles.paper"),  # message lacked the file
+        ("{paper: {" + ".".join(["a"] * 40) + ": 1}}", "profiles.paper"),  # lacked the file
+        ("{paper: {name.x: 1}}", "profiles.paper.name.x"),
+    ],
+)
+def test_a_bad_profile_is_one_line_naming_the_file(tmp_path, capsys, profiles, field):
+    path = write(tmp_path, GOOD + f"profiles: {profiles}\n")
+    one_line_naming(capsys, path, field, "--profile", "paper")
+
+
+def test_a_long_profile_name_is_not_echoed_in_full(tmp_path, capsys):
+    path = write(tmp_path, GOOD + "profiles: {paper: {seed: 1}}\n")
+    line = one_line_naming(capsys, path, "profiles", "--profile", "x" * 5000)
+    assert "x" * 80 not in line
+
+
+def test_profile_values_keep_their_type():
+    from vprbench.protocol import apply_profile
+
+    raw = load_yaml(GOOD + "profiles: {small: {losses: [{name: TL, margin: 1.0e-5}]}}\n", "<t>")
+    losses = apply_profile(raw, "small", "<t>")["losses"]
+    assert losses == [{"name": "TL", "margin": 1e-5}]  # not "1e-05", a string
+
+
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ('name: "a\\nb"\ndescribers: [raw]\n', "name"),  # was two lines
+        (GOOD + 'queries: {conditions: ["a\\nb"]}\n', "queries.conditions"),
+        ('name: t\ndescribers: ["a\\nb"]\n', "describers.0"),
+    ],
+)
+def test_a_line_break_in_a_value_stays_on_one_line(tmp_path, capsys, text, field):
+    assert "a\\nb" in one_line_naming(capsys, write(tmp_path, text), field)
+
+
+def test_a_long_condition_is_not_echoed_in_full(tmp_path, capsys):
+    path = write(tmp_path, GOOD + "queries: {conditions: [" + "x" * 5000 + "]}\n")
+    line = one_line_naming(capsys, path, "queries.conditions")
+    assert "x" * 80 not in line
+
+
+def test_an_override_of_an_aliased_block_changes_only_that_block(tmp_path):
+    text = GOOD + "training:\n  coarse: &stage {triplets: 100, freeze: 2}\n  fine: *stage\n"
+    protocol = load_protocol(write(tmp_path, text), ["training.coarse.freeze=3"])
+    assert (protocol.training.coarse.freeze, protocol.training.fine.freeze) == (3, 2)
+
+
+@pytest.mark.parametrize("device", ["nosuch", "", "gpu0"])
+def test_a_device_of_unknown_syntax_is_refused_before_the_run(tmp_path, capsys, device):
+    path = write(tmp_path, GOOD + f"device: '{device}'\n")
+    assert "unknown device" in one_line_naming(capsys, path, "device")
+
+
+def test_a_device_this_machine_lacks_still_validates(tmp_path):
+    # availability is checked by the run on its own machine (validate may run elsewhere)
+    assert load_protocol(write(tmp_path, GOOD + "device: 'cuda:7'\n")).device == "cuda:7"

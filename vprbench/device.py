@@ -8,12 +8,22 @@ from __future__ import annotations
 import re
 from typing import TYPE_CHECKING
 
-from vprbench.errors import VPRBenchError
+from vprbench.errors import VPRBenchError, excerpt
 
 if TYPE_CHECKING:
     import torch
 
 _DEVICE_RE = re.compile(r"^(cpu|cuda|mps)(:(\d+))?$")
+
+
+def check_device_name(device: str) -> None:
+    """The syntax of a device string (no hardware probed): a protocol's ``device`` is
+    checked by validate, whether or not this machine has that device."""
+    spec = device.strip().lower()
+    if spec != "auto" and _DEVICE_RE.match(spec) is None:
+        raise VPRBenchError(
+            f"unknown device '{excerpt(device)}' (use 'auto', 'cpu', 'cuda', 'cuda:N' or 'mps')"
+        )
 
 
 def resolve_device(device: str | torch.device = "auto") -> torch.device:

@@ -41,10 +41,20 @@ class ResourceError(VPRBenchError, OSError):
     exit_code = 2
 
 
+def one_line(text: str) -> str:
+    """``text`` with line breaks and other unprintable characters escaped (``a\\nb``)."""
+    if text.isprintable():
+        return text
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def excerpt(value: object, limit: int = 60) -> str:
-    """``str(value)`` cut to ``limit`` characters, so no error line echoes a huge input."""
+    """``str(value)`` cut to ``limit`` characters, so no error line echoes a huge input.
+
+    On one line (:func:`one_line`), whatever the input held.
+    """
     # reprlib bounds the work too: a YAML alias bomb's repr would take forever.
-    text = value if isinstance(value, str) else reprlib.repr(value)
+    text = one_line(value if isinstance(value, str) else reprlib.repr(value))
     if len(text) <= limit:
         return text
     return f"{text[: limit - 1]}… ({len(text)} characters)"

@@ -243,14 +243,17 @@ def _entry_seeds(protocol: Protocol) -> list[int]:
     return [s for pair in protocol.losses for s in (pair.seeds or [])]
 
 
-def _combinations(axes: dict[str, list[Any]], zipped: list[list[str]]) -> list[dict[str, Any]]:
+def _combinations(
+    axes: dict[str, list[Any]], zipped: list[list[str]], source: str = ""
+) -> list[dict[str, Any]]:
+    where = f"{source}: " if source else ""
     groups: list[list[dict[str, Any]]] = []
     used: set[str] = set()
     for names in zipped:
         lengths = {name: len(axes[name]) for name in names}
         if len(set(lengths.values())) > 1 or used & set(names):
             raise ProtocolError(
-                f"sweep.zip: axes {names} must have equal lengths and appear in one group "
+                f"{where}sweep.zip: axes {names} must have equal lengths and appear in one group "
                 f"only (lengths: {lengths})"
             )
         used |= set(names)
@@ -299,7 +302,7 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
     matrix = Matrix([], settings=settings)
     seen: set[str] = set()
     compares = any(p.loss_id != "none" for p in axes["losses"])
-    for parts in _combinations(axes, protocol.sweep.zip):
+    for parts in _combinations(axes, protocol.sweep.zip, source):
         if parts["seeds"] not in set(parts["losses"].seeds or base_seeds):
             continue  # a losses entry runs only with its own seeds
         setting = settings[parts["environments"]]
@@ -324,7 +327,7 @@ def expand(protocol: Protocol, source: str = "") -> Matrix:
                 seen.add(cell.cell_id)
                 matrix.cells.append(cell)
     if not matrix.cells:
-        why = matrix.skipped[0][1]
+        why = matrix.skipped[0][1] if matrix.skipped else "no combination of the axes"
         raise ProtocolError(f"{source}: the run matrix has no runnable cell ({why})")
     return matrix
 

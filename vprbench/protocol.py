@@ -9,6 +9,7 @@ one line naming the file, the key path and what was expected.
 
 from __future__ import annotations
 
+import copy
 import difflib
 import hashlib
 import json
@@ -54,7 +55,7 @@ class SelectionConf(_Strict):
     """
 
     conditions: list[str] | None = Field(default=None, min_length=1)
-    sequences: list[str] | None = None
+    sequences: list[str] | None = Field(default=None, min_length=1)  # [] would select nothing
 
 
 class DescriberConf(_Strict):
@@ -174,6 +175,39 @@ class DescribeExecConf(_Strict):
 LossSpec = str | dict[str, Any]
 
 
+def check_loss_shape(spec: Any) -> Any:
+    """A loss spec has the shape :func:`loss_label` reads (names and parameters are
+    checked by ``vprbench.losses.build_loss``, with the same words)."""
+    if isinstance(spec, str):
+        return spec
+    if not isinstance(spec, dict):
+        raise ValueError(f"a loss spec must be a name or a mapping, got {type(spec).__name__}")
+    if "curriculum" in spec:
+        if len(spec) != 1:
+            extra = ", ".join(sorted(str(k) for k in spec if k != "curriculum"))
+            raise ValueError(
+                f"a curriculum loss spec has the single key 'curriculum', got also: {extra}"
+            )
+        conf = spec["curriculum"]
+        if not isinstance(conf, dict):
+            raise ValueError(
+                "curriculum spec must be a mapping {easy: <loss>, hard: <loss>, schedule: ..., "
+                "at: ...}"
+            )
+        for key in ("easy", "hard"):
+            if key not in conf:
+                raise ValueError(f"curriculum spec needs '{key}' (a loss spec)")
+            check_loss_shape(conf[key])
+        return spec
+    if "name" not in spec:
+        raise ValueError(
+            "loss spec needs a 'name' (e.g. {name: TL, margin: 0.5}) or a 'curriculum' key"
+        )
+    if not isinstance(spec["name"], str):
+        raise ValueError(f"loss name must be a string, got {type(spec['name']).__name__}")
+    return spec
+
+
 def loss_label(spec: LossSpec) -> str:
     """A short, stable name for a loss spec: ``TL``, ``CL[gamma=64,margin=0.25]``, ``TL->BH``."""
     if isinstance(spec, str):
@@ -199,7 +233,12 @@ class LossPair(_Strict):
     coarse: LossSpec = "none"
     fine: LossSpec = "none"
     label: str | None = None
-    seeds: list[int] | None = Field(default=None, min_length=1)
+    seeds: list[Seed] | None = Field(default=None, min_length=1)
+
+    @field_validator("coarse", "fine")
+    @classmethod
+    def _shape(cls, value: LossSpec) -> LossSpec:
+        return check_loss_shape(value)
 
     @property
     def coarse_label(self) -> str:
@@ -295,8 +334,10 @@ class SweepConf(_Strict):
     train_size: list[int | Literal["all"]] = Field(default_factory=lambda: ["all"])
     train_sampling: Literal["even", "random"] = "even"
     environments: list[str] | None = None
-    seeds: list[Seed] | None = None
-    zip: list[list[Literal[AXES]]] = Field(default_factory=list)  # type: ignore[valid-type]
+    seeds: list[Seed] | None = Field(default=None, min_length=1)
+    zip: list[Annotated[list[Literal[AXES]], Field(min_length=1)]] = Field(  # type: ignore[valid-type]
+        default_factory=list
+    )
     reference: str | None = Field(default=None, description="model label CE is relative to")
     workers: int = Field(default=1, description="joblib workers for image work (-1: all)")
     suite: str | None = Field(
@@ -326,6 +367,24 @@ class SweepConf(_Strict):
         if not isinstance(value, list):
             return value
         return [_albumentations_axis(v) if isinstance(v, dict) else v for v in value]
+
+    @field_validator("zip")
+    @classmethod
+    def _zip_groups(cls, value: list[list[str]]) -> list[list[str]]:
+        seen: set[str] = set()
+        for group in value:
+            twice = next((axis for axis in group if axis in seen or group.count(axis) > 1), None)
+            if twice:
+                raise ValueError(f"axis '{twice}' appears twice; name each axis in one group once")
+            seen.update(group)
+        return value
+
+    @field_validator("workers")
+    @classmethod
+    def _workers(cls, value: int) -> int:
+        if value == 0:  # joblib's convention, as vprbench.pipeline.effective_jobs reads it
+            raise ValueError("expected a non-zero number of workers (-1: all cores)")
+        return value
 
     @field_validator("train_size")
     @classmethod
@@ -376,6 +435,18 @@ class Protocol(_Strict):
     outputs: OutputsConf = Field(default_factory=OutputsConf)
     gate: GateRules | None = None
     profiles: dict[str, dict[str, Any]] = Field(default_factory=dict)
+
+    @field_validator("device")
+    @classmethod
+    def _device(cls, value: str) -> str:
+        from vprbench.device import check_device_name
+        from vprbench.errors import VPRBenchError
+
+        try:
+            check_device_name(value)  # availability is the run's to check, on its machine
+        except VPRBenchError as exc:
+            raise ValueError(str(exc)) from None
+        return value
 
     @field_validator("losses", mode="before")
     @classmethod
@@ -456,7 +527,7 @@ def _bare(value: Any) -> bool:
 
 def apply_overrides(raw: dict[str, Any], overrides: list[str], source: str) -> dict[str, Any]:
     """Apply ``key.path=value`` overrides (value parsed as YAML) to a raw protocol dict."""
-    from vprbench.protocol_input import MAX_DEPTH, load_yaml
+    from vprbench.protocol_input import load_yaml
 
     for item in overrides:
         key, sep, text = item.partition("=")
@@ -464,31 +535,34 @@ def apply_overrides(raw: dict[str, Any], overrides: list[str], source: str) -> d
         if not sep or not key:
             raise ProtocolError(f"--set {shown!r}: expected KEY.PATH=VALUE")
         value = load_yaml(text, f"--set {shown!r}")
-        node: Any = raw
-        parts = key.split(".")
-        if len(parts) > MAX_DEPTH:
-            raise ProtocolError(f"--set {shown!r}: key path deeper than {MAX_DEPTH} levels")
-        for depth, part in enumerate(parts[:-1]):
-            if isinstance(node, list) and part.isdigit() and int(part) < len(node):
-                node = node[int(part)]
-                continue
-            if not isinstance(node, dict):
-                path = ".".join(parts[: depth + 1])
-                raise ProtocolError(
-                    f"--set {shown!r}: '{excerpt(path)}' is not a mapping in {source}"
-                )
-            node = node.setdefault(part, {})
-        last = parts[-1]
-        if isinstance(node, list) and last.isdigit() and int(last) < len(node):
-            node[int(last)] = value
-        elif isinstance(node, dict):
-            node[last] = value
-        else:
-            parent = ".".join(parts[:-1])
-            raise ProtocolError(
-                f"--set {shown!r}: '{excerpt(parent)}' is not a mapping in {source}"
-            )
+        _set_key(raw, key, value, f"--set {shown!r}", f" in {source}")
     return raw
+
+
+def _set_key(raw: dict[str, Any], key: str, value: Any, where: str, suffix: str = "") -> None:
+    """Set ``key.path`` (list items by index) in ``raw``; errors start with ``where``."""
+    from vprbench.protocol_input import MAX_DEPTH
+
+    node: Any = raw
+    parts = key.split(".")
+    if len(parts) > MAX_DEPTH:
+        raise ProtocolError(f"{where}: key path deeper than {MAX_DEPTH} levels")
+    for depth, part in enumerate(parts[:-1]):
+        if isinstance(node, list) and part.isdigit() and int(part) < len(node):
+            node = node[int(part)]
+            continue
+        if not isinstance(node, dict):
+            path = ".".join(parts[: depth + 1])
+            raise ProtocolError(f"{where}: '{excerpt(path)}' is not a mapping{suffix}")
+        node = node.setdefault(part, {})
+    last = parts[-1]
+    if isinstance(node, list) and last.isdigit() and int(last) < len(node):
+        node[int(last)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        parent = ".".join(parts[:-1])
+        raise ProtocolError(f"{where}: '{excerpt(parent)}' is not a mapping{suffix}")
 
 
 def _format_loc(loc: tuple[Any, ...]) -> str:
@@ -578,11 +652,11 @@ def check_names(protocol: Protocol, source: str) -> None:
         for key in ("map", "queries"):
             for condition in getattr(protocol, key).conditions or ():
                 if condition not in info.conditions:
-                    close = difflib.get_close_matches(condition, info.conditions, n=1)
+                    close = difflib.get_close_matches(condition[:200], info.conditions, n=1)
                     hint = f"; did you mean '{close[0]}'?" if close else ""
                     fail(
                         f"{key}.conditions",
-                        f"environment '{info.name}' has no condition '{condition}'{hint} "
+                        f"environment '{info.name}' has no condition '{excerpt(condition)}'{hint} "
                         f"(it has: {', '.join(info.conditions)})",
                     )
     check_perturbations(protocol, infos, fail)
@@ -626,19 +700,39 @@ def _check_perturbations(protocol: Protocol, fail: Any, error: type[Exception]) 
                 build_perturbation(axis.name, level, **axis.params)
             except error as exc:
                 fail(f"sweep.perturbations.{i}", str(exc))
+            except Exception as exc:  # a plug-in's constructor rejecting a value: still one line
+                what = f"{type(exc).__name__}: {excerpt(str(exc), 120)}"
+                fail(
+                    f"sweep.perturbations.{i}",
+                    f"building perturbation '{excerpt(axis.name)}' at level {excerpt(level)} "
+                    f"failed: {what}",
+                )
 
 
 def apply_profile(raw: dict[str, Any], profile: str, source: str) -> dict[str, Any]:
     """Apply the ``profiles.<profile>`` overrides (``key.path: value``) of a raw protocol."""
     profiles = raw.get("profiles") or {}
+    if not isinstance(profiles, dict):
+        raise ProtocolError(
+            f"{source}: profiles: expected a mapping of profile name: overrides, got "
+            f"{excerpt(profiles)}"
+        )
     if profile not in profiles:
-        known = ", ".join(sorted(profiles)) or "none"
-        raise ProtocolError(f"{source}: profiles: no profile {profile!r} (defined: {known})")
+        known = ", ".join(excerpt(name) for name in sorted(profiles)) or "none"
+        if len(known) > 300:
+            known = f"{len(profiles)} profiles"
+        raise ProtocolError(
+            f"{source}: profiles: no profile '{excerpt(profile)}' (defined: {known})"
+        )
     overrides = profiles[profile]
+    where = f"{source}: profiles.{excerpt(profile)}"
     if not isinstance(overrides, dict):
-        raise ProtocolError(f"{source}: profiles.{profile}: expected a mapping of key.path: value")
-    items = [f"{key}={json.dumps(value)}" for key, value in overrides.items()]
-    raw = apply_overrides(raw, items, source)
+        raise ProtocolError(f"{where}: expected a mapping of key.path: value")
+    for key, value in overrides.items():
+        if not key:
+            raise ProtocolError(f"{where}: expected key.path keys, got an empty key")
+        # a copy of the value as read (re-parsing its JSON text made 1e-05 a string)
+        _set_key(raw, key, copy.deepcopy(value), f"{where}.{excerpt(key)}")
     raw["name"] = f"{raw.get('name', '')}-{profile}"
     return raw
 

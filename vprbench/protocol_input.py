@@ -13,6 +13,9 @@ A protocol file (and every ``--set`` value) goes through :func:`read_text` and
 - values that are not plain data (a ``!!binary``, ``!!set``, timestamps, non-string
   keys) or not finite numbers (``.nan``, ``.inf``): a protocol is JSON-like data.
 
+An alias is returned as a copy of its anchor, never the same object, so an override
+of one place changes only that place.
+
 No message quotes more than a short excerpt of the input
 (:func:`vprbench.errors.excerpt`).
 """
@@ -202,4 +205,14 @@ def load_yaml(text: str, source: str) -> Any:
         if loader is not None:
             loader.dispose()
     _check_plain(value, source)
+    return _unshared(value)
+
+
+def _unshared(value: Any) -> Any:
+    """A copy in which no mapping or list appears twice: a YAML alias (``fine: *stage``)
+    is the same object as its anchor, so a ``--set`` of one would change both."""
+    if isinstance(value, dict):
+        return {key: _unshared(item) for key, item in value.items()}
+    if isinstance(value, list):
+        return [_unshared(item) for item in value]
     return value

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from vprbench.errors import VPRBenchError
+from vprbench.errors import VPRBenchError, excerpt
 from vprbench.perturb.base import PERTURBATIONS, Perturbation, did_you_mean
 
 
@@ -25,7 +25,8 @@ def _albumentations_class(transform: str) -> type:
             n for n, c in vars(A).items() if isinstance(c, type) and issubclass(c, A.BasicTransform)
         ]
         raise VPRBenchError(
-            f"unknown albumentations transform '{transform}'{did_you_mean(transform, names)}"
+            f"unknown albumentations transform '{excerpt(transform)}'"
+            f"{did_you_mean(transform[:200], names)}"
         )
     return cls
 
@@ -60,6 +61,20 @@ class Albumentations(Perturbation):
         params: Mapping[str, Any] | None = None,
         level_param: str | None = None,
     ) -> None:
+        if not isinstance(transform, str):
+            raise VPRBenchError(
+                f"albumentations transform must be a class name, got {type(transform).__name__}"
+            )
+        if params is not None and not isinstance(params, Mapping):
+            raise VPRBenchError(
+                f"albumentations {transform}: params must be a mapping of the transform's "
+                f"parameters, got {type(params).__name__}"
+            )
+        if level_param is not None and not isinstance(level_param, str):
+            raise VPRBenchError(
+                f"albumentations {transform}: level_param must be a parameter name, got "
+                f"{type(level_param).__name__}"
+            )
         params = dict(params or {})
         cls = _albumentations_class(transform)
         allowed = _transform_params(cls)
@@ -82,7 +97,13 @@ class Albumentations(Perturbation):
         try:
             self.transform = cls(**kwargs, p=1.0)
         except Exception as exc:  # pydantic ValidationError, TypeError, ValueError
-            raise VPRBenchError(f"albumentations {transform}{kwargs}: {exc}") from None
+            lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+            if len(lines) >= 3 and "validation error" in lines[0]:  # pydantic's, in a ValueError
+                lines = [f"{lines[1]}: {lines[2].split(' [type=')[0]}"]
+            why = "; ".join(lines)
+            raise VPRBenchError(
+                f"albumentations {transform}{excerpt(kwargs, 120)}: {excerpt(why, 200)}"
+            ) from None
 
     def _fingerprint_extra(self) -> dict[str, Any]:
         import albumentations as A
