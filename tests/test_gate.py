@@ -245,3 +245,40 @@ def test_gate_usage_errors_exit_2(workspace, tmp_path, capsys):
     run_dir, baseline = str(root / "a" / "tiny-gate"), str(root / "baseline")
     code = main(["gate", run_dir, "--baseline", baseline, "--alpha", "2"])
     assert code == 2 and "gate rules" in capsys.readouterr().err
+
+
+def test_a_stripped_seal_is_judged_only_when_the_user_says_so(workspace, tmp_path, capsys):
+    import shutil
+
+    root, _, _ = workspace
+    stripped = tmp_path / "stripped"
+    shutil.copytree(root / "baseline", stripped)
+    manifest = json.loads((stripped / "manifest.json").read_text())
+    for key in ("sha256", "files_sha256"):
+        manifest.pop(key)
+    (stripped / "manifest.json").write_text(json.dumps(manifest))
+    queries = stripped / "queries.csv"  # now edited, as a stripped seal allows
+    queries.write_text(queries.read_text().replace("False", "True"))
+    run_dir = str(root / "a" / "tiny-gate")
+    capsys.readouterr()
+    assert main(["gate", run_dir, "--baseline", str(stripped)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no seal" in err and "--allow-unsealed" in err
+    report = tmp_path / "report"
+    code = main(["gate", run_dir, "--baseline", str(stripped), "--allow-unsealed",
+                 "--report", str(report)])  # fmt: skip
+    assert code in (0, 1)
+    out = capsys.readouterr().out
+    assert "judged without a seal (--allow-unsealed)" in out and str(stripped) in out
+    junit = (report / "junit.xml").read_text()
+    assert 'name="allow-unsealed"' in junit and str(stripped) in junit
+    # a folder sealed without a digest of its queries is unsealed too
+    manifest = json.loads((root / "baseline" / "manifest.json").read_text())
+    manifest.pop("files_sha256")
+    from vprbench.integrity import seal
+
+    half = tmp_path / "half"
+    shutil.copytree(root / "baseline", half)
+    (half / "manifest.json").write_text(json.dumps(seal(manifest)))
+    assert main(["gate", run_dir, "--baseline", str(half)]) == 2
+    assert "no seal" in capsys.readouterr().err

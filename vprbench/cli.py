@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from vprbench import __version__
-from vprbench.errors import UsageError, VPRBenchError
+from vprbench.errors import UsageError, VPRBenchError, one_line
 
 EXIT_CODES = """exit codes:
   0    success
@@ -74,11 +74,16 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     protocol = _load(args)
     run: Any = run_protocol
+    extra: dict[str, Any] = {}
+    if args.cache_overlay:
+        extra["cache_overlay"] = Path(args.cache_overlay)
     if args.scheduler or args.cluster:
         from functools import partial
 
         from vprbench.distributed import run_distributed
 
+        if extra:  # workers would each need the overlay: a cluster shares a writable cache
+            raise UsageError("--cache-overlay: not with --scheduler or --cluster")
         run = partial(run_distributed, scheduler=args.scheduler, cluster=args.cluster)
     result = run(
         protocol,
@@ -90,6 +95,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
         profile=args.profile,
         overwrite=args.overwrite,
         lock_timeout=args.lock_timeout,
+        **extra,
     )
     summary = result.summary
     if summary["cell"].nunique() <= 24:
@@ -232,7 +238,9 @@ def _cmd_render(args: argparse.Namespace) -> int:
 def _cmd_gate(args: argparse.Namespace) -> int:
     from vprbench.gate import compare, load_run, markdown, rules_from, write_reports
 
-    current, baseline = load_run(Path(args.results_dir)), load_run(Path(args.baseline))
+    unsealed = args.allow_unsealed
+    current = load_run(Path(args.results_dir), allow_unsealed=unsealed)
+    baseline = load_run(Path(args.baseline), allow_unsealed=unsealed)
     overrides = {"max_drop": args.max_drop, "alpha": args.alpha, "require": args.require}
     if args.metrics:
         overrides["metrics"] = args.metrics.split(",")
@@ -361,6 +369,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="when another run holds the results folder or cache, give up (exit 2) after "
         "this long instead of waiting",
     )
+    p.add_argument(
+        "--cache-overlay",
+        metavar="DIR",
+        help="read the cache, never write it: reuse what it holds, write what is missing "
+        "here (a read-only cache without one: computed for this run only)",
+    )
     where = p.add_mutually_exclusive_group()  # vprbench/distributed.py; default: this process
     where.add_argument("--scheduler", metavar="ADDRESS", help="run cells on this Dask scheduler")
     where.add_argument("--cluster", metavar="local:N", help="run cells on N local Dask workers")
@@ -435,6 +449,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--allow-missing",
         action="store_true",
         help="list cells missing on one side or with empty/invalid outcomes; judge the rest",
+    )
+    p.add_argument(
+        "--allow-unsealed",
+        action="store_true",
+        help="judge a folder whose manifest has no seal (its records cannot be verified); "
+        "the report and junit.xml say so",
     )
     p.add_argument("--report", help="where gate.md and junit.xml go (default: RESULTS_DIR/gate)")
     p.set_defaults(func=_cmd_gate)
@@ -539,8 +559,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         with sigterm_as_interrupt():
             return args.func(args)
-    except VPRBenchError as exc:
-        print(f"vprbench: error: {exc}", file=sys.stderr)
+    except VPRBenchError as exc:  # one line even if a message embeds a line break
+        print(f"vprbench: error: {one_line(str(exc))}", file=sys.stderr)
         return exc.exit_code
     except OSError as exc:  # an environment fault outside the writers: still one line
         print(f"vprbench: error: {os_error_line(exc, doing='use')}", file=sys.stderr)

@@ -13,7 +13,10 @@ condition) and metric, the per-query outcomes of both runs are paired by query i
 
 Runs whose protocol hash, dataset fingerprint or query sets differ are refused
 (``GateMismatch``, exit 2) unless ``allow_mismatch`` is set, in which case only the
-shared queries are compared.
+shared queries are compared. A folder whose manifest carries no seal (its ``sha256``,
+and the ``files_sha256`` digest of its ``queries.csv``) cannot vouch for its records, so
+it is refused too, unless ``allow_unsealed``: then the report and the JUnit file say
+which folders were judged unsealed.
 """
 
 from __future__ import annotations
@@ -77,6 +80,8 @@ class Run:
     path: Path
     manifest: dict[str, Any]
     queries: pd.DataFrame
+    #: accepted without a seal (``allow_unsealed``): its records are not verified
+    unsealed: bool = False
 
 
 @dataclass
@@ -84,6 +89,8 @@ class GateResult:
     table: pd.DataFrame
     missing: list[str] = field(default_factory=list)
     mismatches: list[str] = field(default_factory=list)
+    #: folders judged without a seal (``--allow-unsealed``)
+    unsealed: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> bool:
@@ -98,8 +105,8 @@ def _with_mode(queries: pd.DataFrame) -> pd.DataFrame:
     return queries.assign(mode=room.isna().map({True: "global", False: "hierarchical"}))
 
 
-def load_run(path: Path) -> Run:
-    """Read a results folder's manifest and per-query records."""
+def load_run(path: Path, allow_unsealed: bool = False) -> Run:
+    """Read a results folder's manifest and per-query records, verified by its seal."""
     path = Path(path)
     manifest_path, queries_path = path / "manifest.json", path / "queries.csv"
     for needed in (manifest_path, queries_path):
@@ -109,10 +116,18 @@ def load_run(path: Path) -> Run:
         manifest = json.loads(manifest_path.read_text())
     except (ValueError, UnicodeDecodeError):
         raise GateMismatch(f"{manifest_path}: not valid JSON") from None
-    damage = unseal(manifest, required=False)  # baselines blessed before seals: no seal
+    damage = unseal(manifest, required=False)  # an unsealed one is judged just below
     if damage is not None:
         raise GateMismatch(f"{manifest_path}: {damage}")
-    expected = (manifest.get("files_sha256") or {}).get(queries_path.name)
+    files = manifest.get("files_sha256") if isinstance(manifest, dict) else None
+    expected = files.get(queries_path.name) if isinstance(files, dict) else None
+    unsealed = "sha256" not in manifest or expected is None
+    if unsealed and not allow_unsealed:
+        raise GateMismatch(
+            f"{manifest_path}: no seal (no sha256, or no files_sha256 for queries.csv): "
+            "its records cannot be verified, so they are not judged; bless it again with "
+            "this vprbench, or use --allow-unsealed to judge them anyway"
+        )
     if expected is not None and file_sha256(queries_path) != expected:
         raise GateMismatch(
             f"{queries_path}: checksum mismatch with manifest.json (edited or damaged)"
@@ -128,7 +143,7 @@ def load_run(path: Path) -> Run:
         queries[column] = queries[column].map(_as_outcome)
     rank = pd.to_numeric(queries["first_correct_rank"], errors="coerce")
     queries["top5"] = rank.between(1, 5).where(rank.notna(), other=None)
-    return Run(path, manifest, queries)
+    return Run(path, manifest, queries, unsealed=unsealed)
 
 
 _OUTCOME_VALUES = {True: True, False: False, "True": True, "False": False}
@@ -264,7 +279,16 @@ def compare(
         raise GateMismatch("the runs share no cell to compare")
     table["p_holm"] = holm(table["p_value"].tolist())
     table["verdict"] = [_verdict(row, rules) for row in table.itertuples()]
-    return GateResult(table, missing, mismatches)
+    unsealed = [
+        f"{side} {run.path}" for side, run in (("baseline", baseline), ("current", current))
+        if run.unsealed
+    ]  # fmt: skip
+    return GateResult(table, missing, mismatches, unsealed)
+
+
+def _unsealed_note(result: GateResult) -> str:
+    folders = "; ".join(result.unsealed)
+    return f"judged without a seal (--allow-unsealed), records not verified: {folders}"
 
 
 def _verdict(row: Any, rules: GateRules) -> str:
@@ -299,6 +323,8 @@ def markdown(result: GateResult, rules: GateRules) -> str:
         f"A comparison fails when: {rules_text(rules)}.",
         "",
     ]
+    if result.unsealed:
+        lines += [f"**Warning:** {_unsealed_note(result)}.", ""]
     rows = [
         [
             row.cell, row.metric, f"{row.baseline:.2f}", f"{row.current:.2f}",
@@ -324,6 +350,10 @@ def junit_xml(result: GateResult, rules: GateRules) -> str:
     suite = ET.Element(
         "testsuite", name="vprbench-gate", tests=str(len(result.table)), failures=str(failures)
     )
+    if result.unsealed:
+        properties = ET.SubElement(suite, "properties")
+        for item in result.unsealed:
+            ET.SubElement(properties, "property", name="allow-unsealed", value=item)
     for row in result.table.itertuples():
         case = ET.SubElement(suite, "testcase", classname=row.cell, name=row.metric)
         if row.verdict == "FAIL":
@@ -335,6 +365,8 @@ def junit_xml(result: GateResult, rules: GateRules) -> str:
                 f"difference [{row.ci_low:+.2f}, {row.ci_high:+.2f}], p (Holm) {row.p_holm:.3g}; "
                 f"rule: {rules_text(rules)}"
             )
+    if result.unsealed:
+        ET.SubElement(suite, "system-out").text = _unsealed_note(result)
     return ET.tostring(suite, encoding="unicode", xml_declaration=True) + "\n"
 
 
