@@ -22,6 +22,7 @@ import yaml
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from tests.test_adapters import logged_warning
 from vprbench import results as results_module
 from vprbench.cli import main
 from vprbench.errors import ResourceError, VPRBenchError
@@ -603,3 +604,99 @@ def test_a_log_file_on_a_full_disk_prints_no_tracebacks(tmp_path, capsys, monkey
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+# ----------------------------------------------------------------------------- shared caches
+
+
+def _tree(folder: Path) -> dict[str, tuple[int, str]]:
+    """{relative path: (mtime_ns, sha256)} of every file under ``folder``."""
+    import hashlib
+
+    return {
+        str(p.relative_to(folder)): (
+            p.stat().st_mtime_ns,
+            hashlib.sha256(p.read_bytes()).hexdigest(),
+        )
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture
+def read_only_disk(monkeypatch):
+    """Make every folder under the returned list refuse writes as a read-only mount does
+    (as root, file modes would not stop a write)."""
+    import tempfile
+
+    from vprbench import results as results_module
+
+    roots: list[Path] = []
+
+    def under(path) -> bool:
+        path = Path(path).absolute()
+        return any(path == r or r in path.parents for r in roots)
+
+    def refuse(path):
+        raise OSError(errno.EROFS, "Read-only file system", str(path))
+
+    real_mkstemp, real_replace, real_mkdir = tempfile.mkstemp, os.replace, Path.mkdir
+
+    def mkstemp(*args, **kwargs):
+        if under(kwargs.get("dir") or "."):
+            refuse(kwargs.get("dir"))
+        return real_mkstemp(*args, **kwargs)
+
+    def replace(src, dst, *args, **kwargs):
+        if under(dst):
+            refuse(dst)
+        return real_replace(src, dst, *args, **kwargs)
+
+    def mkdir(self, *args, **kwargs):
+        if under(self) and not self.exists():
+            refuse(self)
+        return real_mkdir(self, *args, **kwargs)
+
+    monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    monkeypatch.setattr(os, "replace", replace)
+    monkeypatch.setattr(Path, "mkdir", mkdir)
+    assert results_module.tempfile is tempfile
+    return roots
+
+
+def test_a_read_only_cache_is_reused_and_never_written(tmp_path, read_only_disk):
+    from vprbench.protocol import parse_protocol
+    from vprbench.run import run_protocol
+
+    protocol = parse_protocol({**TINY, "name": "tiny-shared"})
+    cache = tmp_path / "shared-cache"
+    warm = run_protocol(protocol, results_root=tmp_path / "warm", cache_dir=cache, progress=False)
+    before = _tree(cache)
+    read_only_disk.append(cache.absolute())
+    with pytest.raises(ResourceError):  # what every writer now meets there
+        write_text(cache / "probe.txt", "x")
+
+    overlay = tmp_path / "overlay"
+    with logged_warning(f"the cache {cache} is read only here: reusing") as said:
+        again = run_protocol(protocol, results_root=tmp_path / "a", cache_dir=cache,
+                             cache_overlay=overlay, progress=False)  # fmt: skip
+    (line,) = [r.getMessage() for r in said]  # one line
+    assert str(overlay) in line
+    assert again.manifest["cache"]["described"] == 0  # everything it held was reused
+    cols = ["cell", "condition", "room_accuracy", "recall_at_1"]
+    pd.testing.assert_frame_equal(again.summary[cols], warm.summary[cols])
+    assert _tree(cache) == before
+
+    # what the cache lacks (another describer) is computed, and goes to the overlay
+    more = parse_protocol({**TINY, "name": "tiny-shared", "describers": ["raw", "hog"]})
+    grown = run_protocol(more, results_root=tmp_path / "b", cache_dir=cache,
+                         cache_overlay=overlay, progress=False)  # fmt: skip
+    assert grown.manifest["cache"]["described"] > 0 and _tree(cache) == before
+    own = [p for p in overlay.rglob("*") if p.is_file() and not p.is_symlink()]
+    assert any("descriptors" in p.parts for p in own)
+
+    # no overlay named: a temporary one, removed after the run
+    with logged_warning("is read-only: reusing"):
+        alone = run_protocol(more, results_root=tmp_path / "c", cache_dir=cache, progress=False)
+    pd.testing.assert_frame_equal(alone.summary[cols], grown.summary[cols])
+    assert _tree(cache) == before

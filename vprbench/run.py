@@ -53,6 +53,7 @@ from vprbench.metrics import CELL_KEYS
 from vprbench.models import Models
 from vprbench.output_index import RUN_ONLY, unchanged_manifest
 from vprbench.outputs import write_outputs
+from vprbench.overlay import usable_cache
 from vprbench.protocol import Protocol
 from vprbench.results import git_commit, package_versions, write_json, write_text
 from vprbench.runlog import LOG_FILE, log, run_log
@@ -307,6 +308,7 @@ def run_protocol(
     lock_timeout: float | None = None,
     cells_only: set[str] | None = None,
     unit_timing: dict[str, dict[str, Any]] | None = None,
+    cache_overlay: Path | None = None,
 ) -> RunResult:
     """Run every cell of ``protocol`` and write its results folder; return the summary.
 
@@ -324,6 +326,10 @@ def run_protocol(
     They only write into a folder the client has claimed for this protocol
     (``.protocol_hash``); ``unit_timing`` is the describing time the cell's describe
     tasks measured (name -> seconds, images), stored with its records.
+
+    A cache on a read-only disk (or any cache, with ``cache_overlay``) is read, never
+    written: what it holds is reused and what is missing goes to ``cache_overlay``, or,
+    without one, to a temporary folder removed afterwards (:mod:`vprbench.overlay`).
     """
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
@@ -336,6 +342,23 @@ def run_protocol(
             )
         return _run(protocol, out_dir, overrides, cache_dir, progress, source, profile,
                     cells_only, unit_timing)  # fmt: skip
+    with usable_cache(cache_dir, cache_overlay) as cache_dir:
+        return _claimed_run(protocol, out_dir, cache_dir, overrides, progress, source,
+                            profile, overwrite, lock_timeout)  # fmt: skip
+
+
+def _claimed_run(
+    protocol: Protocol,
+    out_dir: Path,
+    cache_dir: Path,
+    overrides: list[str] | None,
+    progress: bool,
+    source: str,
+    profile: str | None,
+    overwrite: bool,
+    lock_timeout: float | None,
+) -> RunResult:
+    """Lock and claim the folders, run, and on a failure leave nothing half-made."""
     created = [p for p in [out_dir, *out_dir.parents] if not p.exists()]  # innermost first
     new_cache = not cache_dir.exists()
     try:
