@@ -464,3 +464,34 @@ def test_a_device_of_unknown_syntax_is_refused_before_the_run(tmp_path, capsys, 
 def test_a_device_this_machine_lacks_still_validates(tmp_path):
     # availability is checked by the run on its own machine (validate may run elsewhere)
     assert load_protocol(write(tmp_path, GOOD + "device: 'cuda:7'\n")).device == "cuda:7"
+
+
+@pytest.mark.parametrize(
+    "localization, field",
+    [("{d: 1.0e+308}", "localization.d"), ("{k: 9223372036854775808}", "localization.k")],
+)
+def test_absurd_radius_and_k_are_one_line(tmp_path, capsys, localization, field):
+    path = write(tmp_path, GOOD + f"localization: {localization}\n")
+    assert "less than or equal" in one_line_naming(capsys, path, field)
+
+
+def test_a_radius_beyond_the_places_extent_is_a_warning_of_the_run(tmp_path):
+    from vprbench.protocol import parse_protocol
+    from vprbench.run import run_protocol
+
+    raw = {
+        "name": "wide-d",
+        "dataset": {
+            "adapter": "synthetic",
+            "environment": "synth-office-a",
+            "params": {"height": 32, "width": 128, "map_spacing": 2.0, "query_spacing": 3.0},
+        },
+        "queries": {"conditions": ["cloudy"]},
+        "describers": ["raw"],
+        "localization": {"d": 900.0},
+        "outputs": {"plots": False},
+    }
+    result = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
+    (warning,) = [w for w in result.manifest["warnings"] if "localization.d" in w]
+    assert "every prediction counts as correct" in warning
+    assert (result.summary["recall_at_1"] == 100.0).all()

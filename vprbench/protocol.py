@@ -148,12 +148,17 @@ class LocalizationConf(_Strict):
         default="auto", description="auto: hierarchical where the environment has rooms"
     )
     d: float | None = Field(
-        default=None, gt=0, description="success radius (m); omitted: the environment's, 0.5"
+        default=None,
+        gt=0,
+        le=1000,  # no place-recognition benchmark counts a guess a kilometre off as right
+        description="success radius (m); omitted: the environment's, 0.5",
     )
     h1: float = Field(default=0.5, ge=0, le=1)
     h2: float = Field(default=0.1, ge=0, le=1)
     confidence: ConfidenceConf = Field(default_factory=ConfidenceConf)
-    k: int = Field(default=5, ge=1, description="recall@k is reported for this k")
+    k: int = Field(
+        default=5, ge=1, le=10_000, description="recall@k is reported for this k (<= 10,000)"
+    )
     index: IndexConf = Field(default_factory=IndexConf)
 
     def identity(self, exclude: tuple[str, ...] = ()) -> dict[str, Any]:

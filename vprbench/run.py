@@ -156,6 +156,14 @@ def _run_environment(
             done[cell.cell_id] = finished
         else:
             pending.append((cell, path, tag))
+    extent = _extent(pd.concat([map_all[["x", "y"]], query_rows[["x", "y"]]]))
+    if setting.d > extent > 0:
+        message = (
+            f"{setting.environment}: localization.d = {setting.d:g} m exceeds the extent of "
+            f"the map and queries ({extent:.1f} m across): every prediction counts as correct"
+        )
+        state["warnings"].append(message)
+        logger.warning("vprbench: warning: %s", message)
     absent = _rooms_absent_from_map(map_all, query_rows)
     if absent:
         text = ", ".join(f"{room} ({n} queries)" for room, n in absent.items())
@@ -255,6 +263,14 @@ def _run_environment(
             state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
+
+
+def _extent(rows: pd.DataFrame) -> float:
+    """The diagonal of the places' bounding box (m): no two of them are farther apart."""
+    if rows.empty:
+        return 0.0
+    xy = rows[["x", "y"]].to_numpy(np.float64)
+    return float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
 
 
 def headline(records: pd.DataFrame) -> str:
