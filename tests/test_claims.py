@@ -46,9 +46,14 @@ def _rows(loss, correct, *, coarse=None, room=None, mode="hierarchical", seed=0,
 
 
 def _folder(path, rows):
+    """A results folder as a run seals it: the manifest vouches for queries.csv."""
+    from vprbench.seals import file_sha256, seal
+
     path.mkdir(parents=True)
-    (path / "manifest.json").write_text(json.dumps({"protocol": path.name}))
     write_table(path / "queries.csv", pd.DataFrame(rows))
+    files = {"queries.csv": file_sha256(path / "queries.csv")}
+    manifest = seal({"protocol": path.name, "files_sha256": files})
+    (path / "manifest.json").write_text(json.dumps(manifest))
     return path
 
 

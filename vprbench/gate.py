@@ -125,8 +125,8 @@ def load_run(path: Path, allow_unsealed: bool = False) -> Run:
     if unsealed and not allow_unsealed:
         raise GateMismatch(
             f"{manifest_path}: no seal (no sha256, or no files_sha256 for queries.csv): "
-            "its records cannot be verified, so they are not judged; bless it again with "
-            "this vprbench, or use --allow-unsealed to judge them anyway"
+            "its records cannot be verified, so they are not judged; make it again with "
+            "this vprbench (run, or bless), or use --allow-unsealed to judge them anyway"
         )
     if expected is not None and file_sha256(queries_path) != expected:
         raise GateMismatch(
