@@ -315,11 +315,46 @@ def test_cold_skips_unreadable_images_and_lists_them(tmp_path, capsys):
     assert places.load(places.table).shape == (11, *SIZE, 3)
 
 
-def test_truncated_png_header_check_then_full_check(tmp_path):
+def damage_middle(path: Path) -> Path:
+    """Zero the middle third of a file: its header and its end chunk stay intact."""
+    data = bytearray(path.read_bytes())
+    third = len(data) // 3
+    data[third : 2 * third] = bytes(third)
+    path.write_bytes(bytes(data))
+    return path
+
+
+def test_a_truncated_png_is_found_before_anything_is_loaded(tmp_path):
     root = cold_tree(tmp_path / "c")
     bad = truncate(root / "FR-A" / "Train" / "corridor" / "t1_rlp_2_x0.25_y6_a0.png")
+    with pytest.raises(
+        VPRBenchError, match=re.escape(str(bad)) + r" \(listed in .*\): truncated PNG"
+    ):
+        COLD.load("FR-A", {"root": str(root), "size": SIZE}, tmp_path / "cache")
+    assert not (tmp_path / "cache" / "images").exists()  # nothing decoded or cached
     params = {"root": str(root), "on_bad_image": "skip", "size": SIZE}
-    places = COLD.load("FR-A", params, tmp_path / "cache")  # the header looks fine
+    places = COLD.load("FR-A", params, tmp_path / "cache")
+    assert [s["path"] for s in places.meta["skipped_images"]] == [str(bad)]
+
+
+def test_a_frame_of_another_shape_is_refused_naming_it(tmp_path):
+    root = cold_tree(tmp_path / "c")
+    odd = root / "FR-A" / "Train" / "corridor" / "t1_rlp_2_x0.25_y6_a0.png"
+    height, width = cv2.imread(str(odd)).shape[:2]
+    cv2.imwrite(str(odd), np.zeros((width, width * 4 // 3, 3), np.uint8))  # 4:3, not w:h
+    with pytest.raises(VPRBenchError, match=re.escape(str(odd)) + r" \(.*\): its frame is \d+x\d+"):
+        COLD.load("FR-A", {"root": str(root), "size": SIZE}, tmp_path / "cache")
+    params = {"root": str(root), "on_bad_image": "skip", "size": SIZE}
+    places = COLD.load("FR-A", params, tmp_path / "cache")
+    (skipped,) = places.meta["skipped_images"]
+    assert skipped["path"] == str(odd) and f"e.g. {width}x{height}" in skipped["reason"]
+
+
+def test_damaged_png_data_header_check_then_full_check(tmp_path):
+    root = cold_tree(tmp_path / "c")
+    bad = damage_middle(root / "FR-A" / "Train" / "corridor" / "t1_rlp_2_x0.25_y6_a0.png")
+    params = {"root": str(root), "on_bad_image": "skip", "size": SIZE}
+    places = COLD.load("FR-A", params, tmp_path / "cache")  # its header and end look fine
     assert places.meta["skipped_images"] == []
     with pytest.raises(VPRBenchError, match=re.escape(str(bad)) + ".*check=full"):
         places.load(places.table)

@@ -13,7 +13,7 @@ import joblib
 import numpy as np
 import pytest
 
-from tests.test_adapters import logged_warning
+from tests.test_adapters import damage_middle, logged_warning
 from vprbench.data.folder import FOLDER
 from vprbench.data.images import BadImageError, ImageReader, ImageRecord, _decode_all
 from vprbench.describe import build_describer, describe_images
@@ -220,7 +220,8 @@ SIZE = (8, 32)
 
 
 def image_folder(root: Path) -> list[Path]:
-    """Twelve PNG/JPEG files of two sizes; PNGs 0002 and 0008 truncated, 0005 not an image."""
+    """Twelve PNG/JPEG files of two sizes; PNGs 0002 and 0008 with damaged data (header and
+    end intact: only decoding finds them), 0005 not an image."""
     paths = []
     for i in range(12):
         path = root / "img" / f"{i:04d}.{'png' if i % 3 else 'jpg'}"
@@ -230,8 +231,7 @@ def image_folder(root: Path) -> list[Path]:
         assert cv2.imwrite(str(path), rgb)
         paths.append(path)
     for i in (2, 8):
-        data = paths[i].read_bytes()
-        paths[i].write_bytes(data[: len(data) // 2])
+        damage_middle(paths[i])
     paths[5].write_text("not an image")
     return paths
 

@@ -19,9 +19,13 @@ but broken data (a truncated PNG) is only found when its pixels are decoded: wit
 ``check: full`` every image is decoded while the set is built (the results go into the
 image cache, so the work is not lost) and such files are skipped or reported like the
 others; with ``check: header`` loading stops at such a file with a VPRBenchError that
-names it. libjpeg decodes a truncated JPEG with a grey tail and only warns, so those
-images are not detected. A file that is listed (in a pose file or a manifest) but does
-not exist is always an error, whatever ``on_bad_image`` says: the listing is wrong.
+names it. A PNG cut short is found by its missing end chunk before anything is loaded
+(:mod:`vprbench.data.headers`); libjpeg decodes a truncated JPEG with a grey tail and
+only warns, so those images are not detected. A frame whose aspect ratio is not the
+one most of the dataset's frames have (a 640x480 camera frame among 1024x512
+panoramas) is unusable too: resizing it to the working size would distort it. A file
+that is listed (in a pose file or a manifest) but does not exist is always an error,
+whatever ``on_bad_image`` says: the listing is wrong.
 
 With ``on_bad_image: skip`` the unreadable images are left out of the table, and every one
 is listed (id, path, reason) in ``PlaceSet.meta["skipped_images"]`` and counted in a
@@ -53,6 +57,7 @@ import numpy as np
 import pandas as pd
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from vprbench.data.headers import frame_size, odd_frames, png_truncated
 from vprbench.data.places import COLUMNS, EnvironmentInfo, PlaceSet
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
 from vprbench.pipeline import effective_jobs, ordered_map
@@ -241,24 +246,27 @@ class BadImageError(VPRBenchError):
         super().__init__(f"{path}{listed}: {reason}; expected a readable image ({hint})")
 
 
-def probe(path: Path) -> tuple[str | None, tuple[int, int]]:
-    """Cheap header check: (reason the file is unusable or None, (size, mtime_ns))."""
+def probe(path: Path) -> tuple[str | None, tuple[int, int], tuple[int, int] | None]:
+    """Cheap header check: (reason the file is unusable or None, (size, mtime_ns), its
+    frame's (width, height) when its header says, :mod:`vprbench.data.headers`)."""
     try:
         st = path.stat()
     except FileNotFoundError:
-        return "file not found", (0, 0)
+        return "file not found", (0, 0), None
     except OSError as exc:
-        return f"cannot read it ({exc.strerror})", (0, 0)
+        return f"cannot read it ({exc.strerror})", (0, 0), None
     if not stat.S_ISREG(st.st_mode):
-        return "not a regular file", (0, 0)
+        return "not a regular file", (0, 0), None
     stats = (st.st_size, st.st_mtime_ns)
     if st.st_size == 0:
-        return "empty file", stats
+        return "empty file", stats, None
     if not os.access(path, os.R_OK):
-        return "no permission to read it", stats
+        return "no permission to read it", stats, None
     if not cv2.haveImageReader(str(path)):
-        return "not an image OpenCV can decode (unknown file signature)", stats
-    return None, stats
+        return "not an image OpenCV can decode (unknown file signature)", stats, None
+    if png_truncated(path):
+        return "truncated PNG (it does not end with its IEND chunk)", stats, None
+    return None, stats, frame_size(path)
 
 
 # ----------------------------------------------------------------------------- loading
@@ -466,7 +474,8 @@ def build_placeset(
 
     with ThreadPoolExecutor(max_workers=params.workers) as pool:
         probes = list(pool.map(probe, [rec.path for rec in records]))
-    for rec, (reason, st) in zip(records, probes, strict=True):
+    sizes: list[tuple[int, int] | None] = []
+    for rec, (reason, st, size) in zip(records, probes, strict=True):
         if reason == "file not found":
             listed = f" (listed in {rec.where})" if rec.where else ""
             raise VPRBenchError(f"{rec.path}{listed}: image file not found")
@@ -475,6 +484,12 @@ def build_placeset(
             continue
         kept.append(rec)
         stats.append(st)
+        sizes.append(size)
+    odd, _ = odd_frames(sizes)  # before any pixel is decoded or cached
+    for i in sorted(odd):
+        bad(kept[i], odd[i])
+    kept = [rec for i, rec in enumerate(kept) if i not in odd]
+    stats = [st for i, st in enumerate(stats) if i not in odd]
     if params.check == "full" and kept:
         kept, stats = _decode_all(kept, stats, reader, bad, progress, info.name)
     if not kept:
