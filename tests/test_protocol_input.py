@@ -495,3 +495,18 @@ def test_a_radius_beyond_the_places_extent_is_a_warning_of_the_run(tmp_path):
     (warning,) = [w for w in result.manifest["warnings"] if "localization.d" in w]
     assert "every prediction counts as correct" in warning
     assert (result.summary["recall_at_1"] == 100.0).all()
+
+
+@pytest.mark.parametrize(
+    "block, field",
+    [
+        ("training: {coarse: {triplets: 100000000000}}", "training.coarse.triplets"),
+        ("training: {fine: {momentum: 1.0}}", "training.fine.momentum"),
+        ("training: {fine: {r_neg: 1.0e+300}}", "training.fine.r_neg"),
+        ("training: {coarse: {lr: 1.0e+30}}", "training.coarse.lr"),
+        ("describe: {threads: 1000000000000000000000000000000}", "describe.threads"),
+    ],
+)
+def test_absurd_training_and_execution_values_are_one_line(tmp_path, capsys, block, field):
+    path = write(tmp_path, GOOD + f"{block}\n")
+    one_line_naming(capsys, path, field)

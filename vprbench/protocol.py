@@ -174,7 +174,9 @@ class DescribeExecConf(_Strict):
     backend: Literal["auto", "torch", "onnxruntime"] = Field(
         default="auto", description="auto: ONNX Runtime on CPU when the network exports"
     )
-    threads: int | None = Field(default=None, ge=1, description="torch/ORT threads; None: all")
+    threads: int | None = Field(
+        default=None, ge=1, le=1024, description="torch/ORT threads (<= 1,024); None: all"
+    )
 
 
 LossSpec = str | dict[str, Any]
@@ -276,27 +278,36 @@ class ValidationConf(_Strict):
 
 
 class StageTraining(_Strict):
-    """How one stage's network is fine-tuned (paper: 50,000 triplets, SGD, lr 0.001)."""
+    """How one stage's network is fine-tuned (paper: 50,000 triplets, SGD, lr 0.001).
 
-    triplets: int = Field(default=50_000, ge=1)
+    Every number is bounded by what can still mean something: 10 million triplets (200x
+    the paper's), batches of 65,536, a learning rate of 10, momentum below 1 (at 1 SGD
+    never forgets a step), 1,000 frozen units or checkpoints, radii of 1,000 m.
+    """
+
+    triplets: int = Field(default=50_000, ge=1, le=10_000_000)
     params: Literal["paper", "defaults"] = Field(
         default="paper",
         description="paper: each loss's parameters and N from Table 4 (coarse) / 5 (fine); "
         "defaults: the registered loss defaults and N = 8 (vprbench.losses.paramsets)",
     )
     batch_size: int | None = Field(
-        default=None, ge=1, description="N; omitted: the parameter set's N for the loss"
+        default=None, ge=1, le=65_536, description="N; omitted: the parameter set's N"
     )
     optimizer: Literal["sgd", "adam"] = "sgd"
-    lr: float = Field(default=0.001, gt=0)
-    momentum: float = Field(default=0.9, ge=0)
-    weight_decay: float = Field(default=0.0, ge=0)
-    freeze: int = Field(default=0, ge=0, description="leading units kept frozen (0: all train)")
+    lr: float = Field(default=0.001, gt=0, le=10)
+    momentum: float = Field(default=0.9, ge=0, lt=1)
+    weight_decay: float = Field(default=0.0, ge=0, le=1)
+    freeze: int = Field(
+        default=0, ge=0, le=1000, description="leading units kept frozen (0: all train)"
+    )
     bn: Literal["frozen", "train"] = "frozen"
     cache_frozen: bool = True
-    checkpoints: int = Field(default=5, ge=1, description="checkpoints saved and validated")
-    r_pos: float = Field(default=0.4, ge=0, description="fine: positives within r_pos m")
-    r_neg: float = Field(default=0.4, ge=0, description="fine: negatives beyond r_neg m")
+    checkpoints: int = Field(
+        default=5, ge=1, le=1000, description="checkpoints saved and validated"
+    )
+    r_pos: float = Field(default=0.4, ge=0, le=1000, description="fine: positives within r_pos m")
+    r_neg: float = Field(default=0.4, ge=0, le=1000, description="fine: negatives beyond r_neg m")
     adapt_radius: bool = Field(
         default=True,
         description="fine: on a map sparser than r_pos (small train sizes), use 1.5x the "
