@@ -542,17 +542,23 @@ def test_stale_plot_temporary_is_removed_at_start(workspace):
     assert not stale.exists()
 
 
-def test_full_results_disk_gives_one_line(workspace, monkeypatch, capsys):
-    root, _, args = workspace
-    results, out_dir = _copy_reference(root, "full")
+def _disk_full_for(monkeypatch, name: str):
+    """Every write of a file called ``name`` meets a full disk; returns the real writer."""
     real = results_module.write_atomic
 
-    def full_for_summary(path, write):
-        if Path(path).name == "summary.csv":
+    def full_for(path, write):
+        if Path(path).name == name:
             return real(path, lambda tmp: (_ for _ in ()).throw(OSError(errno.ENOSPC, "full")))
         return real(path, write)
 
-    monkeypatch.setattr(results_module, "write_atomic", full_for_summary)
+    monkeypatch.setattr(results_module, "write_atomic", full_for)
+    return real
+
+
+def test_full_results_disk_gives_one_line(workspace, monkeypatch, capsys):
+    root, _, args = workspace
+    results, out_dir = _copy_reference(root, "full")
+    _disk_full_for(monkeypatch, "summary.csv")
     capsys.readouterr()
     assert main([*args, "--results", str(results)]) == 2
     err = capsys.readouterr().err
@@ -568,14 +574,7 @@ def test_a_failed_rerun_leaves_the_finished_runs_log_and_writes_its_own_beside(
     root, _, args = workspace
     results, out_dir = _copy_reference(root, "full-log")
     finished = (out_dir / "run.log").read_bytes()
-    real = results_module.write_atomic
-
-    def full_for_summary(path, write):
-        if Path(path).name == "summary.csv":
-            return real(path, lambda tmp: (_ for _ in ()).throw(OSError(errno.ENOSPC, "full")))
-        return real(path, write)
-
-    monkeypatch.setattr(results_module, "write_atomic", full_for_summary)
+    real = _disk_full_for(monkeypatch, "summary.csv")
     assert main([*args, "--results", str(results)]) == 2
     assert (out_dir / "run.log").read_bytes() == finished  # the finished run's, untouched
     assert "summary and figures: stopped" in (out_dir / "run.failed.log").read_text()

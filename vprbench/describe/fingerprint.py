@@ -113,18 +113,8 @@ def _distributions() -> dict[str, list[str]]:
 
 def _distribution_versions(top: str) -> dict[str, str] | None:
     """{distribution: version} of the installed distributions providing package ``top``."""
-    from importlib import metadata
-
     names = _distributions().get(top)
-    if not names:
-        return None
-    out = {}
-    for name in names:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "none"
-    return out
+    return library_inputs(*names) if names else None
 
 
 def _find_module(name: str) -> Path | None:
