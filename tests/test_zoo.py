@@ -9,16 +9,19 @@ drawn once per module and shared by SALAD and BoQ.
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
-from vprbench.describe import DESCRIBERS, build_describer
+from vprbench.describe import DESCRIBERS, build_describer, torchnet
 from vprbench.describe.heads import NetVLADHead, SALADHead, log_optimal_transport
 from vprbench.describe.weights import missing_weights
+from vprbench.describe.zoo import SALAD, BoQ, MixVPR
 from vprbench.errors import VPRBenchError
 from vprbench.train import freeze_units, split_frozen
 
@@ -164,6 +167,7 @@ def mixvpr_head() -> dict[str, tuple[int, ...]]:
         "aggregator.channel_proj.weight": (1024, 1024),
         "aggregator.channel_proj.bias": (1024,),
         "aggregator.row_proj.weight": (4, 400),
+        "aggregator.row_proj.bias": (4,),  # the released checkpoint's (its demo loads strictly)
     }
 
 
@@ -286,13 +290,26 @@ def test_mixvpr_layout(images, tmp_path):
     # MixVPR's Lightning checkpoint nests the weights under "state_dict".
     path = _save({"state_dict": state, "epoch": torch.tensor(3)}, tmp_path / "mixvpr.ckpt")
     d = build_describer("mixvpr", {"weights": str(path)}, device="cpu")
-    assert d.weights_layout == "MixVPR" and d.view_size == (160, 640)
+    # the release's 320 x 320 views (four crops of a panorama), Pillow's bicubic resize
+    assert d.weights_layout == "MixVPR" and d.view_size == (320, 320) and d.views == 4
     _loaded(d, state, "backbone.model.layer3.5.bn3.running_var", "backbone.6.5.bn3.running_var")
     _loaded(d, state, "aggregator.row_proj.weight", "aggregation.row_proj.weight")
+    _loaded(d, state, "aggregator.row_proj.bias", "aggregation.row_proj.bias")
     _check(d, images, 4096)
-    _splits(d, images, 6)
-    with pytest.raises(VPRBenchError, match=r"conf 'size' must give .* = 400"):
-        build_describer("mixvpr", {"weights": str(path), "size": [160, 320]}, device="cpu")
+    full = build_describer("mixvpr", {"weights": str(path), "panorama": "full"}, device="cpu")
+    _splits(full, images, 6)
+    # the same 400 cells on a 10 x 40 grid scramble what the token mixer learnt
+    for size in ([160, 640], [160, 320]):
+        with pytest.raises(VPRBenchError, match=r"conf 'size' must be \[320, 320\] \(a 20x20"):
+            build_describer("mixvpr", {"weights": str(path), "size": size}, device="cpu")
+
+
+def test_mixvpr_refuses_a_file_without_the_releases_row_bias(tmp_path):
+    state = random_state(torchvision_resnet50(MIXVPR_NAMES, stages=3) | mixvpr_head())
+    del state["aggregator.row_proj.bias"]  # MixVPR's code before its weights were released
+    path = _save(state, tmp_path / "old.ckpt")
+    with pytest.raises(VPRBenchError, match=r"'aggregator.row_proj.bias' is missing"):
+        build_describer("mixvpr", {"weights": str(path)}, device="cpu")
 
 
 def test_salad_layout(vit_state, images, tmp_path):
@@ -539,3 +556,82 @@ def test_registered_lazily():
     assert out.stdout.strip() == "False"
     for name in ("cosplace", "eigenplaces", "mixvpr", "salad", "boq", "netvlad", "torchhub"):
         assert name in DESCRIBERS
+
+
+def _bare(cls, size, panorama="full"):
+    """A zoo describer with no network: enough of one for ``preprocess``."""
+    d = cls.__new__(cls)
+    d.conf = cls.check_conf({"panorama": panorama, "size": size, "weights": "unused"})
+    d.views = d._views()
+    d.view_size = d._view_size()
+    d.torch_device = torch.device("cpu")
+    mean, std = torchnet.IMAGENET
+    d._mean = torch.tensor(mean).view(1, 3, 1, 1)
+    d._std = torch.tensor(std).view(1, 3, 1, 1)
+    return d
+
+
+def _photo() -> np.ndarray:
+    """A 480 x 640 'photo' with edges and texture (what a resize filter shows on)."""
+    rng = np.random.default_rng(7)
+    img = cv2.resize(rng.integers(0, 256, (30, 40, 3), dtype=np.uint8), (640, 480),
+                     interpolation=cv2.INTER_NEAREST)  # fmt: skip
+    return np.clip(img.astype(np.int16) + rng.integers(-20, 20, img.shape), 0, 255).astype(np.uint8)
+
+
+def _release_normalize(x01: torch.Tensor) -> torch.Tensor:
+    """torchvision's Normalize with ImageNet's statistics, on 0..1 pixels (B, 3, H, W)."""
+    mean = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
+    std = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
+    return (x01 - mean) / std
+
+
+@pytest.mark.parametrize(
+    "cls, size, release",
+    [
+        (MixVPR, (320, 320), "pil-bicubic"),  # MixVPR demo.py
+        (SALAD, (322, 322), "pil-bilinear"),  # SALAD's eval transform
+        (BoQ, (322, 322), "torch-bicubic-antialias"),  # BoQ's eval transform
+    ],
+)
+def test_a_photo_is_resized_as_the_models_release_resizes_it(cls, size, release):
+    from PIL import Image
+
+    photo = _photo()
+    h, w = size
+    if release.startswith("pil-"):  # Resize on the PIL image, then ToTensor
+        mode = Image.Resampling.BICUBIC if release == "pil-bicubic" else Image.Resampling.BILINEAR
+        pixels = np.array(Image.fromarray(photo).resize((w, h), mode))
+        x01 = torch.from_numpy(pixels).permute(2, 0, 1)[None].float() / 255
+    else:  # ToTensor, then Resize on the float tensor with antialias
+        x01 = torch.from_numpy(photo).permute(2, 0, 1)[None].float() / 255
+        x01 = F.interpolate(x01, size=(h, w), mode="bicubic", antialias=True, align_corners=False)
+    want = _release_normalize(x01)
+    got = _bare(cls, list(size)).preprocess(photo[None])
+    torch.testing.assert_close(got, want, rtol=0, atol=2e-5)
+    assert cls.inputs.resize == release
+
+
+def test_zoo_check_names_layout_dimension_and_digest(cosplace_path, tmp_path, capsys):
+    import hashlib
+
+    from vprbench.cli import main
+
+    assert main(["zoo", "check", "cosplace", str(cosplace_path)]) == 0
+    out = capsys.readouterr().out
+    assert "in the vprbench layout" in out and "descriptor dimension 512" in out
+    assert hashlib.sha256(cosplace_path.read_bytes()).hexdigest() in out
+    # a multi-GPU NetVLAD (nn.DataParallel): encoder.module.<i>, pool.module.<name>
+    state = random_state(netvlad(None))
+    wrapped = {re.sub(r"^(encoder|pool)\.", r"\1.module.", k): v for k, v in state.items()}
+    path = _save({"state_dict": wrapped}, tmp_path / "multi_gpu.pth.tar")
+    assert main(["zoo", "check", "netvlad", str(path)]) == 0
+    assert "in the NetVLAD layout" in capsys.readouterr().out
+    # the wrong model, or the wrong dimension: one line naming the first bad key
+    assert main(["zoo", "check", "mixvpr", str(cosplace_path)]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "does not match MixVPR" in line and "first bad key" in line
+    assert main(["zoo", "check", "cosplace", str(cosplace_path), "--set", "fc_dim=2048"]) == 2
+    assert "first bad key" in capsys.readouterr().err
+    assert main(["zoo", "check", "hog", str(cosplace_path)]) == 2
+    assert "not a zoo model" in capsys.readouterr().err

@@ -72,7 +72,7 @@ class MixVPRHead(nn.Module):
         self.hw = hw
         self.mix = nn.Sequential(*[FeatureMixer(hw, mlp_ratio) for _ in range(depth)])
         self.channel_proj = nn.Linear(channels, out_channels)
-        self.row_proj = nn.Linear(hw, rows, bias=False)
+        self.row_proj = nn.Linear(hw, rows)  # with a bias, as the release's weights have
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = x.flatten(2)  # (B, C, hw)

@@ -57,10 +57,20 @@ def _load_error(exc: Exception) -> str:
     return re.sub(r"\x1b\[[0-9;]*m", "", line).split(". ")[0]
 
 
-def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
-    """Read a tensor state dict (never pickled code), unwrapped and without ``module.``."""
+def read_state_dict(path: Path, mmap: bool = False) -> dict[str, torch.Tensor]:
+    """Read a tensor state dict (never pickled code), unwrapped, without the ``module.``
+    segments that ``nn.DataParallel`` adds (``module.x``, a NetVLAD's ``encoder.module.x``).
+
+    ``mmap``: map the file instead of reading it (its shapes are known, its values are
+    read only if used), where the file's format allows it.
+    """
     try:
-        obj = torch.load(path, map_location="cpu", weights_only=True)
+        try:
+            obj = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
+        except RuntimeError:  # an old (non-zip) format cannot be mapped: read it
+            if not mmap:
+                raise
+            obj = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for bad or pickled files
         raise VPRBenchError(
             f"cannot read weights file '{path}' as a torch state dict: {_load_error(exc)}"
@@ -73,7 +83,12 @@ def read_state_dict(path: Path) -> dict[str, torch.Tensor]:
         raise VPRBenchError(
             f"weights file '{path}' does not hold a state dict (a mapping of names to tensors)"
         )
-    return {str(k).removeprefix("module."): v for k, v in obj.items()}
+    return {_unwrapped(str(k)): v for k, v in obj.items()}
+
+
+def _unwrapped(key: str) -> str:
+    """``key`` without nn.DataParallel's ``module.`` segments."""
+    return re.sub(r"(^|\.)module\.", r"\1", key)
 
 
 @dataclass(frozen=True)
@@ -123,7 +138,22 @@ def load_layouts(model: nn.Module, path: Path, layouts: tuple[Layout, ...], what
     shape (in the release's names); any difference raises one line naming the first bad
     key, and nothing is loaded.
     """
-    state = read_state_dict(path)
+    layout, got = match_layouts(model, read_state_dict(path), layouts, what, path)
+    names = {layout.official(k): k for k in model.state_dict()}
+    model.load_state_dict({names[k]: v for k, v in got.items()}, strict=True)
+    return layout.name
+
+
+def match_layouts(
+    model: nn.Module,
+    state: Mapping[str, torch.Tensor],
+    layouts: tuple[Layout, ...],
+    what: str,
+    path: Path,
+) -> tuple[Layout, dict[str, torch.Tensor]]:
+    """The layout of ``layouts`` in which ``state`` is exactly ``model``'s (names and
+    shapes; ``model`` may live on the meta device), and the tensors it uses; else one
+    line naming the first bad key."""
     own = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     best: tuple[int, Layout, dict[str, str]] | None = None
     for layout in layouts:
@@ -146,8 +176,7 @@ def load_layouts(model: nn.Module, path: Path, layouts: tuple[Layout, ...], what
         raise VPRBenchError(
             f"weights file '{path}' does not match {what} in the {layout.name} layout: {problem}"
         )
-    model.load_state_dict({names[k]: v for k, v in got.items()}, strict=True)
-    return layout.name
+    return layout, got
 
 
 class _ViewsBackbone(nn.Sequential):
@@ -188,14 +217,45 @@ class ZooNet(nn.Module):
         return F.normalize(d.reshape(b, k, -1).mean(dim=1), dim=-1)
 
 
+#: How a view is resized to a model's input, named for the library the release uses:
+#: the same pixels as the release's evaluation transform (a resize differs by up to tens
+#: of grey levels at edges between libraries and filters).
+RESIZES = {
+    "opencv-area": "OpenCV, INTER_AREA when shrinking, else INTER_LINEAR",
+    "pil-bilinear": "Pillow bilinear (antialiased), as torchvision's Resize on a PIL image",
+    "pil-bicubic": "Pillow bicubic (antialiased), as torchvision's Resize on a PIL image",
+    "torch-bicubic-antialias": "torch interpolate, bicubic, antialias=True, on float pixels",
+}
+
+
 @dataclass(frozen=True)
 class InputSpec:
-    """A model's input constraints: default view sizes and the multiple sides must have."""
+    """A model's input: default view sizes, the multiple its sides must have, how it is
+    resized, and the feature grid its weights are tied to.
+
+    ``release`` says what the official release evaluates with, for ``vprbench list`` and
+    the docs; ``grid`` (``(rows, columns)`` of feature cells, i.e. side / ``multiple``)
+    is set where the weights only work on that grid (MixVPR's token mixer mixes fixed
+    positions), and any other view size is refused.
+    """
 
     full: tuple[int, int] | None = None  # None: keep the panorama's size
     crop: tuple[int, int] | None = None  # None: a sector keeps its size
     multiple: int = 1
     extra: dict[str, Any] = field(default_factory=dict)
+    resize: str = "opencv-area"
+    grid: tuple[int, int] | None = None
+    release: str = ""
+
+    def describe(self) -> str:
+        """One line for ``vprbench list``: the release's input and vprbench's defaults."""
+        full = "the panorama's own size" if self.full is None else "x".join(map(str, self.full))
+        crop = "its own size" if self.crop is None else "x".join(map(str, self.crop))
+        grid = f"; needs a {self.grid[0]}x{self.grid[1]} feature grid" if self.grid else ""
+        return (
+            f"release: {self.release or 'not stated'}; vprbench: panorama full at {full}, "
+            f"a crop at {crop}, resized with {RESIZES[self.resize]}{grid}"
+        )
 
 
 class ZooDescriber(TrainableDescriber):
@@ -228,9 +288,7 @@ class ZooDescriber(TrainableDescriber):
 
     def __init__(self, conf: dict[str, Any] | None = None, device: str = "auto") -> None:
         super().__init__(conf, device)
-        self.views = self._views()
-        self.view_size = self._view_size()
-        self.weights_path = self._weights_path()
+        self._configure()
         self.torch_device = resolve_device(device)
         if self.weights_required:
             # Loading sets every tensor: build without memory or random init (~10 s for a
@@ -250,7 +308,28 @@ class ZooDescriber(TrainableDescriber):
         self._mean = torch.tensor(mean, device=self.torch_device).view(1, 3, 1, 1)
         self._std = torch.tensor(std, device=self.torch_device).view(1, 3, 1, 1)
 
+    @classmethod
+    def check_files(cls, conf: Mapping[str, Any] | None) -> None:
+        """The weights file exists and holds this network in one of its layouts (names
+        and shapes, the file mapped, not read; the network built on the meta device):
+        what building it would refuse, said the same way, at ``validate``."""
+        if not cls.weights_required or expand_weights((conf or {}).get("weights")) is None:
+            return  # no file named: a skipped cell (missing_weights), or the build says so
+        shell = cls.__new__(cls)
+        TrainableDescriber.__init__(shell, dict(conf or {}), device="cpu")
+        shell._configure()
+        with torch.device("meta"):
+            net = shell.build_net()
+        state = read_state_dict(shell.weights_path, mmap=True)
+        match_layouts(net, state, cls.layouts, cls.what or cls.name, shell.weights_path)
+
     # -- conf ------------------------------------------------------------------------
+    def _configure(self) -> None:
+        """What the conf says of the views and the weights file (checked)."""
+        self.views = self._views()
+        self.view_size = self._view_size()
+        self.weights_path = self._weights_path()
+
     def _views(self) -> int:
         value = self.conf["panorama"]
         if value == "full":
@@ -267,9 +346,16 @@ class ZooDescriber(TrainableDescriber):
             size = self._size("size", minimum=self.min_size)
         else:
             size = self.inputs.full if self.views == 1 else self.inputs.crop
-        m = self.inputs.multiple
+        m, grid = self.inputs.multiple, self.inputs.grid
         if size is not None and (size[0] % m or size[1] % m):
             raise self._conf_error("size", f"must be multiples of {m} pixels")
+        if grid is not None and (size is None or (size[0] // m, size[1] // m) != grid):
+            need = f"[{grid[0] * m}, {grid[1] * m}]"
+            raise VPRBenchError(
+                f"describer '{self.name}': conf 'size' must be {need} (a {grid[0]}x{grid[1]} "
+                f"grid of {m}-pixel feature cells, the one its weights were trained on), got "
+                f"{'the panorama size' if size is None else list(size)}"
+            )
         return size
 
     def _weights_path(self) -> Path:
@@ -301,33 +387,64 @@ class ZooDescriber(TrainableDescriber):
     def dim(self) -> int:
         return int(self.model.dim)
 
+    def _target(self, h: int, w: int, size: tuple[int, int] | None) -> tuple[int, int]:
+        if size is not None:
+            return size
+        m = self.inputs.multiple
+        return (max(m, h // m * m), max(m, w // m * m))
+
     def _resize(self, image: np.ndarray, size: tuple[int, int] | None) -> np.ndarray:
+        """uint8 ``(h, w, 3)`` resized as the release does (:data:`RESIZES`)."""
         h, w = image.shape[:2]
-        if size is None:
-            m = self.inputs.multiple
-            size = (max(m, h // m * m), max(m, w // m * m))
+        size = self._target(h, w, size)
         if (h, w) == size:
             return image
+        if self.inputs.resize.startswith("pil-"):
+            from PIL import Image
+
+            bicubic = self.inputs.resize == "pil-bicubic"
+            mode = Image.Resampling.BICUBIC if bicubic else Image.Resampling.BILINEAR
+            resized = Image.fromarray(np.ascontiguousarray(image)).resize((size[1], size[0]), mode)
+            return np.asarray(resized)
         shrink = size[0] <= h and size[1] <= w
         interp = cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
         return cv2.resize(image, (size[1], size[0]), interpolation=interp)
 
+    def _sectors(self, image: np.ndarray) -> tuple[list[np.ndarray], tuple[int, int] | None]:
+        """The views of one panorama before resizing, and the size each is resized to."""
+        if self.views == 1:
+            return [image], self.view_size
+        edges = np.linspace(0, image.shape[1], self.views + 1).round().astype(int)
+        sectors = [image[:, a:b] for a, b in itertools.pairwise(edges)]
+        return sectors, self.view_size or (image.shape[0], int(edges[1] - edges[0]))
+
     def views_of(self, image: np.ndarray) -> np.ndarray:
         """One panorama ``(H, W, 3)`` -> its views side by side ``(h, k * w, 3)``."""
-        if self.views == 1:
-            return self._resize(image, self.view_size)
-        w = image.shape[1]
-        edges = np.linspace(0, w, self.views + 1).round().astype(int)
-        sectors = [image[:, a:b] for a, b in itertools.pairwise(edges)]
-        size = self.view_size or (image.shape[0], int(edges[1] - edges[0]))
+        sectors, size = self._sectors(image)
         return np.concatenate([self._resize(s, size) for s in sectors], axis=1)
+
+    def _float_views(self, image: np.ndarray) -> torch.Tensor:
+        """``views_of`` for a release that resizes float pixels with torch: ``(3, h, k w)``."""
+        sectors, size = self._sectors(image)
+        parts = []
+        for sector in sectors:
+            t = torch.from_numpy(np.ascontiguousarray(sector)).to(self.torch_device)
+            t = t.permute(2, 0, 1)[None].float()  # (1, 3, h, w), 0..255 like the others
+            target = self._target(t.shape[2], t.shape[3], size)
+            if tuple(t.shape[2:]) != target:
+                t = F.interpolate(t, size=target, mode="bicubic", antialias=True)
+            parts.append(t[0])
+        return torch.cat(parts, dim=2)
 
     def preprocess(self, images: np.ndarray) -> torch.Tensor:
         """uint8 ``(B, H, W, 3)`` RGB -> normalised ``(B, 3, h, k * w)`` float on the device."""
-        batch = np.stack([self.views_of(i) for i in images])
-        # Move uint8 (4x fewer bytes than float) and convert on the device.
-        x = torch.from_numpy(np.ascontiguousarray(batch)).to(self.torch_device)
-        x = x.permute(0, 3, 1, 2).float()  # (B, 3, h, k * w)
+        if self.inputs.resize == "torch-bicubic-antialias":
+            x = torch.stack([self._float_views(i) for i in images])
+        else:
+            batch = np.stack([self.views_of(i) for i in images])
+            # Move uint8 (4x fewer bytes than float) and convert on the device.
+            x = torch.from_numpy(np.ascontiguousarray(batch)).to(self.torch_device)
+            x = x.permute(0, 3, 1, 2).float()  # (B, 3, h, k * w)
         return (x - self._mean) / self._std
 
     def _fingerprint_conf(self) -> dict[str, Any]:

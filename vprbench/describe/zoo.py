@@ -35,7 +35,15 @@ from torch import nn
 
 from vprbench.describe.backbones import VIT_B14, resnet50, vit_b14
 from vprbench.describe.heads import BoQHead, MixVPRHead, NetVLADHead, SALADHead, gem_fc
-from vprbench.describe.torchnet import OWN, InputSpec, Layout, ZooDescriber, ZooNet, load_layouts
+from vprbench.describe.torchnet import (
+    OWN,
+    InputSpec,
+    Layout,
+    ZooDescriber,
+    ZooNet,
+    load_layouts,
+    read_state_dict,
+)
 from vprbench.describe.vgg16 import CHANNELS as VGG16_CHANNELS
 from vprbench.describe.vgg16 import vgg16_backbone
 from vprbench.errors import VPRBenchError
@@ -65,6 +73,7 @@ class _GeMResNet(ZooDescriber):
     default_conf: ClassVar[dict[str, Any]] = {"fc_dim": 512}
     # CosPlace's and EigenPlaces' GeoLocalizationNet: backbone = resnet50 children[:-2].
     layouts = (OWN,)
+    inputs = InputSpec(release="the image at its own size (test-time resize off)")
     min_size = 32
 
     def build_net(self) -> ZooNet:
@@ -100,29 +109,28 @@ class EigenPlaces(_GeMResNet):
 class MixVPR(ZooDescriber):
     """MixVPR (Ali-bey, Chaib-draa & Giguere, WACV 2023): ResNet-50 to layer3 + feature mixer.
 
-    The released ``resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt`` expects 20 x 20 = 400
-    feature cells (320 x 320 input); a panorama keeps that count at 160 x 640 (10 x 40).
+    The released ``resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt`` evaluates 320 x 320
+    images resized with Pillow's bicubic filter (its ``demo.py``): 20 x 20 feature cells,
+    whose positions its token-mixing MLP is tied to. So a panorama is described as four
+    320 x 320 crops by default, and no other view size is accepted (a 160 x 640 view has
+    the same 400 cells on a 10 x 40 grid, and scrambles what the mixer learnt).
     """
 
     name = "mixvpr"
     what = "MixVPR ResNet-50 4096-d checkpoint"
-    inputs = InputSpec(full=(160, 640), crop=(320, 320), multiple=16)
+    default_conf: ClassVar[dict[str, Any]] = {"panorama": {"crops": 4}}
+    inputs = InputSpec(
+        full=(320, 320), crop=(320, 320), multiple=16, resize="pil-bicubic", grid=(20, 20),
+        release="320x320, Pillow bicubic (demo.py)",
+    )  # fmt: skip
     layouts = (
         Layout("MixVPR", (*_resnet_renames("backbone.model."), (r"^aggregation\.", "aggregator."))),
         OWN,
     )
 
     def build_net(self) -> ZooNet:
-        h, w = self.view_size or self.inputs.full  # type: ignore[misc]
-        hw = (h // 16) * (w // 16)
-        if hw != 400:
-            raise self._conf_error(
-                "size",
-                "must give (height/16) * (width/16) = 400 feature "
-                "cells, as the released 4096-d MixVPR (e.g. [320, 320], [160, 640])",
-            )
-        backbone = resnet50(stages=3)
-        return ZooNet(backbone, MixVPRHead(backbone.out_channels, hw), 4096, self.views)
+        backbone = resnet50(stages=3)  # the view size is checked against inputs.grid
+        return ZooNet(backbone, MixVPRHead(backbone.out_channels, 400), 4096, self.views)
 
 
 class _DINOv2(ZooDescriber):
@@ -134,10 +142,15 @@ class SALAD(_DINOv2):
     """DINOv2 SALAD (Izquierdo & Civera, "Optimal Transport Aggregation for Visual Place
     Recognition", CVPR 2024): ViT-B/14 tokens after the final norm -> SALAD, 8448-d.
 
-    Released as ``dino_salad.ckpt`` (serizba/salad, v1.0.0), trained at 322 x 322.
+    Released as ``dino_salad.ckpt`` (serizba/salad, v1.0.0): trained at 224 x 224,
+    evaluated at 322 x 322 resized with Pillow's bilinear filter.
     """
 
     name = "salad"
+    inputs = InputSpec(
+        full=(224, 896), crop=(322, 322), multiple=14, resize="pil-bilinear",
+        release="322x322, Pillow bilinear (trained at 224x224)",
+    )  # fmt: skip
     what = "DINOv2 SALAD checkpoint (dino_salad.ckpt)"
     layouts = (
         Layout(
@@ -157,11 +170,17 @@ class BoQ(_DINOv2):
     """DINOv2 BoQ (Ali-bey, Chaib-draa & Giguere, "BoQ: A Place is Worth a Bag of Learnable
     Queries", CVPR 2024): the last ViT-B/14 block's patch tokens -> Bag-of-Queries, 12288-d.
 
-    Released as ``dinov2_12288.pth`` (amaralibey/Bag-of-Queries, v1.0), trained at 322 x 322.
-    DINOv2's final norm is in the checkpoint but BoQ does not use it (ignored on loading).
+    Released as ``dinov2_12288.pth`` (amaralibey/Bag-of-Queries, v1.0): trained at
+    224 x 224, evaluated at 322 x 322 resized by torch (bicubic, antialiased) on float
+    pixels. DINOv2's final norm is in the checkpoint but BoQ does not use it (ignored on
+    loading).
     """
 
     name = "boq"
+    inputs = InputSpec(
+        full=(224, 896), crop=(322, 322), multiple=14, resize="torch-bicubic-antialias",
+        release="322x322, torch bicubic with antialias (trained at 224x224)",
+    )  # fmt: skip
     what = "DINOv2 BoQ checkpoint (dinov2_12288.pth)"
     layouts = (
         Layout(
@@ -189,6 +208,7 @@ class NetVLAD(ZooDescriber):
 
     name = "netvlad"
     what = "NetVLAD VGG16 Pittsburgh checkpoint"
+    inputs = InputSpec(release="its own size (Patch-NetVLAD's: 480x640, Pillow bilinear)")
     default_conf: ClassVar[dict[str, Any]] = {
         "whiten": False,  # apply the checkpoint's PCA whitening (WPCA.*)
         "whiten_dim": 4096,  # its output dims (the checkpoint's WPCA.0.weight rows)
@@ -253,7 +273,9 @@ class TorchHub(ZooDescriber):
         "model": None,  # required: the entry point's name in hubconf.py
         "kwargs": {},  # keyword arguments for the entry point
     }
-    inputs = InputSpec(full=(224, 896), crop=(224, 224), multiple=14)
+    inputs = InputSpec(
+        full=(224, 896), crop=(224, 224), multiple=14, release="the hub entry's own transform"
+    )
     what = "a state dict of the hub model"
     weights_required = False
     min_size = 8
@@ -293,4 +315,37 @@ class TorchHub(ZooDescriber):
         return model  # type: ignore[return-value]
 
 
-__all__ = ["SALAD", "BoQ", "CosPlace", "EigenPlaces", "MixVPR", "NetVLAD", "TorchHub"]
+def check_checkpoint(model: str, path: Path, conf: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Load ``path`` into zoo model ``model`` strictly (CPU) and say what it is: its
+    layout, descriptor dimension, size and sha256 and its tensor count; a file that does
+    not fit raises one line naming the first bad key (``vprbench zoo check``)."""
+    from vprbench.describe import DESCRIBERS
+    from vprbench.seals import file_sha256
+
+    cls = DESCRIBERS.get(model)
+    if not (isinstance(cls, type) and issubclass(cls, ZooDescriber)) or not cls.weights_required:
+        zoo = [n for n in DESCRIBERS.names() if getattr(DESCRIBERS.get(n), "weights_required", 0)]
+        raise VPRBenchError(f"zoo check: '{model}' is not a zoo model (one of: {', '.join(zoo)})")
+    path = Path(path)
+    describer = cls({**(conf or {}), "weights": str(path)}, device="cpu")
+    return {
+        "model": model,
+        "file": str(path.resolve()),
+        "layout": describer.weights_layout,
+        "dim": describer.dim,
+        "tensors": len(read_state_dict(path, mmap=True)),
+        "bytes": path.stat().st_size,
+        "sha256": file_sha256(path),
+    }
+
+
+__all__ = [
+    "SALAD",
+    "BoQ",
+    "CosPlace",
+    "EigenPlaces",
+    "MixVPR",
+    "NetVLAD",
+    "TorchHub",
+    "check_checkpoint",
+]
