@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 import pandas as pd
@@ -73,3 +74,38 @@ def test_zoo_runs_what_has_weights(no_weights, tmp_path):
     }
     rows = summary[summary["cell"] == "cosplace | loss=none:cosplace"]
     assert rows["recall_at_1"].between(0, 100).all() and len(rows) == 3  # three conditions
+    # which checkpoint made the numbers: manifest, cell records and report name it
+    import hashlib
+    import json
+
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    ((label, weights),) = result.manifest["weights"].items()
+    assert weights["sha256"] == digest and weights["path"] == str(path.resolve())
+    assert weights["given"] == "${VPRBENCH_COSPLACE_WEIGHTS}" and weights["bytes"] > 0
+    sidecars = [json.loads(p.read_text()) for p in (result.out_dir / "cells").glob("*.json")]
+    assert {json.dumps(m.get("weights")) for m in sidecars} == {"{}", json.dumps({label: digest})}
+    assert digest in (result.out_dir / "report.md").read_text()
+
+
+def test_validate_refuses_a_weights_file_that_run_refuses(no_weights, tmp_path, capsys):
+    from vprbench.cli import main
+
+    good = tmp_path / "resnet50_512.pth"
+    torch.save(random_state(cosplace(512)), good)
+    cases = {
+        str(tmp_path / "missing.pth"): "weights file '.*missing.pth' not found",
+        str(good): "first bad key 'backbone.*' has shape|first bad key",  # fc_dim 2048 given
+    }
+    for weights, message in cases.items():
+        raw = {
+            "name": "w",
+            "describers": [{"name": "cosplace", "conf": {"weights": weights, "fc_dim": 2048}}],
+        }
+        protocol = tmp_path / "p.yaml"
+        protocol.write_text(yaml.safe_dump(raw))
+        for command in ("validate", "plan"):
+            args = [command, str(protocol)] + (["--no-estimate"] if command == "plan" else [])
+            assert main(args) == 2
+            (line,) = capsys.readouterr().err.strip().splitlines()
+            assert str(protocol) in line and "describers.0.coarse.conf" in line, line
+            assert re.search(message, line), line

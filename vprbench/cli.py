@@ -154,6 +154,23 @@ def _cmd_claims(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_zoo(args: argparse.Namespace) -> int:
+    from vprbench.describe.zoo import check_checkpoint
+    from vprbench.protocol_input import load_yaml
+
+    conf: dict[str, Any] = {}
+    for item in args.set:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE")
+        conf[key] = load_yaml(text, f"--set {item!r}")
+    info = check_checkpoint(args.model, Path(args.file), conf)
+    print(f"{info['file']}: a {info['model']} checkpoint in the {info['layout']} layout")
+    print(f"  descriptor dimension {info['dim']}; {info['tensors']} tensors")
+    print(f"  {info['bytes']:,} bytes, sha256 {info['sha256']}")
+    return 0
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     from vprbench.data import ADAPTERS
     from vprbench.describe import DESCRIBERS
@@ -179,6 +196,9 @@ def _cmd_list(args: argparse.Namespace) -> int:
         cls = DESCRIBERS.get(name)
         conf = ", ".join(f"{k}={v}" for k, v in cls.defaults().items())
         print(f"  {name} [{DESCRIBERS.origin(name)}]: {conf}")
+        inputs = getattr(cls, "inputs", None)
+        if hasattr(inputs, "describe"):  # a zoo model: its input as its release's
+            print(f"      input: {inputs.describe()}")
     print("perturbations (severity = level) [where from]:")
     for name in [n for n in PERTURBATIONS.names() if not n.startswith("vprc.")]:
         cls = PERTURBATIONS.get(name)
@@ -487,6 +507,21 @@ def build_parser() -> argparse.ArgumentParser:
         "vprbench list",
     )
     p.set_defaults(func=_cmd_list)
+
+    p = command(
+        "zoo",
+        "check a zoo model's checkpoint: loads it strictly, prints its layout, dimension "
+        "and sha256, or the first key that does not fit",
+        "vprbench zoo check mixvpr resnet50_MixVPR_4096_channels(1024)_rows(4).ckpt",
+    )
+    p.add_argument("action", choices=["check"], help="what to do")
+    p.add_argument("model", help="zoo model name (see 'vprbench list')")
+    p.add_argument("file", help="the checkpoint file")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE",
+        help="a conf key of the model (value parsed as YAML), e.g. fc_dim=2048",
+    )  # fmt: skip
+    p.set_defaults(func=_cmd_zoo)
 
     p = command(
         "export-corruptions",

@@ -68,6 +68,7 @@ def check_describers(protocol: Any, fail: Fail) -> None:
                 fail(f"{path}.name", str(exc))
             try:
                 cls.check_conf(conf.conf)
+                cls.check_files(conf.conf)  # e.g. a zoo weights file: there, this network
                 if not claims_trainable(cls):
                     cls(conf.conf, device="cpu")  # handcrafted: cheap, runs the value checks
             except VPRBenchError as exc:

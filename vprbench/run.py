@@ -44,6 +44,7 @@ from vprbench.data import representatives
 from vprbench.data.store import ImageStore
 from vprbench.describe.backend import set_threads, thread_count, tune_allocator
 from vprbench.describe.memo import FingerprintMemo
+from vprbench.describe.weights import weights_provenance
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.folder import MARKER, FolderInUse, claim, owner
@@ -247,7 +248,10 @@ def _run_environment(
                 mine.setdefault("backend", entry["backend"])
         state["recomputed"].extend(describe.recomputed)
         describe.recomputed.clear()
-        write_cell_records(path, records, tag, cell.cell_id, describe=timing)
+        # which checkpoint made these records, by content, beside them
+        labels = {getattr(cell.describers, s).label for s in cell.stages}
+        weights = {k: v["sha256"] for k, v in state["weights"].items() if k in labels}
+        write_cell_records(path, records, tag, cell.cell_id, describe=timing, weights=weights)
         done[cell.cell_id] = records
         log.info(
             "cell %d/%d %s: %s (%.1f s)", number, len(pending), cell.cell_id,
@@ -263,6 +267,21 @@ def _run_environment(
             state["recomputed"].append({"what": f"checkpoint of {name}", "why": why})
     state["examples"].setdefault(setting.environment, _examples(protocol, cells, query_rows, store))
     return done
+
+
+def _checkpoints(protocol: Protocol) -> dict[str, dict[str, Any]]:
+    """{describer label: the weights file it was built from (path, size, sha256)}, for
+    every describer whose conf names one: a random and a real checkpoint of the same
+    model read differently in every result."""
+    out: dict[str, dict[str, Any]] = {}
+    for pair in protocol.describers:
+        for conf in (pair.coarse, pair.fine):
+            if conf.label in out or "weights" not in conf.conf:
+                continue
+            found = weights_provenance(conf.conf["weights"])
+            if found is not None:
+                out[conf.label] = found
+    return out
 
 
 def _extent(rows: pd.DataFrame) -> float:
@@ -451,6 +470,7 @@ def _run(
         "datasets": {}, "training": {}, "describers": {}, "examples": {}, "ran": [],
         "plans": {}, "map_rows": {}, "recomputed": [], "warnings": [],
         "unit_timing": unit_timing or {},
+        "weights": _checkpoints(protocol),
     }  # fmt: skip
     done: dict[str, pd.DataFrame] = {}
     for environment, setting in matrix.settings.items():
@@ -500,6 +520,7 @@ def _run(
             for name, v in state["describers"].items()
         },
         "training": state["training"],
+        "weights": state["weights"],
         "cache": cache.stats.as_dict(),
         "cells_resumed": resumed,
         "recomputed": state["recomputed"],

@@ -15,7 +15,8 @@ The contract
 - ``dim -> int`` (property), the descriptor length D;
 - ``_describe(images: np.ndarray) -> np.ndarray``: uint8 ``(B, H, W, 3)`` -> ``(B, D)``.
 - optional ``check_conf(conf) -> dict`` (classmethod): extra value checks that run at
-  ``validate`` time without building the describer (no weights loaded).
+  ``validate`` time without building the describer (no weights loaded), and
+  ``check_files(conf)`` (classmethod): checks of the files the conf names, likewise.
 
 **Trainable describer** (subclass :class:`TrainableDescriber`), also:
 
@@ -166,6 +167,12 @@ class Describer:
                     f"(known: {known})"
                 )
         return {**defaults, **conf}
+
+    @classmethod
+    def check_files(cls, conf: Mapping[str, Any] | None) -> None:
+        """Optional: checks of the files the conf names (e.g. a weights file: there, and
+        holding this network) that need no build, so ``validate`` refuses what building
+        would; raise a VPRBenchError. The default checks nothing."""
 
     @classmethod
     def defaults(cls) -> dict[str, Any]:

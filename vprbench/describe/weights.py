@@ -59,3 +59,21 @@ def weights_file_inputs(value: Any) -> dict[str, str] | None:
     if path is None or not path.is_file():
         return None
     return {"weights": file_sha256(path), **library_inputs("torch")}
+
+
+def weights_provenance(value: Any) -> dict[str, Any] | None:
+    """Which checkpoint a conf ``weights`` names, for every result to record: as given
+    (``${VAR}`` included), the resolved path, its size and its sha256. None when it names
+    no file (the build says what is wrong)."""
+    from vprbench.seals import file_sha256
+
+    path = expand_weights(value) if isinstance(value, (str, Path)) else None
+    if path is None or not path.is_file():
+        return None
+    path = path.resolve()
+    return {
+        "given": str(value),
+        "path": str(path),
+        "bytes": path.stat().st_size,
+        "sha256": file_sha256(path),
+    }

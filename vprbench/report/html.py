@@ -155,6 +155,7 @@ def collect(results_dir: Path) -> list[Block]:
     if not headline:  # a plain run: its condition tables and bars are the result
         headline = _condition_blocks(ctx)
     blocks += headline
+    blocks += _checkpoint_blocks(manifest)  # a random and a real checkpoint read apart
     blocks += _map_blocks(ctx)
     blocks += _other_figure_blocks(ctx)
     blocks += [Block("heading", "Details")]
@@ -532,6 +533,22 @@ def _protocol_name(results_dir: Path, summary: pd.DataFrame, manifest: dict[str,
     if not name and "protocol" in summary and len(summary):
         name = str(summary["protocol"].iloc[0])
     return str(name or results_dir.name)
+
+
+def _checkpoint_blocks(manifest: dict[str, Any]) -> list[Block]:
+    """Which weights file made each model's numbers, by path, size and sha256."""
+    weights = manifest.get("weights") or {}
+    if not weights:
+        return []
+    rows = [
+        [label, w.get("path", ""), f"{w.get('bytes', 0):,}", w.get("sha256", "")]
+        for label, w in weights.items()
+    ]
+    table = pd.DataFrame(rows, columns=["model", "weights file", "bytes", "sha256"])
+    return [
+        Block("heading", "Checkpoints", 3),
+        _raw(table, "The weights each model was built from."),
+    ]
 
 
 def _run_blocks(manifest: dict[str, Any]) -> list[Block]:
