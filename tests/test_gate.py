@@ -122,6 +122,19 @@ def test_improvements_are_never_failures():
     assert set(result.table["verdict"]) == {"improved"} and not result.failed
 
 
+def test_a_gain_within_noise_is_a_pass_not_an_improvement():
+    # recall rises 3 points on 100 queries: c = 3, b = 0, one-sided p = 2^-3 = 0.125
+    base = make_run({"night": flips(100, 3)})
+    cur = make_run({"night": flips(100, 0)})
+    rules = GateRules(max_drop=2.0, alpha=0.05, metrics=["recall_at_1"])
+    row = compare(base, cur, rules).table.iloc[0]
+    assert row["difference"] == pytest.approx(3.0) and row["p_value_better"] == pytest.approx(0.125)
+    assert row["verdict"] == "pass"
+    # the same gain on 1,000 queries with 30 flips is significant: improved
+    big = compare(make_run({"night": flips(1000, 30)}), make_run({"night": flips(1000, 0)}), rules)
+    assert big.table["verdict"].tolist() == ["improved"]
+
+
 def test_mismatches_are_refused_unless_allowed():
     base = make_run({"night": flips(50, 5)})
     with pytest.raises(GateMismatch, match="protocol hash differs"):

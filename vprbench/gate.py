@@ -9,7 +9,8 @@ condition) and metric, the per-query outcomes of both runs are paired by query i
 - a comparison FAILS only when the rule says so: by default ``require: all`` of the
   configured criteria (drop larger than ``max_drop`` points AND Holm-adjusted p below
   ``alpha``), which absorbs the handful of flipped queries another CPU can produce.
-  Improvements are reported, never failures.
+  Improvements are never failures, and "improved" only when the gain meets the same
+  rule (McNemar's one-sided test for a gain, Holm corrected); any other change is "pass".
 
 Runs whose protocol hash, dataset fingerprint or query sets differ are refused
 (``GateMismatch``, exit 2) unless ``allow_mismatch`` is set, in which case only the
@@ -246,6 +247,7 @@ def compare(
             base_arr = base_out.astype(bool).to_numpy()
             cur_arr = cur_out.astype(bool).to_numpy()
             test = mcnemar_exact(base_arr, cur_arr, alternative="worse")
+            gain = mcnemar_exact(cur_arr, base_arr, alternative="worse")  # current better
             low, high = paired_bootstrap_diff_ci(base_arr, cur_arr, rules.n_boot, seed=rules.seed)
             rows.append(
                 {
@@ -260,6 +262,7 @@ def compare(
                     "worse": test.b,
                     "better": test.c,
                     "p_value": test.p_value,
+                    "p_value_better": gain.p_value,
                 }
             )
     if mismatches and not allow_mismatch:
@@ -278,6 +281,7 @@ def compare(
     if table.empty:
         raise GateMismatch("the runs share no cell to compare")
     table["p_holm"] = holm(table["p_value"].tolist())
+    table["p_holm_better"] = holm(table["p_value_better"].tolist())
     table["verdict"] = [_verdict(row, rules) for row in table.itertuples()]
     unsealed = [
         f"{side} {run.path}" for side, run in (("baseline", baseline), ("current", current))
@@ -291,18 +295,27 @@ def _unsealed_note(result: GateResult) -> str:
     return f"judged without a seal (--allow-unsealed), records not verified: {folders}"
 
 
-def _verdict(row: Any, rules: GateRules) -> str:
-    if row.difference > 0:
-        return "improved"
+def _meets(change: float, p_holm: float, rules: GateRules) -> bool:
+    """Whether a change of ``change`` points (in one direction) with Holm-adjusted p
+    ``p_holm`` for that direction meets the rule (a drop: FAIL; a gain: improved)."""
     criteria = []
     if rules.max_drop is not None:
-        criteria.append(-row.difference > rules.max_drop)
+        criteria.append(change > rules.max_drop)
     if rules.alpha is not None:
-        criteria.append(row.p_holm < rules.alpha)
+        criteria.append(p_holm < rules.alpha)
     if not criteria:
-        return "pass"
-    failed = all(criteria) if rules.require == "all" else any(criteria)
-    return "FAIL" if failed else "pass"
+        return False
+    return all(criteria) if rules.require == "all" else any(criteria)
+
+
+def _verdict(row: Any, rules: GateRules) -> str:
+    """FAIL on a drop the rule calls significant; "improved" only on a gain that meets
+    the same rule (the same test, in the other direction, and correction); else "pass"."""
+    if row.difference < 0 and _meets(-row.difference, row.p_holm, rules):
+        return "FAIL"
+    if row.difference > 0 and _meets(row.difference, row.p_holm_better, rules):
+        return "improved"
+    return "pass"
 
 
 def rules_text(rules: GateRules) -> str:
@@ -320,7 +333,8 @@ def markdown(result: GateResult, rules: GateRules) -> str:
     lines = [
         "# vprbench gate",
         "",
-        f"A comparison fails when: {rules_text(rules)}.",
+        f"A comparison fails when: {rules_text(rules)}. It is 'improved' only when a gain "
+        "meets the same rule (the one-sided test for a gain, Holm corrected); else 'pass'.",
         "",
     ]
     if result.unsealed:
