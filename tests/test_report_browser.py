@@ -55,11 +55,14 @@ window.addEventListener("load", () => {
   }).map(t => t.textContent.slice(0, 60));
   const captioned = Array.from(document.querySelectorAll("p.caption + .scroll > table"))
     .filter(t => t.getBoundingClientRect().right > width + 1).map(t => t.textContent.slice(0, 60));
+  // Markdown that leaked into the page: a table cell showing its ** instead of bold
+  const markdown = Array.from(document.querySelectorAll("td, th"))
+    .filter(c => c.textContent.includes("**")).map(c => c.textContent.slice(0, 40));
   const out = document.createElement("pre");
   out.id = "vprbench-probe";
   out.textContent = "PROBE" + JSON.stringify({
     width, height, images: images.length, broken, external, firstTop, wide, captioned,
-    pageWidth: document.documentElement.scrollWidth,
+    markdown, pageWidth: document.documentElement.scrollWidth,
   }) + "PROBE";
   document.body.appendChild(out);
 });
@@ -101,6 +104,7 @@ def test_report_renders(report: Path, tmp_path: Path):
     assert probe["images"] > 0, "a report without a figure"
     assert probe["broken"] == [] and probe["external"] == []
     assert probe["wide"] == [] and probe["captioned"] == []
+    assert probe["markdown"] == [], "Markdown shown as text in a table cell"
     assert probe["pageWidth"] <= probe["width"]
     assert probe["firstTop"] is not None and probe["firstTop"] < probe["height"]
 

@@ -155,6 +155,10 @@ def test_html_writer_escapes_and_bolds():
         '<table><tr><th>&lt;x&gt;</th><th class="r">v</th></tr>'
         '<tr><td>a &amp; b</td><td class="r"><strong>1.00</strong></td></tr></table>'
     )
+    # best and significant: the bold value and its mark, not the Markdown that makes them
+    out = html_table(["v"], [["**94.37** *"], ["**71.0 ± 2.1**"]], ["r"])
+    assert "<strong>94.37</strong> *" in out and "<strong>71.0 ± 2.1</strong>" in out
+    assert "**" not in out
 
 
 def test_gate_markdown_keeps_its_columns_with_pipes_in_cell_names():

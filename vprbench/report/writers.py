@@ -18,7 +18,7 @@ __all__ = ["NAN_MARK", "html_table", "markdown_table", "md_cell"]
 
 #: What a missing number prints as, in every table.
 NAN_MARK = "--"
-_BOLD = re.compile(r"^\*\*(.*)\*\*$")
+_BOLD_SPAN = re.compile(r"\*\*(.+?)\*\*")
 
 
 def md_cell(text: object) -> str:
@@ -48,14 +48,12 @@ def html_table(
     align: Sequence[str] | None = None,
     css_class: str = "",
 ) -> str:
-    """An escaped HTML table (right-aligned columns get class "r"); ``**x**`` is bold."""
+    """An escaped HTML table (right-aligned columns get class "r"); ``**x**`` is bold,
+    also within a cell (a best value followed by its significance mark, ``**94.37** *``)."""
     align = list(align or ["l"] * len(header))
 
     def cell(tag: str, text: object, a: str) -> str:
-        value = str(text)
-        bold = _BOLD.match(value)
-        inner = html.escape(bold.group(1) if bold else value)
-        inner = f"<strong>{inner}</strong>" if bold else inner
+        inner = _BOLD_SPAN.sub(r"<strong>\1</strong>", html.escape(str(text)))
         return f'<{tag} class="r">{inner}</{tag}>' if a == "r" else f"<{tag}>{inner}</{tag}>"
 
     head = "<tr>" + "".join(cell("th", h, a) for h, a in zip(header, align, strict=True)) + "</tr>"
