@@ -57,7 +57,8 @@ def restore_strings(records: pd.DataFrame) -> pd.DataFrame:
     """Undo what CSV does to text columns (empty -> NaN, "all" vs numbers)."""
     for col in STRING_COLUMNS:
         if col in records:
-            records[col] = records[col].fillna("").astype(str)
+            values = records[col]  # filled as objects: a float column takes no "" (pandas 4)
+            records[col] = values.astype(object).where(values.notna(), "").astype(str)
     return records
 
 
