@@ -275,3 +275,16 @@ def test_render_writes_cold_layout_and_preview(tmp_path, capsys):
 def test_render_rejects_unknown_world_parameter(tmp_path, capsys):
     assert run_cli("render", "synth-office-a", "--out", tmp_path, "--set", "heigth=3") == 2
     assert "heigth" in capsys.readouterr().err
+
+
+def test_the_command_line_starts_without_pandas_and_lists_its_commands():
+    import subprocess
+    import sys
+
+    probe = "import sys, vprbench.cli as c; c.build_parser(); print('pandas' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True)
+    assert done.stdout.strip() == "False"  # --version and --help need no pandas
+    bare = subprocess.run([sys.executable, "-m", "vprbench"], capture_output=True, text=True)
+    assert bare.returncode == 2
+    for command in ("run", "validate", "plan", "gate", "zoo"):
+        assert command in bare.stderr

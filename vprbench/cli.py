@@ -443,7 +443,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("results_dir", help="results folder of the current run")
     p.add_argument("--baseline", required=True, help="baseline folder (see 'vprbench bless')")
-    from vprbench.gate import GateRules
+    from vprbench.gate_rules import GateRules
 
     builtin = GateRules()
     p.add_argument(
@@ -578,6 +578,9 @@ def _unknown_command(parser: argparse.ArgumentParser, argv: Sequence[str]) -> st
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    if not argv:  # what a newcomer types first: the commands, not a usage error
+        parser.print_help(sys.stderr)
+        return 2
     unknown = _unknown_command(parser, argv)
     if unknown:
         print(unknown, file=sys.stderr)

@@ -28,13 +28,13 @@ import tempfile
 import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import pandas as pd
-from pydantic import BaseModel, ConfigDict, Field
 
 from vprbench.errors import VPRBenchError
+from vprbench.gate_rules import GateRules
 from vprbench.integrity import file_sha256, seal, unseal
 from vprbench.metrics import CELL_KEYS, restore_strings
 from vprbench.report.writers import markdown_table
@@ -57,21 +57,6 @@ class GateMismatch(VPRBenchError):
     """The two runs are not comparable (exit code 2)."""
 
     exit_code = 2
-
-
-class GateRules(BaseModel):
-    """When a cell fails. A protocol's ``gate:`` block; command-line flags override it."""
-
-    model_config = ConfigDict(extra="forbid", frozen=True)
-
-    metrics: list[Literal["room_accuracy", "recall_at_1", "recall_at_5"]] = Field(
-        default_factory=lambda: ["room_accuracy", "recall_at_1"], min_length=1
-    )
-    max_drop: float | None = Field(default=2.0, ge=0, description="largest allowed drop (points)")
-    alpha: float | None = Field(default=0.05, gt=0, lt=1, description="McNemar + Holm level")
-    require: Literal["all", "any"] = "all"
-    n_boot: int = Field(default=2000, ge=100)
-    seed: int = 0
 
 
 @dataclass

@@ -28,7 +28,7 @@ from pydantic import (
 
 from vprbench.approximate import EXACT, PARAMS, IndexSpec
 from vprbench.errors import ProtocolError, RegistryError, excerpt
-from vprbench.gate import GateRules
+from vprbench.gate_rules import GateRules
 from vprbench.plugins import check_describers, check_perturbations, check_trainable_cells
 
 #: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
