@@ -510,3 +510,12 @@ def test_a_radius_beyond_the_places_extent_is_a_warning_of_the_run(tmp_path):
 def test_absurd_training_and_execution_values_are_one_line(tmp_path, capsys, block, field):
     path = write(tmp_path, GOOD + f"{block}\n")
     one_line_naming(capsys, path, field)
+
+
+def test_a_second_error_is_named_not_hidden(tmp_path, capsys):
+    two = write(tmp_path, GOOD + "localization: {d: -1, k: 0}\n", "two.yaml")
+    line = one_line_naming(capsys, two, "localization.d")
+    assert "(and localization.k: Input should be greater than or equal to 1" in line
+    three = write(tmp_path, GOOD + "localization: {d: -1, k: 0, h1: 5}\n", "three.yaml")
+    line = one_line_naming(capsys, three, "localization.d")
+    assert "(and 2 more at localization.h1, localization.k)" in line

@@ -585,6 +585,17 @@ def _format_loc(loc: tuple[Any, ...]) -> str:
     return ".".join(str(p) for p in loc) or "<root>"
 
 
+def _error_text(err: Any) -> str:
+    """``key.path: what is wrong`` of one pydantic error, as the user wrote the key."""
+    loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
+    msg = err["msg"].removeprefix("Value error, ")  # pydantic's prefix for a ValueError
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key" + _suggest_key(loc)
+    elif "input" in err and err["type"] not in ("missing",):
+        msg = f"{msg} (got {excerpt(err['input'])})"
+    return f"{_format_loc(loc)}: {msg}"
+
+
 def _suggest_key(loc: tuple[Any, ...]) -> str:
     """'did you mean' for an unknown key, from the fields of the model at that depth."""
     model: Any = Protocol
@@ -611,15 +622,14 @@ def parse_protocol(raw: Any, source: str = "<protocol>") -> Protocol:
     try:
         protocol = Protocol.model_validate(raw)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-        msg = err["msg"].removeprefix("Value error, ")  # pydantic's prefix for a ValueError
-        if err["type"] == "extra_forbidden":
-            msg = "unknown key" + _suggest_key(loc)
-        elif "input" in err and err["type"] not in ("missing",):
-            msg = f"{msg} (got {excerpt(err['input'])})"
-        more = f" (and {exc.error_count() - 1} more errors)" if exc.error_count() > 1 else ""
-        raise ProtocolError(f"{source}: {_format_loc(loc)}: {msg}{more}") from None
+        errors = [_error_text(err) for err in exc.errors()]
+        more = ""
+        if len(errors) == 2:  # the second one in full: it is often the one that matters
+            more = f" (and {errors[1]})"
+        elif len(errors) > 2:  # where the others are, so none is hidden
+            places = ", ".join(e.split(":")[0] for e in errors[1:6])
+            more = f" (and {len(errors) - 1} more at {places}{', ...' if len(errors) > 6 else ''})"
+        raise ProtocolError(f"{source}: {errors[0]}{more}") from None
     check_names(protocol, source)
     return protocol
 
