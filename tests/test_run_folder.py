@@ -138,6 +138,7 @@ def test_another_protocol_is_refused_then_overwritten(first, capsys):
     assert code == 0 and err == ""  # -q: warnings and errors only
 
 
+@pytest.mark.filterwarnings("default")  # the warning must be emitted, to be logged
 def test_warnings_reach_run_log(first, monkeypatch, capsys):
     root, path = first[0], first[0] / "quiet.yaml"
     real = run_module.subsample_map
