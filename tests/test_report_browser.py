@@ -118,3 +118,25 @@ def test_report_renders(report: Path, tmp_path: Path):
     assert ink > 0.02, "the first screen is (almost) blank"
     colours = np.unique((pixels[..., :3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
     assert len(colours) > 16, "the first screen shows no figure (too few colours)"
+
+
+def test_board_page_renders(tmp_path: Path):
+    import pandas as pd
+
+    from vprbench.report.board import Board, write_board
+
+    table = pd.DataFrame(
+        {"R@1 cloudy": [80.0, 85.5], "R@1 avg": [80.0, 85.5],
+         "R@1 vs baseline": ["baseline", "+5.50 (better, p=0.001)"]},
+        index=pd.Index(["raw | loss=none", "mine | loss=CV_TL->BH"], name="model"),
+    )  # fmt: skip
+    board = Board(table, "raw | loss=none", ["a", "b"], ["localization.d (a: 0.5, b: 1.0)"])
+    write_board(board, tmp_path)
+    page = tmp_path / "page.html"
+    page.write_text((tmp_path / "board.html").read_text().replace("</body>", PROBE + "</body>"))
+    dom = _chromium(tmp_path, "--virtual-time-budget=10000", "--dump-dom", page.as_uri())
+    found = re.search(r"PROBE(\{.*?\})PROBE", dom.stdout)
+    assert found, f"no probe output from {BROWSER}: {dom.stderr[-500:]}"
+    probe = json.loads(found.group(1))
+    assert probe["markdown"] == [] and probe["wide"] == []
+    assert "CV_TL-&gt;BH" in dom.stdout or "CV_TL->BH" in dom.stdout

@@ -154,6 +154,19 @@ def _cmd_claims(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_board(args: argparse.Namespace) -> int:
+    from vprbench.report.board import board_markdown, build_board, write_board
+
+    if not 0 < args.alpha < 1:
+        raise UsageError(f"--alpha must be in (0, 1), got {args.alpha:g}")
+    board = build_board([Path(p) for p in args.results_dirs], args.baseline, args.alpha)
+    print(board_markdown(board), end="")
+    if args.out:
+        for path in write_board(board, Path(args.out)):
+            print(f"wrote {path}")
+    return 0
+
+
 def _cmd_zoo(args: argparse.Namespace) -> int:
     from vprbench.describe.zoo import check_checkpoint
     from vprbench.protocol_input import load_yaml
@@ -500,6 +513,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--alpha", type=float, default=0.05, help="significance level (Holm)")
     p.add_argument("--out", help="also write the Markdown table to this file")
     p.set_defaults(func=_cmd_claims)
+
+    p = command(
+        "board",
+        "one comparison across results folders of the same queries: a row per model, "
+        "each tested against a baseline row",
+        "vprbench board results/quickstart results/zoo --out board",
+        extra="Writes board.md, board.tex, board.csv and board.html with --out; the default "
+        "baseline is the single-step untrained row.",
+    )
+    p.add_argument("results_dirs", nargs="+", metavar="results_dir", help="results folders")
+    p.add_argument("--baseline", help="the row every other is tested against (a cell name)")
+    p.add_argument("--alpha", type=float, default=0.05, help="significance level (Holm)")
+    p.add_argument("--out", help="folder for board.md, .tex, .csv and .html")
+    p.set_defaults(func=_cmd_board)
 
     p = command(
         "list",
