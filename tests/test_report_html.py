@@ -230,3 +230,22 @@ def test_markdown_to_html_table_and_heading():
         '</tr><tr><td>a|b</td><td class="r"><strong>2</strong></td></tr><tr><td>c</td>'
         '<td class="r">d</td></tr></table></div>'
     )
+
+
+def test_a_suite_run_leads_with_its_scores(tmp_path):
+    from vprbench.report.html import collect
+
+    root = _folder(tmp_path / "suite")
+    pd.DataFrame(
+        [
+            {"environment": "env", "model": "cnn", "metric": "recall_at_1", "condition": "avg",
+             "clean": 90.0, "mce": 0.8123, "relative_mce": 1.25, "mrr": 0.7456},
+            {"environment": "env", "model": "cnn", "metric": "recall_at_1", "condition": "day",
+             "clean": 91.0, "mce": 0.9, "relative_mce": 1.0, "mrr": 0.7},
+        ]
+    ).to_csv(root / "suite.csv", index=False)  # fmt: skip
+    blocks = collect(root)
+    assert [b.content for b in blocks[:3] if b.kind == "heading"][1] == "Corruption suite"
+    header, rows, _, caption = blocks[3].content
+    assert header[-3:] == ["mCE", "relative mCE", "mRR"] and caption.startswith("Table 1.")
+    assert rows == [["env", "cnn", "recall_at_1", "90.00", "0.812", "1.250", "0.746"]]

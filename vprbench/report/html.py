@@ -147,7 +147,8 @@ def collect(results_dir: Path) -> list[Block]:
     blocks = [Block("heading", f"Results: {name}", 1), Block("lead", _lead(ctx))]
     # the swept axis leads (a training-size sweep also writes loss tables of its "all" rows)
     headline = (
-        _train_size_blocks(ctx)
+        _suite_headline(ctx)
+        + _train_size_blocks(ctx)
         + _environment_blocks(ctx)
         + _robustness_headline(ctx)
         + _loss_blocks(ctx)
@@ -239,6 +240,39 @@ class _Context:
 LOSS_TABLES = ("table4_coarse.md", "table5_fine.md")
 #: The bootstrap behind every interval (vprbench.outputs.N_BOOT).
 CI_NOTE = "95% bootstrap intervals over queries (1000 resamples, paired across cells)"
+
+
+def _suite_headline(ctx: _Context) -> list[Block]:
+    """A corruption-suite run leads with its scores: mCE, relative mCE and mRR per model
+    (averaged over conditions), before the per-type figures."""
+    from vprbench.report.robustness import AVG
+
+    path = ctx.results_dir / "suite.csv"
+    if not path.is_file():
+        return []
+    overall = read_table(path)
+    rows = overall[overall["condition"].astype(str) == AVG]
+    if rows.empty:
+        return []
+
+    def number(value: Any, digits: int) -> str:
+        return "--" if pd.isna(value) else f"{float(value):.{digits}f}"
+
+    body = [
+        [str(r["environment"]), str(r["model"]), str(r["metric"]), number(r["clean"], 2),
+         number(r["mce"], 3), number(r["relative_mce"], 3), number(r["mrr"], 3)]
+        for _, r in rows.iterrows()
+    ]  # fmt: skip
+    header = ["environment", "model", "metric", "clean", "mCE", "relative mCE", "mRR"]
+    caption = (
+        "The corruption suite's scores per model, averaged over conditions: mean corruption "
+        "error (mCE) and relative mCE against the pinned reference (-- where the run's world "
+        "is not the reference's), and the mean resilience rate (mRR). Per type: suite.md."
+    )
+    return [
+        Block("heading", "Corruption suite", 2),
+        ctx.table(header, body, ["l", "l", "l", "r", "r", "r", "r"], caption),
+    ]
 
 
 def _lead(ctx: _Context) -> str:
