@@ -288,3 +288,13 @@ def test_the_command_line_starts_without_pandas_and_lists_its_commands():
     assert bare.returncode == 2
     for command in ("run", "validate", "plan", "gate", "zoo"):
         assert command in bare.stderr
+
+
+def test_plan_counts_zipped_axes_once(capsys):
+    from pathlib import Path
+
+    zoo = Path(__file__).resolve().parents[1] / "protocols" / "zoo.yaml"
+    assert main(["plan", str(zoo), "--no-estimate"]) == 0
+    first = capsys.readouterr().out.splitlines()[0]
+    assert "(describers + losses, zipped) x 1 perturbation levels" in first
+    assert "describers x" not in first

@@ -114,7 +114,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
                 print(condition_table(rows, "index_recall_at_1", conditions).round(2).to_string())
     cache = result.manifest["cache"]
     print(
-        f"\ndescriptors: {cache['described']} images described, {cache['hits']} cache hits"
+        f"\ndescriptors: {cache['described']} images run through a describer, "
+        f"{cache['hits']} descriptors reused (from the cache: an earlier run's, or this "
+        "run's for another cell)"
         + (f", {cache['recomputed']} damaged entries recomputed" if cache["recomputed"] else "")
     )
     if result.skipped_cells:

@@ -64,18 +64,26 @@ class Plan:
 
     def text(self) -> str:
         p = self.protocol
-        axes = {
-            "describers": len(p.describers),
-            "losses": len(p.losses),
-            "perturbation levels": sum(len(a.levels) for a in p.sweep.perturbations) or 1,
-            "train sizes": len(p.sweep.train_size),
-            "environments": len(self.environments),
-            "seeds": len(p.sweep.seeds or [p.seed]),
+        sizes = {  # protocol axis -> (count, what it counts)
+            "describers": (len(p.describers), "describers"),
+            "losses": (len(p.losses), "losses"),
+            "perturbations": (
+                sum(len(a.levels) for a in p.sweep.perturbations) or 1,
+                "perturbation levels",
+            ),
+            "train_size": (len(p.sweep.train_size), "train sizes"),
+            "environments": (len(self.environments), "environments"),
+            "seeds": (len(p.sweep.seeds or [p.seed]), "seeds"),
         }
+        factors = []
+        for group in p.sweep.zip:  # zipped axes step together: one factor, not a product
+            names = " + ".join(sizes[axis][1] for axis in group)
+            factors.append(f"{sizes[group[0]][0]} ({names}, zipped)")
+        zipped = {axis for group in p.sweep.zip for axis in group}
+        factors += [f"{n} {what}" for axis, (n, what) in sizes.items() if axis not in zipped]
         lines = [
             f"protocol {p.name} (hash {p.hash()[:12]}): {len(self.cells)} cells "
-            f"({' x '.join(f'{n} {k}' for k, n in axes.items())}"
-            + (f"; zipped: {p.sweep.zip}" if p.sweep.zip else "")
+            f"({' x '.join(factors)}"
             + ("; losses entries with their own seeds" if any(x.seeds for x in p.losses) else "")
             + (
                 "; single-step baselines added"
