@@ -291,7 +291,8 @@ def test_global_mode_has_only_the_fine_panel():
     assert [c for c, _ in degradation_panels(flat)] == ["recall_at_1"]
     rows = flat[flat["perturbation"] == "motion_blur"]
     fig = degradation_figure(rows, "t", "level")
-    assert len(fig.axes) == 1
+    assert len(fig.axes) == 2  # one fine panel per condition
+    assert all("fine" in ax.get_title() for ax in fig.axes)
     plt.close(fig)
 
 
@@ -299,13 +300,16 @@ def test_degradation_lines_and_bands_follow_the_levels():
     rows = _sweep_summary()
     rows = rows[rows["perturbation"] == "motion_blur"]
     fig = degradation_figure(rows, "t", "level")
-    coarse, fine = fig.axes
-    assert len(fine.lines) == 4  # 2 conditions x 2 models
-    assert len(fine.collections) == 4  # one CI band per line
+    # a row of (coarse, fine) panels per condition, as the paper's Figures 6-8
+    coarse, fine, _, night_fine = fig.axes
+    assert "cloudy" in fine.get_title() and "night" in night_fine.get_title()
+    assert len(fine.lines) == 2 and len(night_fine.lines) == 2  # one per model
+    assert len(fine.collections) == 2  # one CI band per line
     first = fine.lines[0]  # cloudy, first model
     np.testing.assert_allclose(first.get_xdata(), [1, 9, 31])  # actual levels, not ranks
     np.testing.assert_allclose(first.get_ydata(), [90, 70, 50])
     np.testing.assert_allclose(coarse.lines[0].get_ydata(), [85, 65, 45])
+    assert first.get_color() != fine.lines[1].get_color()  # a colour per model
     plt.close(fig)
 
 
@@ -313,8 +317,8 @@ def test_seeds_average_into_one_line():
     rows = _sweep_summary(seeds=(0, 2))
     rows = rows[(rows["perturbation"] == "gaussian_noise") & (rows["model"] == "cnn")]
     fig = degradation_figure(rows, "t", "level")
-    fine = fig.axes[1]
-    assert len(fine.lines) == 2  # one per condition, seeds merged
+    fine = fig.axes[1]  # the first condition's
+    assert len(fine.lines) == 1  # one model, seeds merged
     np.testing.assert_allclose(fine.lines[0].get_ydata(), [91, 71, 51])  # mean of +0, +2
     plt.close(fig)
 

@@ -2,8 +2,10 @@
 training-set size (Figure 5), and example perturbed panoramas (Figure 6's images).
 
 Lines: one colour per condition, one line style per model (and per apply_to or
-train_size where those vary). Bands: the bootstrap 95% interval of each summary row
-(``<metric>_ci_low`` / ``<metric>_ci_high``). With several seeds a line is the mean over
+train_size where those vary); a degradation figure of several conditions has one row of
+panels per condition instead (as the paper's Figures 6-8), one colour per model. Bands:
+the bootstrap 95% interval of each summary row (``<metric>_ci_low`` /
+``<metric>_ci_high``). With several seeds a line is the mean over
 seeds and its band spans the lowest lower and the highest upper bound of the seeds.
 """
 
@@ -46,14 +48,21 @@ def degradation_panels(rows: pd.DataFrame) -> list[tuple[str, str]]:
 
 
 def degradation_figure(rows: pd.DataFrame, title: str, xlabel: str) -> Figure:
-    """Metric vs level for the rows of one (environment, perturbation)."""
+    """Metric vs level for the rows of one (environment, perturbation): one row of
+    panels per query condition, as the paper's Figures 6-8, a colour per model."""
     rows = attach_clean_rows(rows)
-    levels = sorted(rows["level"].astype(float).unique())
+    rows = rows.assign(x=rows["level"].astype(float))
+    levels = sorted(rows["x"].unique())
+    conditions = list(dict.fromkeys(rows["condition"].astype(str)))
+    panels = [(title, rows)]
+    if len(conditions) > 1:
+        panels = [(f"{title}, {c}", rows[rows["condition"].astype(str) == c]) for c in conditions]
     return _figure(
-        [(title, rows.assign(x=rows["level"].astype(float)))],
+        panels,
         line_keys=["model", "apply_to", "train_size"],
         xlabel=xlabel,
         ticks=(levels, [f"{v:g}" for v in levels]),
+        color_by="line" if len(conditions) > 1 else "condition",
     )
 
 
@@ -201,12 +210,14 @@ def _figure(
     line_keys: Sequence[str],
     xlabel: str,
     ticks: tuple[Sequence[float], Sequence[str]],
+    color_by: str = "condition",
 ) -> Figure:
-    """One row of metric panels per (title, rows); rows carry an ``x`` column."""
+    """One row of metric panels per (title, rows); rows carry an ``x`` column. Colours
+    tell conditions apart (``color_by="condition"``) or, where each panel holds one
+    condition, the lines (models)."""
     all_rows = pd.concat([rows for _, rows in panels])
     metrics = degradation_panels(all_rows)
     conditions = list(dict.fromkeys(all_rows["condition"]))
-    colors = {c: OKABE_ITO[i % len(OKABE_ITO)] for i, c in enumerate(conditions)}
     keys = [k for k in line_keys if k in all_rows and all_rows[k].nunique() > 1]
     if not keys and "model" in all_rows:
         keys = ["model"]  # one model: still named in the legend
@@ -215,6 +226,8 @@ def _figure(
         label: (LINE_STYLES[i % len(LINE_STYLES)], MARKERS[i % len(MARKERS)])
         for i, label in enumerate(lines)
     }
+    named = lines if color_by == "line" else conditions
+    palette = {k: OKABE_ITO[i % len(OKABE_ITO)] for i, k in enumerate(named)}
     fig, axes = plt.subplots(
         len(panels), len(metrics), figsize=(5.5 * len(metrics), 4 * len(panels)), squeeze=False
     )
@@ -225,17 +238,24 @@ def _figure(
             letter = chr(ord("a") + r * len(metrics) + c)
             for (condition, line), group in rows.groupby(["condition", "_line"], sort=False):
                 style, marker = styles[line]
-                _draw_line(ax, group, metric, colors[condition], style, marker)
+                color = palette[line if color_by == "line" else condition]
+                _draw_line(ax, group, metric, color, style, marker)
             ax.set(xlabel=xlabel, ylabel=label, ylim=(0, 100))
             ax.set_xticks(list(ticks[0]), list(ticks[1]))
             ax.set_title(f"({letter}) {title}, {label.split(':')[0]}", fontsize=10)
             ax.grid(alpha=0.3)
-    handles = [plt.Line2D([], [], color=colors[c], label=c) for c in conditions]
-    if len(lines) > 1:
-        handles += [
-            plt.Line2D([], [], color="0.3", ls=styles[k][0], marker=styles[k][1], label=k)
+    if color_by == "line":
+        handles = [
+            plt.Line2D([], [], color=palette[k], ls=styles[k][0], marker=styles[k][1], label=k)
             for k in lines
         ]
+    else:
+        handles = [plt.Line2D([], [], color=palette[c], label=c) for c in conditions]
+        if len(lines) > 1:
+            handles += [
+                plt.Line2D([], [], color="0.3", ls=styles[k][0], marker=styles[k][1], label=k)
+                for k in lines
+            ]
     fig.tight_layout()
     # outside the panels, on the right: the saved figure's tight box grows to hold it
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.97), frameon=False)

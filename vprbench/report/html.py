@@ -393,7 +393,8 @@ def _robustness_headline(ctx: _Context) -> list[Block]:
             relative,
             f"{perturbation} in {environment}: coarse room accuracy (where the run has rooms) "
             f"and fine Recall@1{within} against the perturbation's level, applied to "
-            f"{apply_to}; each curve starts at the clean level; bands: {CI_NOTE}.",
+            f"{apply_to}; a row of panels per query condition, a line per model (the mean "
+            f"over seeds); each curve starts at the clean level; bands: {CI_NOTE}.",
         )
         if block:
             blocks.append(block)
@@ -438,10 +439,6 @@ def _robustness_summary(ctx: _Context, table: pd.DataFrame) -> list[Block]:
     metrics = ["clean", "worst", "auc_error", "relative_drop"]
     if "ce" in table and table["ce"].notna().any() and (table["ce"] != 1).any():
         metrics += ["ce", "relative_ce"]
-    shown = table[[*(varying or ["metric"]), *metrics]]
-    formatted = _format(shown)
-    header = list(formatted.columns)
-    align = ["l"] * (len(header) - len(metrics)) + ["r"] * len(metrics)
     same = ", ".join(f"{k} {table[k].iloc[0]}" for k in fixed)
     caption = (
         "Robustness per perturbation, averaged over the query conditions: clean and worst "
@@ -450,7 +447,31 @@ def _robustness_summary(ctx: _Context, table: pd.DataFrame) -> list[Block]:
         + (f" All rows: {same}." if same else "")
         + " Per condition and the corruption errors: robustness.csv (under Details)."
     )
-    return [ctx.table(header, formatted.values.tolist(), align, caption)]
+    shown = table[[*(varying or ["metric"]), *metrics]]
+    if "seed" not in varying:
+        formatted = _format(shown)
+        header = list(formatted.columns)
+        align = ["l"] * (len(header) - len(metrics)) + ["r"] * len(metrics)
+        return [ctx.table(header, formatted.values.tolist(), align, caption)]
+    # several seeds: lead with mean ± sd over them, the per-seed rows folded below
+    keys = [k for k in varying if k != "seed"] or ["metric"]
+    seeds = ", ".join(map(str, sorted(table["seed"].astype(str).unique())))
+    grouped = shown.groupby(keys, sort=False)[metrics]
+    mean, sd = grouped.mean(), grouped.std(ddof=1)
+    rows = [
+        [*((key,) if len(keys) == 1 else key),
+         *(f"{mean.loc[key, m]:.2f} ± {sd.loc[key, m]:.2f}" for m in metrics)]
+        for key in mean.index
+    ]  # fmt: skip
+    header = [*keys, *metrics]
+    align = ["l"] * len(keys) + ["r"] * len(metrics)
+    per_seed = _format(shown)
+    folded = Block(
+        "details",
+        (f"Per seed ({len(per_seed)} rows)", [_raw(per_seed)]),
+    )
+    note = f" Mean ± standard deviation over seeds {seeds}."
+    return [ctx.table(header, rows, align, caption + note), folded]
 
 
 def _train_size_blocks(ctx: _Context) -> list[Block]:
