@@ -298,3 +298,26 @@ def test_plan_counts_zipped_axes_once(capsys):
     first = capsys.readouterr().out.splitlines()[0]
     assert "(describers + losses, zipped) x 1 perturbation levels" in first
     assert "describers x" not in first
+
+
+def test_plan_estimates_every_stage_a_run_pays_and_prints_no_training_steps(tmp_path, capsys):
+    import yaml
+
+    from tests.test_finetune import TRAINED
+
+    raw = {
+        **TRAINED,
+        "name": "plan-stages",
+        "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 10]}]},
+    }
+    path = tmp_path / "p.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    capsys.readouterr()
+    assert main(["plan", str(path), "--results", str(tmp_path / "r")]) == 0
+    captured = capsys.readouterr()
+    line = next(x for x in captured.out.splitlines() if x.startswith("estimated time"))
+    for stage in ("describe", "train", "load/render", "perturb"):
+        assert f"{stage} " in line
+    assert "not counted: the figures and the report" in line
+    assert "perturb gaussian_noise=10" in line and "load img" in line
+    assert "train: step" not in captured.err  # its own timing probe says nothing

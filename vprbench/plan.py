@@ -11,7 +11,10 @@ and one training step on this machine; it is a rough guide, not a measurement.
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -53,6 +56,12 @@ class Plan:
     environments: list[str]
     estimate_s: float | None = None
     rates: dict[str, float] = field(default_factory=dict)
+    #: seconds of the estimate per stage a run pays (describe, train, load, perturb)
+    stages: dict[str, float] = field(default_factory=dict)
+    #: perturbation key -> (its label, the bound perturbation), to time it
+    perturbations: dict[str, tuple[str, Any]] = field(default_factory=dict)
+    #: images a run would load (render, for the synthetic world) before describing
+    images_to_load: int = 0
 
     @property
     def forward_passes(self) -> int:
@@ -115,11 +124,26 @@ class Plan:
         )
         if self.estimate_s is not None:
             rates = ", ".join(f"{k} {v:.1f}/s" for k, v in self.rates.items())
+            parts = ", ".join(f"{k} {v / 60:.1f}" for k, v in self.stages.items())
             lines.append(
                 f"estimated time on this machine: about {self.estimate_s / 60:.1f} min "
-                f"(measured now: {rates})"
+                f"({parts} min; not counted: the figures and the report, about a second "
+                f"each; measured now: {rates})"
             )
         return "\n".join(lines)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """The run's logger says warnings only within the block."""
+    from vprbench.runlog import log
+
+    level = log.level
+    log.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        log.setLevel(level)
 
 
 def perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
@@ -166,12 +190,13 @@ def _rates(
                 n = 2 * conf_t.batch_size
                 images = np.repeat(image[None], n, axis=0)
                 triplets = np.arange(3 * n).reshape(n, 3) % n
-                result = train(
-                    describer.model, images, triplets, build_loss("TL"),
-                    batch_size=conf_t.batch_size, freeze=conf_t.freeze, bn=conf_t.bn,
-                    cache_frozen=conf_t.cache_frozen, preprocess=describer.preprocess,
-                    device=describer.torch_device,
-                )  # fmt: skip
+                with _quiet():  # the probe's own training steps are not the run's news
+                    result = train(
+                        describer.model, images, triplets, build_loss("TL"),
+                        batch_size=conf_t.batch_size, freeze=conf_t.freeze, bn=conf_t.bn,
+                        cache_frozen=conf_t.cache_frozen, preprocess=describer.preprocess,
+                        device=describer.torch_device,
+                    )  # fmt: skip
                 # filling the frozen-prefix cache is paid once per training run; the
                 # two-step probe would overstate it, so only the step rate is used
                 rates[f"{label} {stage} triplets"] = result.triplets_per_second
@@ -194,11 +219,16 @@ def plan_protocol(
     helper = Models(protocol, out_dir / "checkpoints", progress=False, cache_dir=cache_dir)
     finished = 0
     first_image = None
+    perturbations: dict[str, tuple[str, Any]] = {}
+    load_seconds: list[float] = []  # per image, as a run loads (or renders) it
+    to_load = 0
     for env, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == env]
         places, map_all, queries = load_environment(protocol, setting, cache_dir)
-        if first_image is None and measure:
-            first_image = places.load(map_all.iloc[:1])[0]
+        if measure:
+            first, per_image = _load_rate(places, map_all)
+            load_seconds.append(per_image)
+            first_image = first if first_image is None else first_image
         # as a run fingerprints them: remembered, so a finished run's plan builds no network
         confs = {
             getattr(c.describers, s).label: getattr(c.describers, s)
@@ -235,6 +265,9 @@ def plan_protocol(
                 for rows, which in ((map_rows, "map"), (queries, "queries")):
                     pkey = perturbation_key(cell, which, places.meta)
                     model.images.update((i, pkey) for i in rows["id"])
+                    if pkey != "none" and pkey not in perturbations:
+                        built = cell.perturbation.build().bind(places.meta)
+                        perturbations[pkey] = (cell.perturbation.label, built)
                 if trained and not model.status:
                     spec, training = resolve_stage(
                         stage, cell.stage_loss(stage), getattr(protocol.training, stage)
@@ -273,11 +306,56 @@ def plan_protocol(
                         fingerprint, places.fingerprint, pfp, int(seed) if seed else None
                     )
                     model.cached += cache.cached(block, ids)
+        # a run loads every image of an environment with something left to describe
+        pending = {i for k, m in models.items() if k.endswith(f"@{env}") and
+                   len(m.images) > m.cached for i, _ in m.images}  # fmt: skip
+        to_load += len(pending)
     plan = Plan(protocol, matrix.cells, matrix.skipped, finished, models, list(matrix.settings))
+    plan.perturbations, plan.images_to_load = perturbations, to_load
     if measure and first_image is not None:
         plan.rates = _rates(protocol, matrix.cells, models, first_image)
+        plan.rates["load img"] = 1.0 / max(float(np.mean(load_seconds)), 1e-6)
+        plan.rates |= _perturb_rates(perturbations, first_image)
         plan.estimate_s = _estimate(plan)
     return plan
+
+
+#: images a load rate is timed on: one chunk of the synthetic world's render cache
+LOAD_SAMPLE = 64
+
+
+def _load_rate(places: Any, rows: pd.DataFrame) -> tuple[np.ndarray, float]:
+    """(the first image, seconds per image a run's loading or rendering costs).
+
+    The first load pays what an environment costs once (a synthetic world's painting and
+    lighting, its first render chunk); the rate is timed on the next ``LOAD_SAMPLE``
+    images, which cost what each further block of images does.
+    """
+    first = places.load(rows.iloc[:1])[0]
+    block = rows.iloc[LOAD_SAMPLE : 2 * LOAD_SAMPLE]
+    if block.empty:
+        block = rows.iloc[1:LOAD_SAMPLE]
+    if block.empty:
+        return first, 0.0
+    start = time.perf_counter()
+    places.load(block)
+    return first, (time.perf_counter() - start) / len(block)
+
+
+def _perturb_rates(
+    perturbations: dict[str, tuple[str, Any]], image: np.ndarray
+) -> dict[str, float]:
+    """Images per second of each perturbation the matrix applies, timed on 4 copies."""
+    batch = np.repeat(image[None], 4, axis=0)
+    ids = [f"plan-{i}" for i in range(len(batch))]
+    rates = {}
+    for label, perturbation in perturbations.values():
+        if f"perturb {label}" in rates:
+            continue
+        start = time.perf_counter()
+        perturbation.apply_batch(batch, ids, 0)
+        rates[f"perturb {label}"] = len(batch) / max(time.perf_counter() - start, 1e-9)
+    return rates
 
 
 def _conf(cells: list[Cell], label: str) -> Any:
@@ -306,16 +384,25 @@ def _training_status(directory: Path, wanted: int) -> str:
 
 
 def _estimate(plan: Plan) -> float:
-    seconds = 0.0
+    """Seconds a run would take, per stage it pays (kept in ``plan.stages``)."""
+    stages = {"describe": 0.0, "train": 0.0, "load/render": 0.0, "perturb": 0.0}
     for m in plan.models.values():
         rate = plan.rates.get(f"{m.describer} img")
         if rate:
-            seconds += (len(m.images) - m.cached + m.validation_passes) / rate
+            stages["describe"] += (len(m.images) - m.cached + m.validation_passes) / rate
         if m.trained and m.status != "trained":
             tps = plan.rates.get(f"{m.describer} {m.stage} triplets")
             if tps:
-                seconds += m.triplets / tps
-    return seconds
+                stages["train"] += m.triplets / tps
+        if len(m.images) > m.cached:  # an uncached model perturbs what it describes
+            for _, pkey in m.images:
+                label = plan.perturbations[pkey][0] if pkey in plan.perturbations else None
+                perturb = plan.rates.get(f"perturb {label}")
+                if perturb:
+                    stages["perturb"] += 1.0 / perturb
+    stages["load/render"] = plan.images_to_load / plan.rates.get("load img", float("inf"))
+    plan.stages = stages
+    return sum(stages.values())
 
 
 def plan_table(plan: Plan) -> pd.DataFrame:
