@@ -59,3 +59,12 @@ def test_name_collision_is_an_error():
 def test_bad_references(ref, message):
     with pytest.raises(RegistryError, match=message):
         import_reference(ref)
+
+
+def test_a_mistyped_class_of_a_plugin_module_gets_a_did_you_mean():
+    from vprbench.describe import DESCRIBERS
+
+    with pytest.raises(
+        RegistryError, match=r"no attribute 'DegradableRw'; did you mean 'DegradableRaw'\?"
+    ):
+        DESCRIBERS.get("tests.plugins:DegradableRw")

@@ -93,8 +93,11 @@ def import_reference(ref: str) -> Any:
         try:
             obj = getattr(obj, part)
         except AttributeError:
+            names = [n for n in dir(obj) if not n.startswith("_")]
+            close = difflib.get_close_matches(part[:200], names, n=1, cutoff=0.6)
+            hint = f"; did you mean '{close[0]}'?" if close else ""
             raise RegistryError(
-                f"module '{excerpt(module_name)}' has no attribute '{excerpt(attr)}'"
+                f"module '{excerpt(module_name)}' has no attribute '{excerpt(attr)}'{hint}"
             ) from None
     return obj
 
