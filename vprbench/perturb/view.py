@@ -92,6 +92,8 @@ class View(Perturbation):
 
     name = "view"
     version = 1
+    parameter = "field of view"
+    unit = "degrees"
     default_apply_to = "queries"
     needs_panorama = True
 
