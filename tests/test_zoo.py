@@ -635,3 +635,10 @@ def test_zoo_check_names_layout_dimension_and_digest(cosplace_path, tmp_path, ca
     assert "first bad key" in capsys.readouterr().err
     assert main(["zoo", "check", "hog", str(cosplace_path)]) == 2
     assert "not a zoo model" in capsys.readouterr().err
+
+
+def test_a_legacy_format_checkpoint_is_read_when_it_cannot_be_mapped(tmp_path):
+    path = tmp_path / "legacy.pth"
+    torch.save({"module.a": torch.ones(2)}, path, _use_new_zipfile_serialization=False)
+    state = torchnet.read_state_dict(path, mmap=True)  # what validate's check maps
+    assert list(state) == ["a"] and torch.equal(state["a"], torch.ones(2))

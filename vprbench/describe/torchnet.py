@@ -67,7 +67,7 @@ def read_state_dict(path: Path, mmap: bool = False) -> dict[str, torch.Tensor]:
     try:
         try:
             obj = torch.load(path, map_location="cpu", weights_only=True, mmap=mmap)
-        except RuntimeError:  # an old (non-zip) format cannot be mapped: read it
+        except Exception:  # an old (non-zip) format cannot be mapped: read it
             if not mmap:
                 raise
             obj = torch.load(path, map_location="cpu", weights_only=True)
