@@ -88,6 +88,21 @@ def test_a_rerun_that_changes_nothing_rewrites_nothing(ran):
     assert math.isclose(sum(manifest["stage_seconds"].values()), wall, rel_tol=0.05, abs_tol=0.5)
 
 
+def test_the_first_rerun_of_a_single_step_run_redraws_nothing(tmp_path):
+    """A single-step cell's records hold no room outcome: None in the frame a run made,
+    NaN in the one a rerun reads back. The outputs are drawn from what was stored, so
+    the first rerun finds every input digest unchanged (it redrew 2 outputs)."""
+    protocol = parse_protocol(
+        {**TWO_CELLS, "name": "rerun-global", "localization": {"mode": "global", "d": 0.5}}
+    )
+    first = run_protocol(protocol, results_root=tmp_path, progress=False)
+    before = _snapshot(first.out_dir)
+    time.sleep(0.01)
+    run_protocol(protocol, results_root=tmp_path, progress=False)
+    assert _snapshot(first.out_dir) == before
+    assert ", 0 drawn" in (first.out_dir / "run.log").read_text()
+
+
 def test_an_altered_or_missing_figure_is_redrawn_alone(ran):
     protocol, root, result, _ = ran
     out = result.out_dir

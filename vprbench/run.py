@@ -48,7 +48,7 @@ from vprbench.describe.weights import weights_provenance
 from vprbench.errors import VPRBenchError
 from vprbench.faults import clean_stale_temporaries, folder_lock, remove_if_only_lock
 from vprbench.folder import MARKER, FolderInUse, claim, owner
-from vprbench.integrity import file_sha256, seal, write_cell_records
+from vprbench.integrity import file_sha256, read_cell_records, seal, write_cell_records
 from vprbench.matrix import Cell, Matrix, Setting, cell_slug, config_hash, expand
 from vprbench.metrics import CELL_KEYS
 from vprbench.models import Models
@@ -252,7 +252,11 @@ def _run_environment(
         labels = {getattr(cell.describers, s).label for s in cell.stages}
         weights = {k: v["sha256"] for k, v in state["weights"].items() if k in labels}
         write_cell_records(path, records, tag, cell.cell_id, describe=timing, weights=weights)
-        done[cell.cell_id] = records
+        # what a rerun reads back, not the frame in memory: the outputs drawn from them
+        # (their index digests) must not depend on whether a cell was computed or resumed
+        # (a single-step cell's room outcomes are None in memory, NaN read back)
+        stored = read_cell_records(path, tag, cell.cell_id)[0]
+        done[cell.cell_id] = records if stored is None else stored
         log.info(
             "cell %d/%d %s: %s (%.1f s)", number, len(pending), cell.cell_id,
             headline(records), time.perf_counter() - cell_start,
