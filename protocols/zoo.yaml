@@ -22,22 +22,22 @@ map: {conditions: [cloudy]}
 queries: {conditions: [cloudy, night, sunny]}
 describers:
   - efficientnet-lite0
-  - {name: efficientnet-lite0, label: "curriculum CV_TL->LT"}
+  - efficientnet-lite0    # zipped with CV_TL->LT below: the paper's curriculum model
   - {name: cosplace, label: cosplace, conf: {weights: "${VPRBENCH_COSPLACE_WEIGHTS}", fc_dim: 512}}
   - {name: eigenplaces, label: eigenplaces, conf: {weights: "${VPRBENCH_EIGENPLACES_WEIGHTS}", fc_dim: 2048}}
   - {name: mixvpr, label: mixvpr, conf: {weights: "${VPRBENCH_MIXVPR_WEIGHTS}"}}
   - {name: salad, label: salad, conf: {weights: "${VPRBENCH_SALAD_WEIGHTS}"}}
   - {name: boq, label: boq, conf: {weights: "${VPRBENCH_BOQ_WEIGHTS}"}}
   - {name: netvlad, label: netvlad, conf: {weights: "${VPRBENCH_NETVLAD_WEIGHTS}"}}
-losses:                 # zipped with the describers: one loss per entry, labels kept distinct
+losses:                 # zipped with the describers: the i-th loss trains the i-th describer
   - none
   - CV_TL->LT
-  - {coarse: none, fine: none, label: "none:cosplace"}
-  - {coarse: none, fine: none, label: "none:eigenplaces"}
-  - {coarse: none, fine: none, label: "none:mixvpr"}
-  - {coarse: none, fine: none, label: "none:salad"}
-  - {coarse: none, fine: none, label: "none:boq"}
-  - {coarse: none, fine: none, label: "none:netvlad"}
+  - none                # the zoo models as released
+  - none
+  - none
+  - none
+  - none
+  - none
 sweep:
   zip: [[describers, losses]]
 training:

@@ -519,3 +519,17 @@ def test_a_second_error_is_named_not_hidden(tmp_path, capsys):
     three = write(tmp_path, GOOD + "localization: {d: -1, k: 0, h1: 5}\n", "three.yaml")
     line = one_line_naming(capsys, three, "localization.d")
     assert "(and 2 more at localization.h1, localization.k)" in line
+
+
+def test_zipped_describers_and_losses_may_repeat_an_entry_but_not_a_pair(tmp_path, capsys):
+    from vprbench.matrix import expand
+    from vprbench.protocol import load_protocol
+
+    zipped = "sweep: {zip: [[describers, losses]]}\n"
+    fine = write(tmp_path, "name: t\ndescribers: [raw, raw, hog]\nlosses: [none, TL, none]\n"
+                 + zipped, "ok.yaml")  # fmt: skip
+    cells = [c.cell_id for c in expand(load_protocol(fine)).cells]
+    assert "raw | loss=none" in cells and "hog | loss=none" in cells
+    twice = write(tmp_path, "name: t\ndescribers: [raw, raw]\nlosses: [none, none]\n" + zipped,
+                  "twice.yaml")  # fmt: skip
+    assert "duplicate entry 'raw with loss none'" in one_line_naming(capsys, twice, "losses")

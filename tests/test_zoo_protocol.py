@@ -39,11 +39,12 @@ def test_zoo_without_weights_skips_every_zoo_model(no_weights):
     assert [c.cell_id for c in matrix.cells] == [
         "efficientnet-lite0 | loss=single-step",
         "efficientnet-lite0 | loss=none",
-        "curriculum CV_TL->LT | loss=CV_TL->LT",
+        "efficientnet-lite0 | loss=CV_TL->LT",
     ]
     skipped = dict(matrix.skipped)
-    assert len(skipped) == 6
-    assert "VPRBENCH_SALAD_WEIGHTS not set" in skipped["salad | loss=none:salad"]
+    assert len(skipped) == 12  # each zoo model as released, and its single-step baseline
+    assert "VPRBENCH_SALAD_WEIGHTS not set" in skipped["salad | loss=none"]
+    assert "salad | loss=single-step" in skipped
     assert load_protocol(ZOO, profile="global").localization.mode == "global"
 
 
@@ -67,12 +68,9 @@ def test_zoo_runs_what_has_weights(no_weights, tmp_path):
         load_protocol(tiny), results_root=tmp_path / "r", cache_dir=tmp_path / "c", progress=False
     )
     summary = pd.read_csv(result.out_dir / "summary.csv")
-    assert set(summary["cell"]) == {
-        "hog | loss=single-step",
-        "hog | loss=none",
-        "cosplace | loss=none:cosplace",
-    }
-    rows = summary[summary["cell"] == "cosplace | loss=none:cosplace"]
+    # no loss is compared (every entry none), so no single-step baseline is added
+    assert set(summary["cell"]) == {"hog | loss=none", "cosplace | loss=none"}
+    rows = summary[summary["cell"] == "cosplace | loss=none"]
     assert rows["recall_at_1"].between(0, 100).all() and len(rows) == 3  # three conditions
     # which checkpoint made the numbers: manifest, cell records and report name it
     import hashlib

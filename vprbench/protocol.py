@@ -653,12 +653,16 @@ def check_names(protocol: Protocol, source: str) -> None:
                 DESCRIBERS.check(getattr(cell, stage).name)
             except RegistryError as exc:
                 fail(f"describers.{i}.{stage}.name", str(exc))
-    for key, items, ident in (
-        ("describers", protocol.describers, lambda c: c.cell_id),
-        ("losses", protocol.losses, lambda c: c.loss_id),
-    ):
+    describer_ids = [c.cell_id for c in protocol.describers]
+    loss_ids = [c.loss_id for c in protocol.losses]
+    paired = any({"describers", "losses"} <= set(group) for group in protocol.sweep.zip)
+    checks = [("describers", describer_ids), ("losses", loss_ids)]
+    if paired:  # zipped: an entry may repeat, a (describer, loss) pair may not
+        pairs = [f"{d} with loss {loss}" for d, loss in zip(describer_ids, loss_ids, strict=False)]
+        checks = [("losses", pairs)]
+    for key, ids in checks:
         # a Counter, not ids.count per id: that made validation quadratic in the entries
-        counts = Counter(ident(item) for item in items)
+        counts = Counter(ids)
         dupes = sorted(c for c, n in counts.items() if n > 1)
         if dupes:
             fail(key, f"duplicate entry {excerpt(dupes[0])!r}; give one of them a 'label'")
