@@ -309,6 +309,7 @@ def test_plan_estimates_every_stage_a_run_pays_and_prints_no_training_steps(tmp_
         **TRAINED,
         "name": "plan-stages",
         "sweep": {"perturbations": [{"name": "gaussian_noise", "levels": [0, 10]}]},
+        "outputs": {"plots": True},
     }
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(raw))
@@ -316,8 +317,8 @@ def test_plan_estimates_every_stage_a_run_pays_and_prints_no_training_steps(tmp_
     assert main(["plan", str(path), "--results", str(tmp_path / "r")]) == 0
     captured = capsys.readouterr()
     line = next(x for x in captured.out.splitlines() if x.startswith("estimated time"))
-    for stage in ("describe", "train", "load/render", "perturb"):
+    for stage in ("describe", "train", "load/render", "perturb", "figures"):
         assert f"{stage} " in line
-    assert "not counted: the figures and the report" in line
+    assert "not counted: the tables and the report" in line and "figure " in line
     assert "perturb gaussian_noise=10" in line and "load img" in line
     assert "train: step" not in captured.err  # its own timing probe says nothing

@@ -127,8 +127,8 @@ class Plan:
             parts = ", ".join(f"{k} {v / 60:.1f}" for k, v in self.stages.items())
             lines.append(
                 f"estimated time on this machine: about {self.estimate_s / 60:.1f} min "
-                f"({parts} min; not counted: the figures and the report, about a second "
-                f"each; measured now: {rates})"
+                f"({parts} min; not counted: the tables and the report, under a second; "
+                f"measured now: {rates})"
             )
         return "\n".join(lines)
 
@@ -316,6 +316,8 @@ def plan_protocol(
         plan.rates = _rates(protocol, matrix.cells, models, first_image)
         plan.rates["load img"] = 1.0 / max(float(np.mean(load_seconds)), 1e-6)
         plan.rates |= _perturb_rates(perturbations, first_image)
+        if protocol.outputs.plots:
+            plan.rates["figure"] = _figure_rate()
         plan.estimate_s = _estimate(plan)
     return plan
 
@@ -385,7 +387,7 @@ def _training_status(directory: Path, wanted: int) -> str:
 
 def _estimate(plan: Plan) -> float:
     """Seconds a run would take, per stage it pays (kept in ``plan.stages``)."""
-    stages = {"describe": 0.0, "train": 0.0, "load/render": 0.0, "perturb": 0.0}
+    stages = {"describe": 0.0, "train": 0.0, "load/render": 0.0, "perturb": 0.0, "figures": 0.0}
     for m in plan.models.values():
         rate = plan.rates.get(f"{m.describer} img")
         if rate:
@@ -401,8 +403,52 @@ def _estimate(plan: Plan) -> float:
                 if perturb:
                     stages["perturb"] += 1.0 / perturb
     stages["load/render"] = plan.images_to_load / plan.rates.get("load img", float("inf"))
+    pending = len(plan.cells) > plan.finished  # a finished run keeps its figures
+    figure = plan.rates.get("figure")
+    stages["figures"] = _figure_count(plan) / figure if pending and figure else 0.0
     plan.stages = stages
     return sum(stages.values())
+
+
+def _figure_count(plan: Plan) -> int:
+    """The figures a run draws: a bar chart per environment, a map per cell (up to
+    ``MAX_PLOTTED_CELLS`` an environment), a degradation figure per perturbation, and
+    one each for the loss, training-size and environment reports."""
+    from vprbench.outputs import MAX_PLOTTED_CELLS
+
+    p = plan.protocol
+    if not p.outputs.plots:
+        return 0
+    count = 0
+    for env in plan.environments:
+        cells = sum(c.setting.environment == env for c in plan.cells)
+        count += 1 + (cells if cells <= MAX_PLOTTED_CELLS else 0)
+    count += len({a.name for a in p.sweep.perturbations})
+    count += (len(p.losses) > 1) + (p.sweep.train_size != ["all"]) + (len(plan.environments) > 1)
+    return count
+
+
+def _figure_rate() -> float:
+    """Figures per second: a two-panel line figure drawn and saved as PNG and PDF, as
+    the report's figures are (vprbench.results.save_figure)."""
+    import tempfile
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from vprbench.results import save_figure
+
+    start = time.perf_counter()
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    for ax in axes:
+        ax.plot(np.arange(50), np.sin(np.arange(50) / 5), marker="o")
+        ax.fill_between(np.arange(50), -1, 1, alpha=0.1)
+    with tempfile.TemporaryDirectory() as folder:
+        save_figure(fig, Path(folder) / "probe.png")
+    plt.close(fig)
+    return 1.0 / max(time.perf_counter() - start, 1e-6)
 
 
 def plan_table(plan: Plan) -> pd.DataFrame:
