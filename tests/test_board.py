@@ -91,3 +91,19 @@ def test_board_writes_every_format_and_refuses_other_queries(folders, tmp_path, 
     assert str(folders["other"]) in line and "not comparable" in line
     assert main(["board", str(folders["single"]), "--baseline", "nope"]) == 2
     assert "none of the rows" in capsys.readouterr().err
+
+
+def test_an_unsealed_folder_is_refused_without_a_flag_board_does_not_have(folders, tmp_path):
+    import json
+    import shutil
+
+    from vprbench.report.board import BoardError
+
+    stripped = tmp_path / "stripped"
+    shutil.copytree(folders["single"], stripped)
+    manifest = json.loads((stripped / "manifest.json").read_text())
+    manifest.pop("sha256")
+    (stripped / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(BoardError, match="no seal") as info:
+        build_board([stripped])
+    assert "--allow-unsealed" not in str(info.value)

@@ -68,3 +68,22 @@ def test_a_mistyped_class_of_a_plugin_module_gets_a_did_you_mean():
         RegistryError, match=r"no attribute 'DegradableRw'; did you mean 'DegradableRaw'\?"
     ):
         DESCRIBERS.get("tests.plugins:DegradableRw")
+
+
+def test_module_of_names_where_an_entry_comes_from_without_importing_it():
+    from torch import nn
+
+    from vprbench.registry import Registry
+
+    registry = Registry("thing")
+
+    def factory():  # a loss factory registered by a plug-in's decorator
+        return nn.ReLU()
+
+    registry.register("factory", factory)
+    registry.register("instance", nn.ReLU())
+    registry.register("lazy", "somewhere.not_imported:Thing")
+    assert registry.module_of("factory") == __name__  # its module, not 'builtins'
+    assert registry.module_of("instance") == nn.ReLU.__module__
+    assert registry.module_of("lazy") == "somewhere.not_imported"
+    assert registry.module_of("pkg.mod:Attr") == "pkg.mod"

@@ -91,8 +91,11 @@ def _with_mode(queries: pd.DataFrame) -> pd.DataFrame:
     return queries.assign(mode=room.isna().map({True: "global", False: "hierarchical"}))
 
 
-def load_run(path: Path, allow_unsealed: bool = False) -> Run:
-    """Read a results folder's manifest and per-query records, verified by its seal."""
+def load_run(path: Path, allow_unsealed: bool = False, flag: str = "--allow-unsealed") -> Run:
+    """Read a results folder's manifest and per-query records, verified by its seal.
+
+    ``flag``: how the caller's command accepts an unsealed folder ("" when it cannot).
+    """
     path = Path(path)
     manifest_path, queries_path = path / "manifest.json", path / "queries.csv"
     for needed in (manifest_path, queries_path):
@@ -112,7 +115,8 @@ def load_run(path: Path, allow_unsealed: bool = False) -> Run:
         raise GateMismatch(
             f"{manifest_path}: no seal (no sha256, or no files_sha256 for queries.csv): "
             "its records cannot be verified, so they are not judged; make it again with "
-            "this vprbench (run, or bless), or use --allow-unsealed to judge them anyway"
+            "this vprbench (run, or bless)"
+            + (f", or use {flag} to judge them anyway" if flag else "")
         )
     if expected is not None and file_sha256(queries_path) != expected:
         raise GateMismatch(

@@ -185,10 +185,9 @@ class Registry(Generic[T]):
         entry = self._entries.get(name, name)
         if isinstance(entry, str):
             return entry.partition(":")[0]
+        # a class, a factory function, or an instance (whose class's module it reads)
         module = getattr(entry, "__module__", None)
-        if not isinstance(module, str) or isinstance(entry, type):
-            return module if isinstance(module, str) else ""
-        return getattr(type(entry), "__module__", module)  # an instance: its class's
+        return module if isinstance(module, str) else ""
 
     def names(self) -> list[str]:
         self._load_entry_points()

@@ -54,7 +54,7 @@ def _load(folder: Path) -> tuple[dict[str, Any], pd.DataFrame]:
     from vprbench.gate import GateMismatch, load_run
 
     try:
-        run = load_run(folder)
+        run = load_run(folder, flag="")
     except GateMismatch as exc:
         raise BoardError(str(exc)) from None
     return run.manifest, run.queries

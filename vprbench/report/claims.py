@@ -82,7 +82,7 @@ def find_experiments(folders: Sequence[Path]) -> dict[str, tuple[Path, pd.DataFr
     found: dict[str, tuple[Path, pd.DataFrame]] = {}
     for folder in folders:
         try:
-            records = load_run(Path(folder)).queries
+            records = load_run(Path(folder), flag="").queries
         except GateMismatch as exc:
             raise ClaimsError(str(exc)) from None
         describers = list(dict.fromkeys(records["describer_fine"].astype(str)))
