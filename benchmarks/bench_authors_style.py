@@ -189,8 +189,8 @@ def main() -> None:
 
     from vprbench.cells import load_environment
     from vprbench.matrix import expand
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     torch.set_num_threads(args.threads)
     h, w = (int(v) for v in args.size.split("x"))

@@ -20,8 +20,9 @@ import time
 from pathlib import Path
 
 from vprbench.distributed import run_distributed
-from vprbench.protocol import apply_overrides, load_protocol, parse_protocol
+from vprbench.protocol import apply_overrides
 from vprbench.run import run_protocol
+from vprbench.validate import load_protocol, parse_protocol
 
 STAGE = {"triplets": 8, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}
 SMALL = {

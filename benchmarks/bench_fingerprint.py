@@ -33,7 +33,7 @@ import json, sys, time
 from pathlib import Path
 from vprbench.describe.memo import FingerprintMemo, memo_key
 from vprbench.integrity import file_sha256
-from vprbench.plugins import describer_class
+from vprbench.validate.plugins import describer_class
 name, what, arg = sys.argv[1], sys.argv[2], sys.argv[3]
 cls = describer_class(name)
 conf = cls.check_conf({})

@@ -124,8 +124,8 @@ def child(config: dict[str, Any]) -> dict[str, Any]:
     import torch  # imported before the baseline: every kind pays for it
 
     from vprbench.data.store import ImageStore
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     torch.set_num_threads(config["threads"])
     if config["store"] == "streamed":

@@ -22,8 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from vprbench.protocol import load_protocol
 from vprbench.run import run_protocol
+from vprbench.validate import load_protocol
 
 #: Rewritten by every invocation by design (the run's own log and the folder lock).
 PER_INVOCATION = {"run.log", ".vprbench.lock", ".vprbench.lock.holder"}

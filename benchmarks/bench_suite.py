@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from vprbench.protocol import parse_protocol
 from vprbench.suite import CORRUPTIONS, PREFIX, SEVERITIES, SUITE_WORLD
 from vprbench.suite.reference import BACKEND
+from vprbench.validate import parse_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -24,8 +24,8 @@ import time
 from pathlib import Path
 
 from vprbench.plan import plan_protocol
-from vprbench.protocol import load_protocol
 from vprbench.run import run_protocol
+from vprbench.validate import load_protocol
 
 
 def timed_run(protocol, root: Path) -> tuple[float, dict]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import sys
 import time
 
-from vprbench.protocol import parse_protocol
+from vprbench.validate import parse_protocol
 
 
 def protocol(n: int) -> dict:

@@ -21,8 +21,8 @@ from vprbench.data.loc360 import LOC360, yaw_from_quaternion
 from vprbench.data.unwrap import unwrap_omni
 from vprbench.errors import ProtocolError, RegistryError, VPRBenchError
 from vprbench.matrix import resolve_setting
-from vprbench.protocol import parse_protocol
 from vprbench.runlog import configure_console, log
+from vprbench.validate import parse_protocol
 from vprbench.world import get_world
 from vprbench.world.export import write_cold_layout
 

@@ -23,8 +23,9 @@ from vprbench.localize import (
     localize_global,
     localize_hierarchical,
 )
-from vprbench.protocol import Protocol, parse_protocol
+from vprbench.protocol import Protocol
 from vprbench.search import rerank_many, search
+from vprbench.validate import parse_protocol
 
 pytest.importorskip("faiss")
 

@@ -6,6 +6,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from vprbench import execute as execute_module
 from vprbench import run as run_module
 from vprbench.cli import main
 from vprbench.outputs import SUMMARY_COLUMNS
@@ -107,7 +108,7 @@ def test_run_writes_every_output(tmp_path, root, capsys):
 def test_rerun_resumes_and_gives_the_same_tables(tmp_path, root):
     before = pd.read_csv(root / "tiny" / "summary.csv")
     result = run_module.run_protocol(
-        __import__("vprbench.protocol").protocol.load_protocol(write_protocol(tmp_path)),
+        __import__("vprbench.validate").validate.load_protocol(write_protocol(tmp_path)),
         results_root=root,
         progress=False,
     )
@@ -122,7 +123,7 @@ def test_rerun_resumes_and_gives_the_same_tables(tmp_path, root):
 def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, monkeypatch):
     data = {**TINY, "name": "tiny-interrupted"}
     path = write_protocol(tmp_path, data)
-    real = run_module.localize_cell
+    real = execute_module.localize_cell
     calls = []
 
     def interrupt_second(*args, **kwargs):
@@ -131,13 +132,13 @@ def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, m
             raise KeyboardInterrupt
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(run_module, "localize_cell", interrupt_second)
+    monkeypatch.setattr(execute_module, "localize_cell", interrupt_second)
     assert run_cli("run", path, "--results", root, "--no-progress") == 130
     out_dir = root / "tiny-interrupted"
     assert not (out_dir / "summary.csv").exists()
     assert [p.stem for p in (out_dir / "cells").glob("*.csv")] == ["raw"]
 
-    monkeypatch.setattr(run_module, "localize_cell", real)
+    monkeypatch.setattr(execute_module, "localize_cell", real)
     assert run_cli("run", path, "--results", root, "--no-progress") == 0
     resumed = pd.read_csv(out_dir / "queries.csv")
     reference = pd.read_csv(root / "tiny" / "queries.csv")

@@ -18,8 +18,8 @@ from vprbench.describe import DESCRIBERS, Describer, TrainableDescriber, build_d
 from vprbench.describe.contract import claims_trainable, trainability_problem
 from vprbench.describe.fingerprint import code_hash, files_of, tensor_hash
 from vprbench.errors import ProtocolError
-from vprbench.protocol import load_protocol, parse_protocol
 from vprbench.registry import Registry
+from vprbench.validate import load_protocol, parse_protocol
 
 BASE = {"name": "c", "describers": ["raw"], "outputs": {"plots": False}}
 

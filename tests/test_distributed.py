@@ -14,8 +14,8 @@ from vprbench.distributed import parse_cluster, run_distributed
 from vprbench.errors import VPRBenchError
 from vprbench.folder import MARKER, FolderInUse
 from vprbench.graph import build_graph, run_unit
-from vprbench.protocol import parse_protocol
 from vprbench.run import run_protocol
+from vprbench.validate import parse_protocol
 
 distributed = pytest.importorskip("dask.distributed")
 

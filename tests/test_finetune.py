@@ -12,8 +12,9 @@ from vprbench import finetune
 from vprbench.data import ADAPTERS
 from vprbench.describe import build_describer
 from vprbench.finetune import split_validation, validation_score
-from vprbench.protocol import ValidationConf, parse_protocol
+from vprbench.protocol import ValidationConf
 from vprbench.run import run_protocol
+from vprbench.validate import parse_protocol
 
 WORLD = {"height": 32, "width": 128, "map_spacing": 1.0, "query_spacing": 1.0}
 STAGE = {"triplets": 16, "batch_size": 4, "freeze": 17, "checkpoints": 2, "lr": 0.01}

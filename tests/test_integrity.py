@@ -664,8 +664,8 @@ def read_only_disk(monkeypatch):
 
 
 def test_a_read_only_cache_is_reused_and_never_written(tmp_path, read_only_disk):
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     protocol = parse_protocol({**TINY, "name": "tiny-shared"})
     cache = tmp_path / "shared-cache"

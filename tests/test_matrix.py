@@ -7,7 +7,8 @@ import yaml
 
 from vprbench.errors import ProtocolError
 from vprbench.matrix import expand, resolve_setting
-from vprbench.protocol import load_protocol, loss_label, parse_protocol
+from vprbench.protocol import loss_label
+from vprbench.validate import load_protocol, parse_protocol
 
 BASE = {
     "name": "m",

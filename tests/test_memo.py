@@ -161,7 +161,7 @@ def test_a_missing_accelerator_is_still_an_error_with_a_remembered_fingerprint(t
     if torch.cuda.is_available():
         pytest.skip("needs a machine without CUDA")
     from vprbench.models import Models
-    from vprbench.protocol import parse_protocol
+    from vprbench.validate import parse_protocol
 
     protocol = parse_protocol({**TINY, "device": "cuda"})
     conf = protocol.describers[0].fine
@@ -173,7 +173,7 @@ def test_a_missing_accelerator_is_still_an_error_with_a_remembered_fingerprint(t
 
 def test_plan_and_run_agree_on_the_fingerprint(tmp_path):
     from vprbench.plan import plan_protocol
-    from vprbench.protocol import parse_protocol
+    from vprbench.validate import parse_protocol
 
     protocol = parse_protocol(TINY)
     assert main(["run", _write(tmp_path, TINY), "--results", str(tmp_path / "r"), "-q"]) == 0

@@ -6,7 +6,8 @@ from vprbench.errors import ProtocolError
 from vprbench.finetune import resolve_stage
 from vprbench.losses import build_loss
 from vprbench.losses.paramsets import PAPER_BATCH_SIZES, PAPER_CONFS, stage_params
-from vprbench.protocol import StageTraining, parse_protocol
+from vprbench.protocol import StageTraining
+from vprbench.validate import parse_protocol
 
 # Transcribed from the LaTeX of the paper (tab:exp1CL and tab:exp1FL): loss ->
 # (parameters, N). Margins m, gamma, alpha in degrees; curricula m_L1, m_L2.

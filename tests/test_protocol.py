@@ -6,7 +6,8 @@ import pytest
 import yaml
 
 from vprbench.errors import ProtocolError
-from vprbench.protocol import apply_overrides, load_protocol, parse_protocol
+from vprbench.protocol import apply_overrides
+from vprbench.validate import load_protocol, parse_protocol
 
 BASE = {
     "name": "t",

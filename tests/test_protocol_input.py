@@ -11,8 +11,9 @@ from hypothesis import strategies as st
 
 from vprbench.cli import main
 from vprbench.errors import ProtocolError
-from vprbench.protocol import SEED_MAX, load_protocol
+from vprbench.protocol import SEED_MAX
 from vprbench.protocol_input import MAX_BYTES, MAX_DEPTH, MAX_NODES, load_yaml
+from vprbench.validate import load_protocol
 
 GOOD = "name: t\ndescribers: [raw]\n"
 
@@ -476,8 +477,8 @@ def test_absurd_radius_and_k_are_one_line(tmp_path, capsys, localization, field)
 
 
 def test_a_radius_beyond_the_places_extent_is_a_warning_of_the_run(tmp_path):
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     raw = {
         "name": "wide-d",
@@ -523,7 +524,7 @@ def test_a_second_error_is_named_not_hidden(tmp_path, capsys):
 
 def test_zipped_describers_and_losses_may_repeat_an_entry_but_not_a_pair(tmp_path, capsys):
     from vprbench.matrix import expand
-    from vprbench.protocol import load_protocol
+    from vprbench.validate import load_protocol
 
     zipped = "sweep: {zip: [[describers, losses]]}\n"
     fine = write(tmp_path, "name: t\ndescribers: [raw, raw, hog]\nlosses: [none, TL, none]\n"

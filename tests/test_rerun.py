@@ -15,9 +15,9 @@ import pytest
 
 from vprbench import run as run_module
 from vprbench.output_index import INDEX_FILE, OutputIndex, input_digest
-from vprbench.protocol import parse_protocol
 from vprbench.results import write_text
 from vprbench.run import run_protocol
+from vprbench.validate import parse_protocol
 
 TWO_CELLS = {
     "name": "rerun",

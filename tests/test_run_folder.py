@@ -16,10 +16,10 @@ import pytest
 import yaml
 
 import vprbench
-from vprbench import run as run_module
+from vprbench import execute as execute_module
 from vprbench.cli import main
 from vprbench.folder import MARKER
-from vprbench.protocol import parse_protocol
+from vprbench.validate import parse_protocol
 
 TINY = {
     "name": "folder",
@@ -141,13 +141,13 @@ def test_another_protocol_is_refused_then_overwritten(first, capsys):
 @pytest.mark.filterwarnings("default")  # the warning must be emitted, to be logged
 def test_warnings_reach_run_log(first, monkeypatch, capsys):
     root, path = first[0], first[0] / "quiet.yaml"
-    real = run_module.subsample_map
+    real = execute_module.subsample_map
 
     def warn(*args, **kwargs):
         warnings.warn("a warning from inside the run", UserWarning, stacklevel=1)
         return real(*args, **kwargs)
 
-    monkeypatch.setattr(run_module, "subsample_map", warn)
+    monkeypatch.setattr(execute_module, "subsample_map", warn)
     code, _, _ = _run(capsys, "run", path, "--results", root / "w", "-v")
     assert code == 0
     log = (root / "w" / "folder" / "run.log").read_text()

@@ -11,7 +11,7 @@ import yaml
 from tests.test_adapters import cold_tree, loc360_tree
 from vprbench.errors import ProtocolError
 from vprbench.matrix import expand
-from vprbench.protocol import load_protocol
+from vprbench.validate import load_protocol
 
 PROTOCOLS = Path(__file__).resolve().parents[1] / "protocols"
 REAL = {"cold_exp3.yaml", "360loc_exp3.yaml"}

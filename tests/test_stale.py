@@ -87,8 +87,8 @@ def test_a_run_never_uses_a_damaged_export_and_its_manifest_says_so(tmp_path):
     import pandas as pd
 
     from tests.test_memo import TINY
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     raw = {**TINY, "describers": ["efficientnet-lite0"], "outputs": {"plots": False}}
     first = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
@@ -421,8 +421,8 @@ def test_a_rerun_after_an_edit_to_the_sampler_trains_again(
     tmp_path, monkeypatch, fresh_code_hashes
 ):
     pytest.importorskip("efficientnet_lite_pytorch")
-    from vprbench.protocol import parse_protocol
     from vprbench.run import run_protocol
+    from vprbench.validate import parse_protocol
 
     raw = {
         "name": "stale-train",

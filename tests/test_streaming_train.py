@@ -15,9 +15,9 @@ from vprbench.data.lazy import LazyImages  # noqa: E402
 from vprbench.data.store import ImageStore  # noqa: E402
 from vprbench.errors import VPRBenchError  # noqa: E402
 from vprbench.losses import build_loss  # noqa: E402
-from vprbench.protocol import parse_protocol  # noqa: E402
 from vprbench.run import run_protocol  # noqa: E402
 from vprbench.train import train  # noqa: E402
+from vprbench.validate import parse_protocol  # noqa: E402
 
 
 class _Loader:

@@ -15,11 +15,11 @@ from vprbench.data.synthetic import SYNTHETIC
 from vprbench.describe import build_describer
 from vprbench.errors import ProtocolError
 from vprbench.perturb import PERTURBATIONS, build_perturbation
-from vprbench.protocol import load_protocol, parse_protocol
 from vprbench.suite import CORRUPTIONS, SEVERITIES, SUITE, SUITE_WORLD, suite_axes, suite_table
 from vprbench.suite.export import export_corruptions, read_png, verify_export
 from vprbench.suite.reference import is_suite_world, suite_world
 from vprbench.suite.report import REFERENCE_MODEL, suite_tables
+from vprbench.validate import load_protocol, parse_protocol
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = {"height": 16, "width": 64, "map_spacing": 2.0, "query_spacing": 3.0}

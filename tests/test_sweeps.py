@@ -10,8 +10,8 @@ import pytest
 
 from vprbench.cells import subsample_map
 from vprbench.plan import plan_protocol
-from vprbench.protocol import parse_protocol
 from vprbench.run import run_protocol
+from vprbench.validate import parse_protocol
 
 WORLD = {"height": 32, "width": 128, "map_spacing": 1.0, "query_spacing": 1.0}
 SWEEP = {

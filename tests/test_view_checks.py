@@ -1,6 +1,6 @@
 """``validate``, ``plan`` and ``run`` reject a ``view`` the environment cannot serve.
 
-One check path (vprbench.plugins.check_perturbations, called by parse_protocol): each
+One check path (vprbench.validate.plugins.check_perturbations, called by parse_protocol): each
 case is exit 2 with one line naming the protocol file, the field and what was expected,
 from all three commands, before any image is read.
 """

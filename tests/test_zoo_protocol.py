@@ -12,8 +12,8 @@ import yaml
 
 from tests.test_zoo import cosplace, random_state
 from vprbench.matrix import expand
-from vprbench.protocol import load_protocol
 from vprbench.run import run_protocol
+from vprbench.validate import load_protocol
 
 ZOO = Path(__file__).resolve().parents[1] / "protocols" / "zoo.yaml"
 ZOO_VARS = [

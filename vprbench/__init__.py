@@ -1,7 +1,7 @@
 """vprbench: robustness benchmark and harness for omnidirectional visual place recognition.
 
 ``vprbench.run(protocol_or_path, overrides=[...])`` runs a protocol from Python and
-returns its results (see :func:`vprbench.api.run`); ``vprbench`` / ``python -m vprbench``
+returns its results (see :func:`vprbench.run.run`); ``vprbench`` / ``python -m vprbench``
 is the command line.
 """
 
@@ -14,7 +14,7 @@ __version__ = "0.1.0"
 
 def __getattr__(name: str) -> Any:
     # ``vprbench.run`` is also the pipeline module (``from vprbench import run``); the
-    # module is callable and calls vprbench.api.run, so both spellings work, and the
+    # module is callable and calls its function run, so both spellings work, and the
     # heavy imports wait until a run is asked for.
     if name == "run":
         import importlib

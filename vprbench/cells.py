@@ -138,6 +138,16 @@ def add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None:
         total["backend"] = entry["backend"]
 
 
+def perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
+    """The perturbation part of a cell's descriptor block key for ``which`` image set
+    (``fingerprint|seed``, or ``none``), as :class:`CachedDescribe` keys it."""
+    p = cell.perturbation
+    if not p.touches(which) or p.build().is_identity(None):
+        return "none"
+    # bound to the environment's camera as CachedDescribe binds it, so the cache keys agree
+    return f"{p.build().bind(meta or {}).fingerprint()}|{cell.seed}"
+
+
 class CachedDescribe:
     """Descriptors of table rows by one model under a cell's perturbation, through the cache."""
 

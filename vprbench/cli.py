@@ -34,7 +34,7 @@ EXIT_CODES = """exit codes:
 
 
 def _load(args: argparse.Namespace) -> Any:
-    from vprbench.protocol import load_protocol
+    from vprbench.validate import load_protocol
 
     return load_protocol(args.protocol, args.set, profile=args.profile)
 

@@ -80,10 +80,15 @@ def build_graph(
 
     Cells already finished (stored with their tag) add nothing.
     """
-    from vprbench.cells import cell_tag, is_finished, load_environment, subsample_map
+    from vprbench.cells import (
+        cell_tag,
+        is_finished,
+        load_environment,
+        perturbation_key,
+        subsample_map,
+    )
     from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
     from vprbench.models import Models
-    from vprbench.plan import perturbation_key
 
     out_dir = protocol.results_dir(results_root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
@@ -165,7 +170,6 @@ def run_unit(
     """
     from vprbench.describe.backend import set_threads, tune_allocator
     from vprbench.models import Models
-    from vprbench.run import run_protocol
 
     if Models.shared is None and _on_worker():
         Models.shared = {}  # this worker's later tasks reuse the describers it built
@@ -182,10 +186,7 @@ def run_unit(
                 total["images"] += entry["images"]
                 if "backend" in entry:
                     total["backend"] = entry["backend"]
-        run_protocol(
-            protocol, results_root=root, cache_dir=cache, progress=False,
-            cells_only={spec["cell"]}, unit_timing=timing,
-        )  # fmt: skip
+        _cell_unit(protocol, spec["cell"], root, cache, timing)
         return {}
     set_threads(protocol.describe.threads)  # as a run sets them: same numerics
     tune_allocator()
@@ -240,18 +241,10 @@ def _model_unit(
 ) -> dict[str, Any]:
     """A train or describe unit: what ``_run_environment`` does for that part of one cell."""
     from vprbench.cells import CachedDescribe, subsample_map
-    from vprbench.folder import owner
     from vprbench.models import Models
     from vprbench.timing import StageTimer
 
-    out_dir = protocol.results_dir(root)
-    if owner(out_dir) != protocol.hash():
-        from vprbench.folder import FolderInUse
-
-        raise FolderInUse(
-            f"{out_dir}: not claimed for this protocol (hash {protocol.hash()[:12]}); a "
-            "worker task writes only into a results folder its client has claimed"
-        )
+    out_dir = _claimed(protocol, root)
     cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
     matrix = expand(protocol)
     cell: Cell = next(c for c in matrix.cells if c.cell_id == spec["cell"])
@@ -276,3 +269,43 @@ def _model_unit(
         }
         for name in describe.seconds
     }
+
+
+def _cell_unit(
+    protocol: Protocol,
+    cell_id: str,
+    root: Path | None,
+    cache_dir: Path | None,
+    timing: dict[str, dict[str, Any]],
+) -> None:
+    """A cell unit: the cell executed as a local run executes it (:mod:`vprbench.execute`),
+    its records stored under ``cells/`` with ``timing``, the describing time its describe
+    units measured. Idempotent and atomic, so the tasks of one run share the folders
+    without the run lock; only into a folder the client has claimed for this protocol."""
+    from vprbench.describe.backend import tune_allocator
+    from vprbench.execute import new_state, run_cells
+    from vprbench.timing import StageTimer
+
+    tune_allocator()  # as a local run: no mmap/munmap of every large activation
+    out_dir = _claimed(protocol, root)
+    cache_dir = Path(cache_dir or (out_dir.parent / "cache"))
+    cache = DescriptorCache(cache_dir / "descriptors")
+    state = new_state(protocol, timing)
+    run_cells(
+        protocol, expand(protocol), out_dir, cache_dir, cache, StageTimer(), False, state,
+        {cell_id},
+    )  # fmt: skip
+
+
+def _claimed(protocol: Protocol, root: Path | None) -> Path:
+    """The results folder of ``protocol``, which its client must have claimed."""
+    from vprbench.folder import MARKER, FolderInUse, owner
+
+    out_dir = protocol.results_dir(root)
+    if owner(out_dir) != protocol.hash():
+        raise FolderInUse(
+            f"{out_dir}: not claimed for this protocol (hash {protocol.hash()[:12]}, "
+            f"{MARKER} says {owner(out_dir) or 'nothing'}); a worker task writes only "
+            "into a results folder its client has claimed"
+        )
+    return out_dir

@@ -178,7 +178,7 @@ def is_trainable(describer_name: str) -> bool:
     """A describer is meant to be fine-tuned (``preprocess`` or a TrainableDescriber).
 
     The cells of the others (``raw``, ``hog``) are skipped; a describer meant to be
-    trained that breaks the contract is an error (``vprbench.plugins``), not a skip.
+    trained that breaks the contract is an error (``vprbench.validate.plugins``), not a skip.
     """
     from vprbench.describe import DESCRIBERS
     from vprbench.describe.contract import claims_trainable

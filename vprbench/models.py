@@ -12,12 +12,11 @@ import pandas as pd
 
 from vprbench.data import PlaceSet
 from vprbench.data.store import ImageStore
-from vprbench.describe import Describer, build_describer
+from vprbench.describe import DESCRIBERS, Describer, build_describer
 from vprbench.describe.memo import FingerprintMemo
 from vprbench.device import resolve_device
 from vprbench.finetune import finetune
 from vprbench.matrix import Cell, config_hash
-from vprbench.plugins import describer_class
 from vprbench.protocol import Protocol
 from vprbench.runlog import log
 
@@ -99,7 +98,7 @@ class Models:
         device = self.protocol.device
         if device not in ("auto", "cpu"):
             resolve_device(device)  # a missing accelerator is an error, built or not
-        cls = describer_class(conf.name)
+        cls = DESCRIBERS.get(conf.name)  # a Describer subclass (checked by vprbench.validate)
         return self.memo.fingerprint(cls, conf.conf, device, lambda: self.untrained(conf))
 
     def get(

@@ -23,7 +23,13 @@ import numpy as np
 import pandas as pd
 
 from vprbench.cache import DescriptorCache
-from vprbench.cells import cell_tag, is_finished, load_environment, subsample_map
+from vprbench.cells import (
+    cell_tag,
+    is_finished,
+    load_environment,
+    perturbation_key,
+    subsample_map,
+)
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
 from vprbench.models import Models
@@ -144,14 +150,6 @@ def _quiet() -> Iterator[None]:
         yield
     finally:
         log.setLevel(level)
-
-
-def perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
-    p = cell.perturbation
-    if not p.touches(which) or p.build().is_identity(None):
-        return "none"
-    # bound to the environment's camera as run.py binds it, so the cache keys agree
-    return f"{p.build().bind(meta or {}).fingerprint()}|{cell.seed}"
 
 
 def _rates(

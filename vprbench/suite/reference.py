@@ -192,8 +192,8 @@ def reference_protocol(path: Path | str = PROTOCOL) -> Any:
     scored, nor warned about, against the stale reference it replaces), ONNX Runtime on
     one thread. Its world must be the suite world."""
     from vprbench.errors import ProtocolError, excerpt
-    from vprbench.protocol import parse_protocol
     from vprbench.protocol_input import load_yaml, read_text
+    from vprbench.validate import parse_protocol
 
     source = str(path)
     raw = load_yaml(read_text(Path(path), source), source)

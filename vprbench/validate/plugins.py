@@ -1,6 +1,6 @@
 """The plug-in checks every command runs before any work (``validate``, ``plan``, ``run``).
 
-:func:`vprbench.protocol.parse_protocol` calls :func:`check_describers` and
+:func:`vprbench.validate.parse_protocol` calls :func:`check_describers` and
 :func:`check_trainable_cells`, so the three commands share one code path and
 ``validate`` cannot pass what ``run`` rejects:
 
@@ -23,7 +23,7 @@
   another world (a renderer change) gets a loud warning: its run reports no CE until
   the reference is regenerated (:mod:`vprbench.suite.reference`).
 
-Losses and perturbations are built by :mod:`vprbench.protocol` itself (cheap). Each
+Losses and perturbations are built by :mod:`vprbench.validate.names` (cheap). Each
 check costs one import and one conf merge per distinct describer, so validation stays
 linear in the size of the protocol.
 """
@@ -91,7 +91,7 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
             try:
                 perturbation = level_built = build_perturbation(axis.name, level, **axis.params)
             except VPRBenchError:
-                continue  # reported by vprbench.protocol's own check, with its context
+                continue  # reported by vprbench.validate.names, with its context
             for env, info in infos.items():
                 try:
                     perturbation.bind({"camera": info.camera}).check_ready()
