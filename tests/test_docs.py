@@ -8,7 +8,6 @@ does not build, and links from the docs to files that must exist.
 import re
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import pytest
@@ -22,12 +21,6 @@ LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
 CODE_SPAN = re.compile(r"`[^`\n]*`")
 
-# `slow` is meant to be registered under [tool.pytest.ini_options] markers; until it is,
-# pytest warns on the unknown mark, and the suite's filterwarnings = error makes that a
-# collection error. Taking the mark with the warning silenced works either way.
-with warnings.catch_warnings():
-    warnings.simplefilter("ignore", pytest.PytestUnknownMarkWarning)
-    slow = pytest.mark.slow
 
 
 def markdown_files() -> list[Path]:
@@ -66,7 +59,7 @@ def test_readme_links_every_docs_page():
     assert pages - {"docs/index.md"} <= linked, sorted(pages - linked - {"docs/index.md"})
 
 
-@slow
+@pytest.mark.slow
 def test_mkdocs_builds_strictly(tmp_path):
     site = tmp_path / "site"
     proc = subprocess.run(
