@@ -262,7 +262,7 @@ def test_validation_score_a_block_at_a_time_equals_the_rule(stage, monkeypatch):
     got = {}
     for per_block in (1, 3, n_val):
         refs = 3 if stage == "coarse" else n_train
-        monkeypatch.setattr(finetune, "SCORE_BUDGET_BYTES", 16 * refs * per_block)
+        monkeypatch.setattr(finetune.validation, "SCORE_BUDGET_BYTES", 16 * refs * per_block)
         got[per_block] = validation_score(stage, desc, train_rows, val_rows, Places, 1.0)
     score, margin = brute_validation_score(stage, desc, train_rows, val_rows, centers, 1.0)
     for per_block in got:  # BLAS may round a one-row block's distances differently

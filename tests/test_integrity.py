@@ -270,7 +270,7 @@ def test_damaged_last_checkpoint_is_retrained_not_used(tmp_path):
 
 
 def test_selection_whose_chosen_checkpoint_is_gone_is_redone(tmp_path):
-    from vprbench.finetune import _check_stored
+    from vprbench.finetune.stage import _check_stored
     from vprbench.integrity import file_sha256
     from vprbench.results import write_json
 

@@ -11,10 +11,7 @@ and one training step on this machine; it is a rough guide, not a measurement.
 
 from __future__ import annotations
 
-import contextlib
-import logging
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +27,7 @@ from vprbench.cells import (
     perturbation_key,
     subsample_map,
 )
+from vprbench.estimate import load_rate, model_rates, perturb_rates
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
 from vprbench.models import Models
@@ -139,68 +137,6 @@ class Plan:
         return "\n".join(lines)
 
 
-@contextlib.contextmanager
-def _quiet() -> Iterator[None]:
-    """The run's logger says warnings only within the block."""
-    from vprbench.runlog import log
-
-    level = log.level
-    log.setLevel(logging.WARNING)
-    try:
-        yield
-    finally:
-        log.setLevel(level)
-
-
-def _rates(
-    protocol: Protocol, cells: list[Cell], models: dict[str, ModelPlan], image: np.ndarray
-) -> dict[str, float]:
-    """Images per second of each describer and triplets per second of each training stage."""
-    from vprbench.describe import build_describer
-    from vprbench.describe.backend import configure, set_threads
-
-    rates: dict[str, float] = {}
-    batch = np.repeat(image[None], 8, axis=0)
-    confs = {
-        (cell.describers.coarse if stage == "coarse" else cell.describers.fine).label: getattr(
-            cell.describers, stage
-        )
-        for cell in cells
-        for stage in cell.stages
-    }
-    set_threads(protocol.describe.threads)
-    for label, conf in confs.items():
-        describer = build_describer(conf.name, conf.conf, device=protocol.device)
-        # timed on the backend and threads the run will use (ONNX Runtime is several
-        # times faster than eager torch on a CPU); the warm-up pays the export
-        configure(describer, protocol.describe.backend, None, protocol.describe.threads)
-        describer.describe(batch[:2])  # warm-up
-        start = time.perf_counter()
-        describer.describe(batch)
-        rates[f"{label} img"] = len(batch) / (time.perf_counter() - start)
-        if any(m.trained and m.describer == label for m in models.values()):
-            from vprbench.losses import build_loss
-            from vprbench.train import train
-
-            for stage in ("coarse", "fine"):
-                _, conf_t = resolve_stage(stage, "TL", getattr(protocol.training, stage))
-                assert conf_t.batch_size is not None
-                n = 2 * conf_t.batch_size
-                images = np.repeat(image[None], n, axis=0)
-                triplets = np.arange(3 * n).reshape(n, 3) % n
-                with _quiet():  # the probe's own training steps are not the run's news
-                    result = train(
-                        describer.model, images, triplets, build_loss("TL"),
-                        batch_size=conf_t.batch_size, freeze=conf_t.freeze, bn=conf_t.bn,
-                        cache_frozen=conf_t.cache_frozen, preprocess=describer.preprocess,
-                        device=describer.torch_device,
-                    )  # fmt: skip
-                # filling the frozen-prefix cache is paid once per training run; the
-                # two-step probe would overstate it, so only the step rate is used
-                rates[f"{label} {stage} triplets"] = result.triplets_per_second
-    return rates
-
-
 def plan_protocol(
     protocol: Protocol,
     *,
@@ -224,7 +160,7 @@ def plan_protocol(
         cells = [c for c in matrix.cells if c.setting.environment == env]
         places, map_all, queries = load_environment(protocol, setting, cache_dir)
         if measure:
-            first, per_image = _load_rate(places, map_all)
+            first, per_image = load_rate(places, map_all)
             load_seconds.append(per_image)
             first_image = first if first_image is None else first_image
         # as a run fingerprints them: remembered, so a finished run's plan builds no network
@@ -311,51 +247,13 @@ def plan_protocol(
     plan = Plan(protocol, matrix.cells, matrix.skipped, finished, models, list(matrix.settings))
     plan.perturbations, plan.images_to_load = perturbations, to_load
     if measure and first_image is not None:
-        plan.rates = _rates(protocol, matrix.cells, models, first_image)
+        plan.rates = model_rates(protocol, matrix.cells, models, first_image)
         plan.rates["load img"] = 1.0 / max(float(np.mean(load_seconds)), 1e-6)
-        plan.rates |= _perturb_rates(perturbations, first_image)
+        plan.rates |= perturb_rates(perturbations, first_image)
         if protocol.outputs.plots:
             plan.rates["figure"] = _figure_rate()
         plan.estimate_s = _estimate(plan)
     return plan
-
-
-#: images a load rate is timed on: one chunk of the synthetic world's render cache
-LOAD_SAMPLE = 64
-
-
-def _load_rate(places: Any, rows: pd.DataFrame) -> tuple[np.ndarray, float]:
-    """(the first image, seconds per image a run's loading or rendering costs).
-
-    The first load pays what an environment costs once (a synthetic world's painting and
-    lighting, its first render chunk); the rate is timed on the next ``LOAD_SAMPLE``
-    images, which cost what each further block of images does.
-    """
-    first = places.load(rows.iloc[:1])[0]
-    block = rows.iloc[LOAD_SAMPLE : 2 * LOAD_SAMPLE]
-    if block.empty:
-        block = rows.iloc[1:LOAD_SAMPLE]
-    if block.empty:
-        return first, 0.0
-    start = time.perf_counter()
-    places.load(block)
-    return first, (time.perf_counter() - start) / len(block)
-
-
-def _perturb_rates(
-    perturbations: dict[str, tuple[str, Any]], image: np.ndarray
-) -> dict[str, float]:
-    """Images per second of each perturbation the matrix applies, timed on 4 copies."""
-    batch = np.repeat(image[None], 4, axis=0)
-    ids = [f"plan-{i}" for i in range(len(batch))]
-    rates = {}
-    for label, perturbation in perturbations.values():
-        if f"perturb {label}" in rates:
-            continue
-        start = time.perf_counter()
-        perturbation.apply_batch(batch, ids, 0)
-        rates[f"perturb {label}"] = len(batch) / max(time.perf_counter() - start, 1e-9)
-    return rates
 
 
 def _conf(cells: list[Cell], label: str) -> Any:
