@@ -457,6 +457,7 @@ def test_image_cache_is_keyed_by_mtime(tmp_path):
         ("synth-courtyard", {"map_spacing": 4.0, "query_spacing": 5.0}, "day"),
     ],
 )
+@pytest.mark.slow
 def test_rendered_world_reads_back_through_cold(tmp_path, environment, params, map_condition):
     fast = {"height": 16, "width": 64, "texel_size": 0.2, "dynamic_objects": 0.0}
     world = get_world(environment, {**fast, **params})

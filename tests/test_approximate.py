@@ -226,6 +226,7 @@ def test_bad_index_options_are_one_line_errors(index, message):
     assert "\n" not in str(err.value) and "Value error" not in str(err.value)
 
 
+@pytest.mark.slow
 def test_a_run_with_an_approximate_index_reports_its_recall_and_repeats(tmp_path, capsys):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(with_index(kind="hnsw", m=4, ef_search=5)))
@@ -296,6 +297,7 @@ def built(monkeypatch):
     return calls
 
 
+@pytest.mark.slow
 def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, built):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(with_index(kind="ivf", nprobe=1)))  # 2 cells, 2 conditions
@@ -303,6 +305,7 @@ def test_a_run_builds_each_cells_indexes_once_for_all_conditions(tmp_path, built
     assert len(built) == 2 * 2  # per cell: the approximate rooms and the exact reference
 
 
+@pytest.mark.slow
 def test_a_local_run_lets_its_last_localizer_go(tmp_path, built):
     from vprbench import cells
 
@@ -339,6 +342,7 @@ def test_content_key_follows_values_shapes_dtypes_and_options():
         assert other != key
 
 
+@pytest.mark.slow
 def test_a_query_only_sweep_builds_each_map_index_once(tmp_path, monkeypatch, built):
     """VPR-C-style cells share the clean map: the last localizer is reused for them."""
     from vprbench import cells

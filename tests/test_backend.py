@@ -46,6 +46,7 @@ def images(n=6, seed=0):
     return np.random.default_rng(seed).integers(0, 256, (n, 16, 24, 3), dtype=np.uint8)
 
 
+@pytest.mark.slow
 def test_onnxruntime_matches_eager_and_caches_the_export(tmp_path, monkeypatch):
     eager = TinyNet().describe(images())
     d = TinyNet()
@@ -66,6 +67,7 @@ def test_onnxruntime_matches_eager_and_caches_the_export(tmp_path, monkeypatch):
     )
 
 
+@pytest.mark.slow
 def test_mismatch_falls_back_to_eager_and_says_so(tmp_path, monkeypatch):
     monkeypatch.setattr(backend, "TOLERANCE", -1.0)  # any difference is too large
     d = TinyNet()

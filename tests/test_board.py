@@ -41,6 +41,7 @@ def _outcomes(folder, cell, column):
     return q[column].astype(bool).to_numpy()
 
 
+@pytest.mark.slow
 def test_a_board_tests_every_row_against_the_single_step_baseline(folders):
     board = build_board([folders["single"], folders["hier"]])
     assert board.baseline == "raw"  # the paper's: single-step, untrained
@@ -73,6 +74,7 @@ def test_a_board_tests_every_row_against_the_single_step_baseline(folders):
     assert any(d.startswith("localization.mode") for d in board.differences)
 
 
+@pytest.mark.slow
 def test_board_writes_every_format_and_refuses_other_queries(folders, tmp_path, capsys):
     out = tmp_path / "board"
     args = ["board", str(folders["single"]), str(folders["hier"]), "--out", str(out)]

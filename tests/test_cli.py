@@ -43,6 +43,7 @@ def run_cli(*args):
     return main([str(a) for a in args])
 
 
+@pytest.mark.slow
 def test_run_writes_every_output(tmp_path, root, capsys):
     code = run_cli("run", write_protocol(tmp_path), "--results", root, "--no-progress")
     assert code == 0
@@ -105,6 +106,7 @@ def test_run_writes_every_output(tmp_path, root, capsys):
     assert not list(out_dir.rglob(".*.tmp*")) and not list(out_dir.rglob(".summary*"))
 
 
+@pytest.mark.slow
 def test_rerun_resumes_and_gives_the_same_tables(tmp_path, root):
     before = pd.read_csv(root / "tiny" / "summary.csv")
     result = run_module.run_protocol(
@@ -120,6 +122,7 @@ def test_rerun_resumes_and_gives_the_same_tables(tmp_path, root):
     )
 
 
+@pytest.mark.slow
 def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, monkeypatch):
     data = {**TINY, "name": "tiny-interrupted"}
     path = write_protocol(tmp_path, data)
@@ -151,6 +154,7 @@ def test_interrupted_run_resumes_without_losing_or_duplicating(tmp_path, root, m
     assert manifest["cells_resumed"] == ["raw"]
 
 
+@pytest.mark.slow
 def test_changed_describer_code_is_not_resumed(tmp_path, root, monkeypatch):
     from vprbench.describe.raw import Raw
 
@@ -163,6 +167,7 @@ def test_changed_describer_code_is_not_resumed(tmp_path, root, monkeypatch):
     assert manifest["cells_resumed"] == ["fourier+hog"]
 
 
+@pytest.mark.slow
 def test_changed_protocol_does_not_reuse_cells(tmp_path, root):
     path = write_protocol(tmp_path)
     assert (
@@ -227,6 +232,7 @@ def test_help_on_each_subcommand(capsys):
     assert "usage: vprbench render" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_global_mode_on_the_room_less_world(tmp_path, root):
     from vprbench.world import ENVIRONMENTS
 
@@ -247,6 +253,7 @@ def test_global_mode_on_the_room_less_world(tmp_path, root):
     assert "Room retrieval" not in (root / "tiny-courtyard" / "summary.md").read_text()
 
 
+@pytest.mark.slow
 def test_render_writes_cold_layout_and_preview(tmp_path, capsys):
     out = tmp_path / "world"
     args = [
@@ -301,6 +308,7 @@ def test_plan_counts_zipped_axes_once(capsys):
     assert "describers x" not in first
 
 
+@pytest.mark.slow
 def test_plan_estimates_every_stage_a_run_pays_and_prints_no_training_steps(tmp_path, capsys):
     import yaml
 

@@ -60,6 +60,7 @@ def test_handcrafted_shapes_and_norm(name: str, images: np.ndarray) -> None:
     np.testing.assert_allclose(np.linalg.norm(out, axis=1), 1.0, atol=1e-5)
 
 
+@pytest.mark.slow
 def test_cnn_shapes_and_norm(cnn: Describer, images: np.ndarray) -> None:
     out = cnn.describe(images)
     assert out.shape == (len(images), 1280) and cnn.dim == 1280
@@ -70,6 +71,7 @@ def test_cnn_shapes_and_norm(cnn: Describer, images: np.ndarray) -> None:
 @pytest.mark.parametrize(
     ("conf", "dim"), [({"layer": 10}, 112), ({"layer": 14, "dim": 64}, 64), ({"dim": 256}, 256)]
 )
+@pytest.mark.slow
 def test_cnn_layer_and_projection(conf: dict, dim: int, images: np.ndarray) -> None:
     pytest.importorskip("efficientnet_lite_pytorch")
     d = build_describer("efficientnet-lite0", conf, device="cpu")
@@ -175,6 +177,7 @@ def test_describe_images_loader_and_batch_size(name: str, images: np.ndarray) ->
             assert [c.tolist() for c in calls] == [[0, 1, 2, 3], [4, 5]]
 
 
+@pytest.mark.slow
 def test_cnn_batch_independent(cnn: Describer, images: np.ndarray) -> None:
     ref = cnn.describe(images)
     one_by_one = np.concatenate([cnn.describe(images[i : i + 1]) for i in range(len(images))])

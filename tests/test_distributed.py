@@ -97,6 +97,7 @@ def test_graph_shares_units_between_cells(tmp_path):
     assert protocol.results_dir(tmp_path) == tmp_path / "dask-sweep"
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_local_tables(local, cluster, tmp_path):
     protocol, expected = local
     result = run_distributed(
@@ -111,6 +112,7 @@ def test_local_cluster_gives_the_local_tables(local, cluster, tmp_path):
     assert build_graph(protocol, results_root=tmp_path / "r", cache_dir=tmp_path / "c") == []
 
 
+@pytest.mark.slow
 def test_killed_worker_still_finishes_with_the_same_tables(local, cluster, tmp_path):
     protocol, expected = local
     cells = tmp_path / "r" / "dask-sweep" / "cells"
@@ -209,6 +211,7 @@ def test_a_worker_keeps_its_last_environment_and_only_that(tmp_path, monkeypatch
     assert other is not kept and len(graph._Environment.shared) == 1
 
 
+@pytest.mark.slow
 def test_a_workers_shared_describers_hold_under_threads(monkeypatch):
     """A worker with several threads (dask-jobqueue's cores=8, processes=1) runs tasks
     at once: each gets the describer its key names, and the cache stays bounded."""

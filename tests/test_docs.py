@@ -22,7 +22,6 @@ FENCE = re.compile(r"^(```|~~~).*?^\1", re.MULTILINE | re.DOTALL)
 CODE_SPAN = re.compile(r"`[^`\n]*`")
 
 
-
 def markdown_files() -> list[Path]:
     return [README, *sorted(DOCS.glob("*.md"))]
 

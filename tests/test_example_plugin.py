@@ -50,6 +50,7 @@ def test_example_validates(capsys):
     assert cli(capsys, "validate", PROTOCOL) == 0
 
 
+@pytest.mark.slow
 def test_untrained_and_fine_tuned_cells_of_the_sweep(runs):
     _, out, codes, _ = runs
     assert codes == (0, 0)
@@ -65,6 +66,7 @@ def test_untrained_and_fine_tuned_cells_of_the_sweep(runs):
     assert len(summary) == 6  # 3 models x 2 levels x 1 condition
 
 
+@pytest.mark.slow
 def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
     _, out, _, (manifest, _) = runs
     sys.path.append(str(EXAMPLE))

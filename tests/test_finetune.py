@@ -36,6 +36,7 @@ def trained(tmp_path_factory):
     return root, result
 
 
+@pytest.mark.slow
 def test_loss_columns_name_the_losses_and_baseline(trained):
     _, result = trained
     summary = result.summary
@@ -54,6 +55,7 @@ def test_loss_columns_name_the_losses_and_baseline(trained):
     }
 
 
+@pytest.mark.slow
 def test_checkpoints_are_keyed_selected_and_pruned(trained):
     root, result = trained
     info = result.manifest["training"]
@@ -92,6 +94,7 @@ def test_checkpoints_are_keyed_selected_and_pruned(trained):
     assert fine["loss"] == "CV_TL->LT"
 
 
+@pytest.mark.slow
 def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
     root, first = trained
     s = first.summary[first.summary["mode"] == "hierarchical"].set_index("loss_fine")
@@ -139,6 +142,7 @@ def test_the_default_world_has_a_validation_sequence_worth_under_a_point_an_imag
     )  # a separate trajectory, not map poses
 
 
+@pytest.mark.slow
 def test_single_step_cells_train_only_the_fine_model(tmp_path):
     raw = {
         **TRAINED,

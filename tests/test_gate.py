@@ -202,6 +202,7 @@ def workspace(tmp_path_factory):
     return root, protocol, base
 
 
+@pytest.mark.slow
 def test_bless_stores_outcomes_and_manifest(workspace):
     root, _, _ = workspace
     stored = pd.read_csv(root / "baseline" / "queries.csv")
@@ -215,6 +216,7 @@ def test_bless_stores_outcomes_and_manifest(workspace):
     assert sorted(p.name for p in root.iterdir() if p.name.startswith(".")) == []
 
 
+@pytest.mark.slow
 def test_identical_rerun_passes(workspace, capsys):
     root, _, base = workspace
     assert main([*base, "--results", str(root / "b")]) == 0
@@ -225,6 +227,7 @@ def test_identical_rerun_passes(workspace, capsys):
     assert (root / "b" / "tiny-gate" / "gate" / "junit.xml").exists()
 
 
+@pytest.mark.slow
 def test_degraded_model_fails_with_exit_1_naming_the_cells(workspace, capsys, monkeypatch):
     root, _, base = workspace
     monkeypatch.setenv("VPRBENCH_TEST_DEGRADE", "1")
@@ -242,6 +245,7 @@ def test_degraded_model_fails_with_exit_1_naming_the_cells(workspace, capsys, mo
     assert set(table.loc[table["verdict"] == "FAIL", "cell"].str.split(" / ").str[0]) == {"model"}
 
 
+@pytest.mark.slow
 def test_mismatched_protocol_exits_2(workspace, capsys):
     root, _, base = workspace
     assert main([*base, "--results", str(root / "d"), "--set", "localization.d=1.0"]) == 0
@@ -251,6 +255,7 @@ def test_mismatched_protocol_exits_2(workspace, capsys):
     assert code == 2 and "protocol hash differs" in err and err.count("\n") == 1
 
 
+@pytest.mark.slow
 def test_gate_usage_errors_exit_2(workspace, tmp_path, capsys):
     root, _, _ = workspace
     assert main(["gate", str(tmp_path), "--baseline", str(root / "baseline")]) == 2

@@ -177,6 +177,7 @@ def test_check_records_refuses_incomplete_or_invalid(damage, message):
     assert message in check_records(damage(frame), expected_ids(frame))
 
 
+@pytest.mark.slow
 @given(st.dictionaries(st.text(max_size=5), st.integers() | st.text(max_size=5), max_size=5))
 def test_seal_round_trips_and_any_change_is_detected(data):
     sealed = json.loads(json.dumps(seal(data)))
@@ -391,7 +392,7 @@ def test_stale_temporaries_are_cleaned_but_nothing_else(tmp_path):
 def test_sigterm_is_handled_like_ctrl_c(capsys, monkeypatch):
     with pytest.raises(KeyboardInterrupt), sigterm_as_interrupt():
         os.kill(os.getpid(), signal.SIGTERM)
-    import vprbench.cli as cli
+    import vprbench.cli.catalog as cli
 
     def terminated(args):
         os.kill(os.getpid(), signal.SIGTERM)
@@ -448,6 +449,7 @@ CORRUPTIONS = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", list(CORRUPTIONS))
 def test_damaged_cell_records_are_recomputed_not_reused(workspace, how, capsys):
     root, _, args = workspace
@@ -468,6 +470,7 @@ def test_damaged_cell_records_are_recomputed_not_reused(workspace, how, capsys):
     assert np.isfinite(summary.loc["fourier", "describe_ms_per_query"]).all()
 
 
+@pytest.mark.slow
 def test_resumed_run_keeps_describe_timing(workspace):
     root, _, args = workspace
     results, out_dir = _copy_reference(root, "resumed")
@@ -504,9 +507,9 @@ def test_unwritable_results_folder_is_found_before_any_work(
     workspace, tmp_path, capsys, monkeypatch
 ):
     _, protocol, _ = workspace
-    import vprbench.run as run_module
+    import vprbench.execute as execute_module
 
-    monkeypatch.setattr(run_module, "_run_environment", lambda *a: pytest.fail("work started"))
+    monkeypatch.setattr(execute_module, "run_environment", lambda *a: pytest.fail("work started"))
     (tmp_path / "file").write_text("")
     code = main(["run", str(protocol), "--no-progress", "--results", str(tmp_path / "file")])
     err = capsys.readouterr().err
@@ -663,6 +666,7 @@ def read_only_disk(monkeypatch):
     return roots
 
 
+@pytest.mark.slow
 def test_a_read_only_cache_is_reused_and_never_written(tmp_path, read_only_disk):
     from vprbench.run import run_protocol
     from vprbench.validate import parse_protocol

@@ -115,7 +115,7 @@ def test_non_utf8_pose_file_is_one_line(tmp_path):
 def test_query_room_absent_from_the_map_is_warned_and_counted():
     import pandas as pd
 
-    from vprbench.run import _rooms_absent_from_map
+    from vprbench.execute import _rooms_absent_from_map
 
     map_rows = pd.DataFrame({"room": ["a", "a", "b"]})
     query_rows = pd.DataFrame({"room": ["a", "c", "c", "", "b", "d"]})

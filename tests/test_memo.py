@@ -127,6 +127,7 @@ def test_a_class_without_build_inputs_is_always_built(tmp_path):
     assert len(calls) == 2 and not (tmp_path / "fingerprints").exists()
 
 
+@pytest.mark.slow
 def test_a_rerun_of_finished_cells_imports_no_torch_and_keeps_the_tables(tmp_path):
     path = tmp_path / "p.yaml"
     path.write_text(yaml.safe_dump(TINY))
@@ -171,6 +172,7 @@ def test_a_missing_accelerator_is_still_an_error_with_a_remembered_fingerprint(t
         models.base_fingerprint(conf)
 
 
+@pytest.mark.slow
 def test_plan_and_run_agree_on_the_fingerprint(tmp_path):
     from vprbench.plan import plan_protocol
     from vprbench.validate import parse_protocol
@@ -230,6 +232,7 @@ def test_bad_input_after_fingerprinting_leaves_no_folder(tmp_path, where, capsys
     assert not (tmp_path / "r").exists()
 
 
+@pytest.mark.slow
 def test_a_zoo_models_fingerprint_is_remembered_by_its_weights_file(tmp_path):
     from tests.test_zoo import cosplace, random_state
     from vprbench.describe.zoo import CosPlace, TorchHub

@@ -282,6 +282,7 @@ JSONISH = st.recursive(
         max_size=5,
     )
 )
+@pytest.mark.slow
 def test_random_documents_only_ever_raise_protocol_error(tmp_path, doc):
     path = write(tmp_path, yaml.safe_dump(doc))
     try:
@@ -476,6 +477,7 @@ def test_absurd_radius_and_k_are_one_line(tmp_path, capsys, localization, field)
     assert "less than or equal" in one_line_naming(capsys, path, field)
 
 
+@pytest.mark.slow
 def test_a_radius_beyond_the_places_extent_is_a_warning_of_the_run(tmp_path):
     from vprbench.run import run_protocol
     from vprbench.validate import parse_protocol

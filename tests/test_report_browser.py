@@ -91,6 +91,7 @@ def test_there_are_shipped_reports():
     assert {"quickstart", "exp1_losses", "exp2_robustness", "exp3_environments"} <= names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("report", REPORTS, ids=lambda p: p.parent.name)
 def test_report_renders(report: Path, tmp_path: Path):
     page = tmp_path / "page.html"
@@ -120,6 +121,7 @@ def test_report_renders(report: Path, tmp_path: Path):
     assert len(colours) > 16, "the first screen shows no figure (too few colours)"
 
 
+@pytest.mark.slow
 def test_board_page_renders(tmp_path: Path):
     import pandas as pd
 

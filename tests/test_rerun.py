@@ -68,6 +68,7 @@ def ran(tmp_path_factory):
     return protocol, root, result, calls[0]
 
 
+@pytest.mark.slow
 def test_a_rerun_that_changes_nothing_rewrites_nothing(ran):
     protocol, root, result, _ = ran
     before = _snapshot(result.out_dir)
@@ -88,6 +89,7 @@ def test_a_rerun_that_changes_nothing_rewrites_nothing(ran):
     assert math.isclose(sum(manifest["stage_seconds"].values()), wall, rel_tol=0.05, abs_tol=0.5)
 
 
+@pytest.mark.slow
 def test_the_first_rerun_of_a_single_step_run_redraws_nothing(tmp_path):
     """A single-step cell's records hold no room outcome: None in the frame a run made,
     NaN in the one a rerun reads back. The outputs are drawn from what was stored, so
@@ -103,6 +105,7 @@ def test_the_first_rerun_of_a_single_step_run_redraws_nothing(tmp_path):
     assert ", 0 drawn" in (first.out_dir / "run.log").read_text()
 
 
+@pytest.mark.slow
 def test_an_altered_or_missing_figure_is_redrawn_alone(ran):
     protocol, root, result, _ = ran
     out = result.out_dir
@@ -122,6 +125,7 @@ def test_an_altered_or_missing_figure_is_redrawn_alone(ran):
     assert (out / "plots" / "map_raw.png").read_bytes()[:4] == b"\x89PNG"
 
 
+@pytest.mark.slow
 def test_changed_records_redraw_exactly_their_outputs(ran):
     """One cell's outcomes change: its map, the bars and the tables are redrawn; the
     other cell's map stays untouched."""

@@ -268,6 +268,7 @@ def _is_png(path):
     return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and image.ndim == 3 and image.size > 0
 
 
+@pytest.mark.slow
 def test_one_degradation_figure_per_perturbation(tmp_path):
     paths = plot_degradation(_sweep_summary(), tmp_path / "plots")
     assert [p.name for p in paths] == [
@@ -277,6 +278,7 @@ def test_one_degradation_figure_per_perturbation(tmp_path):
     assert all(_is_png(p) for p in paths)
 
 
+@pytest.mark.slow
 def test_degradation_perturbation_filter(tmp_path):
     paths = plot_degradation(_sweep_summary(), tmp_path, perturbations=["motion_blur"])
     assert [p.name for p in paths] == ["degradation_env_motion_blur.png"]
@@ -284,6 +286,7 @@ def test_degradation_perturbation_filter(tmp_path):
         plot_degradation(_sweep_summary(), tmp_path, perturbations=["occlusion"])
 
 
+@pytest.mark.slow
 def test_global_mode_has_only_the_fine_panel():
     hier = _sweep_summary()
     flat = _sweep_summary(global_mode=True)
@@ -313,6 +316,7 @@ def test_degradation_lines_and_bands_follow_the_levels():
     plt.close(fig)
 
 
+@pytest.mark.slow
 def test_seeds_average_into_one_line():
     rows = _sweep_summary(seeds=(0, 2))
     rows = rows[(rows["perturbation"] == "gaussian_noise") & (rows["model"] == "cnn")]
@@ -345,6 +349,7 @@ def _size_summary(sizes):
     return pd.DataFrame(rows)
 
 
+@pytest.mark.slow
 def test_train_size_plot(tmp_path):
     out = plot_train_size(_size_summary({"20": 50, "100": 70, "all": 85}), tmp_path / "ts.png")
     assert out == tmp_path / "ts.png" and _is_png(out)

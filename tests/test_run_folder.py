@@ -59,6 +59,7 @@ def _run(capsys, *args) -> tuple[int, str, str]:
     return code, out.out, out.err
 
 
+@pytest.mark.slow
 def test_run_logs_stages_and_cells_without_a_terminal(first):
     root, _, err, _ = first
     out_dir = root / "r" / "folder"
@@ -80,6 +81,7 @@ def test_run_logs_stages_and_cells_without_a_terminal(first):
     )["protocol_hash"]
 
 
+@pytest.mark.slow
 def test_results_json_holds_the_summary_and_the_headline(first):
     root = first[0]
     out_dir = root / "r" / "folder"
@@ -138,6 +140,7 @@ def test_another_protocol_is_refused_then_overwritten(first, capsys):
     assert code == 0 and err == ""  # -q: warnings and errors only
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("default")  # the warning must be emitted, to be logged
 def test_warnings_reach_run_log(first, monkeypatch, capsys):
     root, path = first[0], first[0] / "quiet.yaml"
@@ -154,6 +157,7 @@ def test_warnings_reach_run_log(first, monkeypatch, capsys):
     assert "UserWarning: a warning from inside the run" in log
 
 
+@pytest.mark.slow
 def test_python_api_returns_the_run(first):
     root, path = first[0], first[0] / "quiet.yaml"
     result = vprbench.run(path, overrides=["name=api"], results=root / "api")

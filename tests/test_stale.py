@@ -79,6 +79,7 @@ def numpy_weights(path: Path, scale: float) -> Path:
 # ------------------------------------------------------------------------- ONNX exports
 
 
+@pytest.mark.slow
 def test_a_run_never_uses_a_damaged_export_and_its_manifest_says_so(tmp_path):
     pytest.importorskip("onnxruntime")
     pytest.importorskip("efficientnet_lite_pytorch")
@@ -163,6 +164,7 @@ def test_a_torch_plugins_weights_file_is_part_of_its_fingerprint(tmp_path, monke
     assert build_describer(f"{name}:TorchNet", conf).fingerprint() != before
 
 
+@pytest.mark.slow
 def test_a_subclass_of_a_built_in_with_its_own_weights_is_never_remembered_stale(
     tmp_path, monkeypatch
 ):
@@ -251,6 +253,7 @@ def _run_cli(args: list[str], env: dict[str, str]) -> subprocess.CompletedProces
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_a_rerun_recomputes_the_cells_of_an_edited_helper_and_of_rewritten_weights(tmp_path):
     """A plug-in whose helper module lives in another folder on the path, reading a
     numpy weights file: editing the helper, or rewriting the weights in place, makes a
@@ -418,6 +421,7 @@ def test_an_edit_to_a_plugin_loss_or_to_an_unrelated_module(
 STAGE = {"triplets": 8, "batch_size": 4, "freeze": 17, "checkpoints": 1, "lr": 0.01}
 
 
+@pytest.mark.slow
 def test_a_rerun_after_an_edit_to_the_sampler_trains_again(
     tmp_path, monkeypatch, fresh_code_hashes
 ):

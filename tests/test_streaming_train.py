@@ -102,6 +102,7 @@ TRAINED = {
 }
 
 
+@pytest.mark.slow
 def test_a_streamed_environment_trains_the_same_checkpoint(tmp_path, monkeypatch):
     """The same protocol with the environment held in memory and streamed (every image
     read on demand): the same selected checkpoint, weight for weight, and the same table."""

@@ -275,6 +275,7 @@ def test_the_reference_module_is_written_deterministically(tmp_path):
     assert len(made["rows"]) == n and made["rows"][0]["perturbation"] == "vprc.brightness"
 
 
+@pytest.mark.slow
 def test_the_reference_is_reproduced_byte_for_byte_by_a_fresh_run(tmp_path):
     """Two reference runs from empty caches write the same module (a tiny world and two
     types here; the real one is the suite world and all 18)."""
@@ -351,6 +352,7 @@ def exported(tmp_path_factory):
     return root, protocol, manifest
 
 
+@pytest.mark.slow
 def test_exported_descriptors_equal_the_in_memory_ones(exported):
     root, protocol, manifest = exported
     places = SYNTHETIC.load("synth-office-a", WORLD, root / "cache")
@@ -375,6 +377,7 @@ def test_exported_descriptors_equal_the_in_memory_ones(exported):
     assert len(manifest["files"]) == n_map + n_q + 3 * n_q  # clean map + queries, 3 levels
 
 
+@pytest.mark.slow
 def test_manifest_detects_an_altered_file(exported, capsys):
     root, _, manifest = exported
     out = root / "out"

@@ -38,6 +38,7 @@ def swept(tmp_path_factory):
     return root, protocol, plan, cold
 
 
+@pytest.mark.slow
 def test_summary_has_the_sweep_columns_and_clean_levels_agree(swept):
     _, _, _, cold = swept
     s = cold.summary
@@ -53,6 +54,7 @@ def test_summary_has_the_sweep_columns_and_clean_levels_agree(swept):
         assert (s[f"{metric}_ci_high"] > s[f"{metric}_ci_low"]).any()
 
 
+@pytest.mark.slow
 def test_bootstrap_is_paired_across_levels(swept):
     _, _, _, cold = swept
     s = cold.summary.set_index(["perturbation", "level", "condition"])
@@ -112,6 +114,7 @@ def test_robustness_table_and_manifest_are_written(swept):
     assert (out / "protocol.yaml").read_text().startswith("name: sweep")
 
 
+@pytest.mark.slow
 def test_changed_levels_reuse_finished_cells(tmp_path):
     raw = {**SWEEP, "sweep": {"perturbations": [{"name": "motion_blur", "levels": [1, 5]}]}}
     first = run_protocol(parse_protocol(raw), results_root=tmp_path, progress=False)
@@ -135,6 +138,7 @@ def test_subsample_map_even_and_random():
     assert list(a["x"]) == sorted(a["x"])  # trajectory order kept
 
 
+@pytest.mark.slow
 def test_one_or_two_workers_write_identical_results(tmp_path):
     raw = {
         **SWEEP,

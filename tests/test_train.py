@@ -259,6 +259,7 @@ def stop_at(k: int):
     return callback
 
 
+@pytest.mark.slow
 def test_resume_equals_uninterrupted(toy, tmp_path: Path) -> None:
     images, triplets = toy
     kw = {"batch_size": 8, "lr": 0.05, "seed": 5, "optimizer": "sgd", "bn": "train"}
@@ -295,6 +296,7 @@ def test_resume_equals_uninterrupted(toy, tmp_path: Path) -> None:
         train(tiny_model(), images, triplets, build_loss("TL"), **kw, checkpoint_dir=ckpt)
 
 
+@pytest.mark.slow
 def test_adam_resume(toy, tmp_path: Path) -> None:
     images, triplets = toy
     kw = {"batch_size": 16, "lr": 0.01, "optimizer": "adam"}
@@ -406,6 +408,7 @@ def effnet():
         (12, "train", torch.float64, 1e-12),
     ],
 )
+@pytest.mark.slow
 def test_cache_frozen_same_weights_efficientnet(
     effnet, freeze: int, bn: str, dtype: torch.dtype, atol: float
 ) -> None:
@@ -437,6 +440,7 @@ def test_cache_frozen_same_weights_efficientnet(
     assert r_plain.cache_bytes == 0 and r_cached.cache_seconds > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("freeze", [24, 25])
 def test_cache_frozen_same_weights_vgg16(freeze: int) -> None:
     """EigenPlaces' layout; at 25 the rest starts with an in-place ReLU on the features."""

@@ -153,6 +153,7 @@ def test_state_dict_keys_match_eigenplaces(d) -> None:
     assert d.model.state_dict()["aggregation.3.weight"].shape == (512, 512)
 
 
+@pytest.mark.slow
 def test_describe_matches_reference(d, state, images) -> None:
     out = d.describe(images)
     assert out.shape == (3, 512) and out.dtype == np.float32
@@ -165,6 +166,7 @@ def test_describe_matches_reference(d, state, images) -> None:
     assert d.model.aggregation[1].p.item() == pytest.approx(2.5)  # the file's p, not conf
 
 
+@pytest.mark.slow
 def test_batch_split_does_not_change_rows(ep_path, d, images) -> None:
     one = build_describer(
         "eigenplaces-vgg16", {"weights": str(ep_path), "batch_size": 1}, device="cpu"
@@ -282,6 +284,7 @@ def test_rejects_images_smaller_than_the_pools(d) -> None:
 # -- fingerprint --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_fingerprint_follows_weights(ep_path, tv_path, d) -> None:
     fresh = build_describer("eigenplaces-vgg16", {"weights": str(ep_path)}, device="cpu")
     before = fresh.fingerprint()

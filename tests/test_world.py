@@ -103,6 +103,7 @@ def test_every_image_lies_in_its_room(office):
         assert office.room_of(row.x, row.y) == row.room
 
 
+@pytest.mark.slow
 def test_renders_are_deterministic(office):
     keys = list(office.records()["key"].iloc[[0, 5, -1]])
     first = np.stack([office.render(k) for k in keys])
@@ -147,6 +148,7 @@ def test_corrupt_cache_is_rendered_again(office, tmp_path):
     assert np.array_equal(office.render_many(keys, cache_dir=tmp_path), first)
 
 
+@pytest.mark.slow
 def test_cache_chunks_cover_whole_sequences(office, tmp_path):
     keys = list(office.records()["key"])
     images = office.render_many(keys, cache_dir=tmp_path)
@@ -156,6 +158,7 @@ def test_cache_chunks_cover_whole_sequences(office, tmp_path):
     assert len(list(tmp_path.glob("*/*.npy"))) == expected
 
 
+@pytest.mark.slow
 def test_conditions_look_different(office):
     table = office.records()
     maps = table[table["role"] == "map"].iloc[::7]
@@ -208,6 +211,7 @@ def test_movable_objects_differ_between_sequences(office):
     )
 
 
+@pytest.mark.slow
 def test_courtyard_has_no_rooms(courtyard):
     assert courtyard.rooms == []
     table = courtyard.records()

@@ -275,6 +275,7 @@ def _loaded(d, state: dict[str, torch.Tensor], official: str, own: str) -> None:
 # -- each model loads its release layout strictly and describes the synthetic world -----
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("name", "fc_dim"), [("cosplace", 512), ("eigenplaces", 2048)])
 def test_cosplace_eigenplaces_layout(name, fc_dim, images, tmp_path):
     state = random_state(cosplace(fc_dim))
@@ -285,6 +286,7 @@ def test_cosplace_eigenplaces_layout(name, fc_dim, images, tmp_path):
     _check(d, images, fc_dim)
 
 
+@pytest.mark.slow
 def test_mixvpr_layout(images, tmp_path):
     state = random_state(torchvision_resnet50(MIXVPR_NAMES, stages=3) | mixvpr_head())
     # MixVPR's Lightning checkpoint nests the weights under "state_dict".
@@ -312,6 +314,7 @@ def test_mixvpr_refuses_a_file_without_the_releases_row_bias(tmp_path):
         build_describer("mixvpr", {"weights": str(path)}, device="cpu")
 
 
+@pytest.mark.slow
 def test_salad_layout(vit_state, images, tmp_path):
     state = {f"backbone.model.{k}": v for k, v in vit_state.items()}
     state |= random_state(salad_head(), seed=2)
@@ -325,6 +328,7 @@ def test_salad_layout(vit_state, images, tmp_path):
     del state
 
 
+@pytest.mark.slow
 def test_boq_layout(vit_state, images, tmp_path):
     state = {f"backbone.dino.{k}": v for k, v in vit_state.items()}
     state |= random_state(boq_head(), seed=3)
@@ -337,6 +341,7 @@ def test_boq_layout(vit_state, images, tmp_path):
     _splits(d, images, 11)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("whiten", [None, 32])
 def test_netvlad_layout(whiten, images, tmp_path):
     state = random_state(netvlad(whiten))
@@ -354,6 +359,7 @@ def test_netvlad_layout(whiten, images, tmp_path):
 # -- bad files are one line naming the first bad key -----------------------------------
 
 
+@pytest.mark.slow
 def test_bad_files_name_the_first_bad_key(tmp_path):
     shapes = cosplace(512)
     state = random_state(shapes)
@@ -381,6 +387,7 @@ def test_bad_files_name_the_first_bad_key(tmp_path):
         build_describer("salad")
 
 
+@pytest.mark.slow
 def test_weights_from_environment(cosplace_path, cosplace_full, monkeypatch):
     conf = {"weights": "${VPRBENCH_TEST_COSPLACE}"}
     monkeypatch.delenv("VPRBENCH_TEST_COSPLACE", raising=False)
@@ -401,6 +408,7 @@ def test_weights_from_environment(cosplace_path, cosplace_full, monkeypatch):
 # -- panorama views ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_panorama_crops_average_sector_descriptors(cosplace_path, cosplace_full):
     rng = np.random.default_rng(0)
     pano = rng.integers(0, 256, (2, 64, 256, 3), dtype=np.uint8)
@@ -434,6 +442,7 @@ def test_vit_sizes_are_multiples_of_the_patch():
 # -- training: freeze units and the frozen-prefix split --------------------------------
 
 
+@pytest.mark.slow
 def test_zoo_models_train_with_a_frozen_prefix(cosplace_path):
     from vprbench.losses import build_loss
     from vprbench.train import train
@@ -612,6 +621,7 @@ def test_a_photo_is_resized_as_the_models_release_resizes_it(cls, size, release)
     assert cls.inputs.resize == release
 
 
+@pytest.mark.slow
 def test_zoo_check_names_layout_dimension_and_digest(cosplace_path, tmp_path, capsys):
     import hashlib
 

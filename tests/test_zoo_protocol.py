@@ -48,6 +48,7 @@ def test_zoo_without_weights_skips_every_zoo_model(no_weights):
     assert load_protocol(ZOO, profile="global").localization.mode == "global"
 
 
+@pytest.mark.slow
 def test_zoo_runs_what_has_weights(no_weights, tmp_path):
     path = tmp_path / "resnet50_512.pth"
     torch.save(random_state(cosplace(512)), path)
@@ -85,6 +86,7 @@ def test_zoo_runs_what_has_weights(no_weights, tmp_path):
     assert digest in (result.out_dir / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_validate_refuses_a_weights_file_that_run_refuses(no_weights, tmp_path, capsys):
     from vprbench.cli import main
 
