@@ -40,7 +40,7 @@ from torch import nn
 from vprbench.describe.base import TrainableDescriber
 from vprbench.describe.efficientnet_net import _mismatch
 from vprbench.describe.layers import GeM, L2Norm
-from vprbench.describe.torchnet import read_state_dict
+from vprbench.describe.state_dict import read_state_dict
 from vprbench.describe.weights import weights_file_inputs
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError

@@ -35,15 +35,8 @@ from torch import nn
 
 from vprbench.describe.backbones import VIT_B14, resnet50, vit_b14
 from vprbench.describe.heads import BoQHead, MixVPRHead, NetVLADHead, SALADHead, gem_fc
-from vprbench.describe.torchnet import (
-    OWN,
-    InputSpec,
-    Layout,
-    ZooDescriber,
-    ZooNet,
-    load_layouts,
-    read_state_dict,
-)
+from vprbench.describe.state_dict import OWN, Layout, load_layouts, read_state_dict
+from vprbench.describe.torchnet import InputSpec, ZooDescriber, ZooNet
 from vprbench.describe.vgg16 import CHANNELS as VGG16_CHANNELS
 from vprbench.describe.vgg16 import vgg16_backbone
 from vprbench.errors import VPRBenchError
