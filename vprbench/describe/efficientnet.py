@@ -15,6 +15,8 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 
 from vprbench.describe.base import TrainableDescriber
+from vprbench.describe.efficientnet_arch import ARCH as ARCH  # re-exported
+from vprbench.describe.efficientnet_arch import NUM_BLOCKS
 from vprbench.describe.fingerprint import library_inputs
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError, excerpt
@@ -23,8 +25,6 @@ from vprbench.seals import file_sha256
 if TYPE_CHECKING:
     import torch
 
-ARCH = "efficientnet-lite0"
-NUM_BLOCKS = 16
 #: (mean, std) per RGB channel in 0..255 units.
 NORMALIZATIONS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     # The TF-Lite checkpoint was trained with these ("inception-style", for quantisation;

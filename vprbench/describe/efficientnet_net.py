@@ -13,9 +13,9 @@ import torch
 from efficientnet_lite_pytorch import EfficientNet
 from torch import nn
 
-from vprbench.describe.efficientnet import ARCH, NUM_BLOCKS
+from vprbench.describe.efficientnet_arch import ARCH, NUM_BLOCKS
 from vprbench.describe.layers import GeM, L2Norm
-from vprbench.describe.torchnet import read_state_dict
+from vprbench.describe.state_dict import read_state_dict
 from vprbench.errors import VPRBenchError
 
 
