@@ -1,7 +1,7 @@
 """Backbones of the model zoo, hand-built in torch in the key layout of their releases.
 
 Each builder returns an ``nn.Sequential`` whose children are the units ``freeze=k``
-counts (``vprbench.train.freeze_units``), in forward order, so a zoo network is
+counts (``vprbench.describe.freezing.freeze_units``), in forward order, so a zoo network is
 ``aggregation(backbone(x))`` and the trainer can freeze and cache any prefix of it:
 
 - :func:`resnet50`: torchvision's ResNet-50 without ``avgpool`` and ``fc``: children

@@ -27,9 +27,9 @@ The contract
 - ``torch_device: torch.device``, where ``model`` lives;
 - ``batch_size: int`` (from the conf);
 - for ``training.<stage>.freeze: k > 0``: ``model`` cut into units by
-  :func:`vprbench.train.freeze_units` (a ``backbone`` attribute's children, else the
+  :func:`vprbench.describe.freezing.freeze_units` (a ``backbone`` attribute's children, else the
   model's children); with ``cache_frozen`` (the default) also one of the layouts
-  :func:`vprbench.train.split_frozen` splits (an ``nn.Sequential``, or a ``backbone``
+  :func:`vprbench.describe.freezing.split_frozen` splits (an ``nn.Sequential``, or a ``backbone``
   ``nn.Sequential`` followed by an ``aggregation`` module).
 
 ``TrainableDescriber`` implements ``_describe`` as ``model(preprocess(images))`` in eval

@@ -90,8 +90,8 @@ def check_trainable(describer: Any, freeze: int = 0, cache_frozen: bool = True) 
     problem = trainability_problem(describer)
     if problem or not freeze:
         return problem
+    from vprbench.describe.freezing import freeze_units, split_frozen  # torch: on demand
     from vprbench.errors import VPRBenchError
-    from vprbench.train import freeze_units, split_frozen
 
     name = getattr(describer, "name", type(describer).__name__)
     units = len(freeze_units(describer.model))

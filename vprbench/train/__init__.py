@@ -3,27 +3,24 @@
 - :mod:`~vprbench.train.sampling`: :func:`coarse_triplets` (same room / other room) and
   :func:`fine_triplets` (within ``r_pos`` / beyond ``r_neg`` metres) over a map table;
 - :mod:`~vprbench.train.trainer`: :func:`train` (SGD over the triplets in order,
-  curriculum progress, frozen BatchNorm, frozen-prefix feature caching, checkpoints
-  every k steps, resume), :func:`split_frozen` and :func:`checkpoint_key`;
+  curriculum progress, frozen BatchNorm, frozen-prefix feature caching
+  (:mod:`~vprbench.train.prefix_cache`), checkpoints every k steps, resume);
+- :mod:`~vprbench.train.checkpoint`: :func:`checkpoint_key`, :func:`checkpoints`,
+  :func:`load_checkpoint`, the checkpoint files a training writes and resumes from;
 - :mod:`~vprbench.train.select`: :func:`select_checkpoint`, the best checkpoint on a
   validation split.
 
-The losses live in :mod:`vprbench.losses`. Importing this package imports torch.
+:func:`freeze_units` and :func:`split_frozen` (which units ``freeze=k`` holds fixed, and
+the network cut there) read a describer's network, so they live in
+:mod:`vprbench.describe.freezing`; they are re-exported here. The losses live in
+:mod:`vprbench.losses`. Importing this package imports torch.
 """
 
+from vprbench.describe.freezing import freeze_units, split_frozen
+from vprbench.train.checkpoint import checkpoint_key, checkpoints, load_checkpoint
 from vprbench.train.sampling import coarse_triplets, fine_triplets
 from vprbench.train.select import select_checkpoint
-from vprbench.train.trainer import (
-    OPTIMIZERS,
-    TrainResult,
-    checkpoint_key,
-    checkpoints,
-    freeze_units,
-    load_checkpoint,
-    split_frozen,
-    to_tensor,
-    train,
-)
+from vprbench.train.trainer import OPTIMIZERS, TrainResult, to_tensor, train
 
 __all__ = [
     "OPTIMIZERS",

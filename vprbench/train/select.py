@@ -18,7 +18,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from vprbench.errors import VPRBenchError
-from vprbench.train.trainer import CHECKPOINT_RE
+from vprbench.train.checkpoint import CHECKPOINT_RE
 
 __all__ = ["select_checkpoint"]
 

@@ -15,52 +15,27 @@ Choices the paper leaves open, made here:
   every three from the same place), batch statistics are noisy and biased, and the
   common practice when fine-tuning with small batches is to freeze them. ``bn="train"``
   uses and updates batch statistics as ``model.train()`` would.
-- **Freezing** (``freeze=k``): the first ``k`` units of :func:`freeze_units` keep their
-  weights (no gradient, not in the optimizer, eval mode). For the EfficientNet-Lite0
-  describer the units are ``[stem, block 0, ..., block 15, head]``: ``freeze=1`` freezes
-  the stem conv + BN, ``freeze=1+j`` also MBConv blocks ``0..j-1``, ``freeze=17`` the
-  whole trunk up to the last block and ``freeze=18`` the 1x1 head conv too, so only the
-  aggregation (GeM ``p``, the optional Linear) trains. The paper fine-tunes all layers
-  (``freeze=0``).
+- **Freezing** (``freeze=k``): the first ``k`` units of
+  :func:`~vprbench.describe.freezing.freeze_units` keep their weights (no gradient, not
+  in the optimizer, eval mode). For the EfficientNet-Lite0 describer the units are
+  ``[stem, block 0, ..., block 15, head]``: ``freeze=1`` freezes the stem conv + BN,
+  ``freeze=1+j`` also MBConv blocks ``0..j-1``, ``freeze=17`` the whole trunk up to the
+  last block and ``freeze=18`` the 1x1 head conv too, so only the aggregation (GeM
+  ``p``, the optional Linear) trains. The paper fine-tunes all layers (``freeze=0``).
 - The last batch may be smaller than ``batch_size`` when it does not divide the triplets.
 
-Frozen-prefix caching (``cache_frozen=True``, with ``freeze=k > 0``): frozen units are
-in eval mode and get no gradient, so the first ``k`` units are a fixed function of the
-image, yet they cost most of a step (on 2 CPU cores EfficientNet-Lite0 at 64x256 trains
-~14 triplets/s at ``freeze=12``, ~32 at ``freeze=17``). With the option :func:`train`
-runs the prefix once per image the triplets use (no grad, ``3 * batch_size`` images at a
-time, on the device), keeps the outputs on the device, and each step runs only the rest
-(:func:`split_frozen`) on them. Loss, gradients and RNG draws (dropout, drop connect)
-are those of the uncached run: the weights agree up to float rounding, since a
-convolution may round differently in another batch (in float32 ~1e-6 after a few steps;
-``bn="train"`` on tiny feature maps amplifies it, in float64 the runs agree to ~1e-14).
-
-The cache takes ``n_images * C * h * w * 4`` bytes (float32): ``n_images`` distinct
-indices in the triplets, ``(C, h, w)`` the prefix's output for one ``H x W`` image:
-
-| model, freeze                           | (C, h, w)        | per image at 64x256 |
-|:----------------------------------------|:-----------------|--------------------:|
-| EfficientNet-Lite0, 12 (blocks 0..10)   | 112, H/16, W/16  |             28.7 kB |
-| EfficientNet-Lite0, 17 (blocks 0..15)   | 320, H/32, W/32  |             20.5 kB |
-| EfficientNet-Lite0, 18 (and the head)   | 1280, H/32, W/32 |             81.9 kB |
-| EigenPlaces VGG16, 10 (conv blocks 1-2) | 128, H/4, W/4    |              524 kB |
-| EigenPlaces VGG16, 24 (conv blocks 1-4) | 512, H/16, W/16  |              131 kB |
-
-so 1000 images at 64x256 and EfficientNet ``freeze=12`` take ~29 MB; 128x512 takes 4x
-as much. Each call rebuilds the cache (a resumed run from the checkpoint's weights); it
-is never written to disk.
+Frozen-prefix caching (``cache_frozen=True``, with ``freeze=k > 0``) runs the frozen
+units once per image and trains the rest on their cached output: see
+:mod:`vprbench.train.prefix_cache`.
 
 Determinism: the run seeds torch (inside ``torch.random.fork_rng``, so the caller's
 global RNG is untouched) and checkpoints save the RNG state, so the same seed and inputs
 give bit-identical weights on the CPU, and a run resumed from a checkpoint ends with the
 same weights as an uninterrupted one. (On CUDA some kernels are nondeterministic.)
 
-Checkpoints: ``checkpoint_dir/step_XXXXXX.pt`` (XXXXXX = steps done), written atomically
-every ``checkpoint_every`` steps and after the last; each holds the model and optimizer
-state dicts, the step, the RNG state, the loss and ``w`` history and the run's config
-hash. Calling :func:`train` again with the same directory resumes from the last one
-(and does nothing when the run is complete); a different config is an error. Name the
-directory with :func:`checkpoint_key` so different configurations never share one.
+Checkpoints (``checkpoint_dir``, every ``checkpoint_every`` steps and after the last;
+a call with the same directory resumes from the last one): see
+:mod:`vprbench.train.checkpoint`.
 """
 
 from __future__ import annotations
@@ -69,7 +44,6 @@ import hashlib
 import json
 import logging
 import math
-import re
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -82,15 +56,20 @@ from torch import nn
 from tqdm import tqdm
 
 from vprbench.data.lazy import LazyImages
+from vprbench.describe.freezing import Stage, freeze_units, split_frozen
 from vprbench.device import resolve_device
 from vprbench.errors import VPRBenchError
-from vprbench.results import write_atomic
-from vprbench.seals import (
-    file_sha256,
-    remove_with_sidecar,
-    sidecar_damage,
-    write_sidecar_digest,
+from vprbench.train.checkpoint import (
+    CHECKPOINT_VERSION,
+    checkpoint_key,
+    checkpoints,
+    intact_checkpoints,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    set_rng_state,
 )
+from vprbench.train.prefix_cache import fill_cache
 
 #: The run's logger (vprbench.runlog): a long training reports its progress in run.log
 #: and, without a terminal, on the console.
@@ -110,11 +89,6 @@ __all__ = [
 
 OPTIMIZERS = ("sgd", "adam")
 BN_MODES = ("frozen", "train")
-CHECKPOINT_RE = re.compile(r"^step_(\d{6,})\.pt$")
-#: Bumped when the checkpoint layout changes, so old checkpoints are not resumed.
-CHECKPOINT_VERSION = 1
-#: A part of a network, as :func:`split_frozen` returns it: a tensor in, a tensor out.
-Stage = Callable[[torch.Tensor], torch.Tensor]
 
 
 @dataclass
@@ -141,181 +115,9 @@ class TrainResult:
     discarded: list[str] = field(default_factory=list)
 
 
-def checkpoint_key(config: dict[str, Any], data_fingerprint: str, seed: int) -> str:
-    """sha256 hex of the training config, the training data's fingerprint and the seed.
-
-    Use it (or a prefix) as the checkpoint directory name, so runs that differ in any
-    of the three never resume each other. ``config`` must be JSON-serialisable (values
-    that are not are hashed by ``str``).
-
-        >>> checkpoint_key({"loss": "TL", "lr": 0.001}, "abc", 0)[:12]  # doctest: +SKIP
-        '1f0c...'
-    """
-    payload = {"config": config, "data": data_fingerprint, "seed": seed}
-    text = json.dumps(payload, sort_keys=True, default=str)
-    return hashlib.sha256(text.encode()).hexdigest()
-
-
 def to_tensor(images: np.ndarray) -> torch.Tensor:
     """The default preprocess: uint8 ``(B, H, W, 3)`` -> float ``(B, 3, H, W)`` in [0, 1]."""
     return torch.from_numpy(np.ascontiguousarray(images)).permute(0, 3, 1, 2).float() / 255.0
-
-
-def freeze_units(model: nn.Module) -> list[list[nn.Module]]:
-    """The leading units ``freeze=k`` counts, in forward order, each a list of modules.
-
-    - an EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet_net.VPRNet` (a
-      ``backbone`` with ``_blocks``): ``[stem (conv + BN), block 0, ..., block 15, head
-      (1x1 conv + BN)]`` (fewer blocks and no head for a network cut at a block);
-    - another model with a ``backbone`` attribute: the backbone's children;
-    - any other model: its children.
-    """
-    backbone = getattr(model, "backbone", None)
-    if isinstance(backbone, nn.Module) and hasattr(backbone, "_blocks"):
-        units = [[backbone._conv_stem, backbone._bn0]]
-        units += [[block] for block in backbone._blocks]
-        if getattr(backbone, "head", False):
-            units.append([backbone._conv_head, backbone._bn1])
-        return units
-    parent = backbone if isinstance(backbone, nn.Module) else model
-    return [[child] for child in parent.children()]
-
-
-def _is_plain_sequential(module: object) -> bool:
-    """An ``nn.Sequential`` whose forward is the composition of its children."""
-    return isinstance(module, nn.Sequential) and type(module).forward is nn.Sequential.forward
-
-
-def _run_children(children: list[nn.Module], x: torch.Tensor) -> torch.Tensor:
-    for child in children:
-        x = child(x)
-    return x
-
-
-def _efficientnet_units(
-    backbone: nn.Module, x: torch.Tensor, start: int, stop: int
-) -> torch.Tensor:
-    """Units ``start..stop-1`` of ``Backbone.forward``: 0 the stem, ``1 + i`` block ``i``, head.
-
-    Each block gets the drop-connect rate of its index in the full network, and only
-    while the backbone is in train mode, exactly as ``Backbone.forward`` gives it.
-    """
-    from vprbench.describe.efficientnet import NUM_BLOCKS  # the model's module: loaded
-
-    n_blocks = len(backbone._blocks)
-    for unit in range(start, stop):
-        if unit == 0:
-            x = backbone._swish(backbone._bn0(backbone._conv_stem(x)))
-        elif unit <= n_blocks:
-            idx = unit - 1
-            rate = backbone.drop_connect_rate * idx / NUM_BLOCKS if backbone.training else None
-            x = backbone._blocks[idx](x, drop_connect_rate=rate)
-        else:
-            x = backbone._swish(backbone._bn1(backbone._conv_head(x)))
-    return x
-
-
-def split_frozen(model: nn.Module, freeze: int) -> tuple[Stage, Stage]:
-    """``model`` cut after ``freeze`` units: ``(prefix, rest)``, ``rest(prefix(x)) == model(x)``.
-
-    The units are those of :func:`freeze_units`; this lets :func:`train` cache what a
-    frozen prefix computes and train only the rest on it. Both are plain functions over
-    the model's own modules (no copies), so they follow its weights and train/eval
-    modes. Three kinds of model split:
-
-    - the EfficientNet-Lite0 :class:`~vprbench.describe.efficientnet_net.VPRNet`: ``prefix``
-      runs the stem and blocks ``0..freeze-2``, ``rest`` the remaining blocks (each with
-      its drop-connect rate from its index in the full network), the head and
-      ``model.aggregation``;
-    - a model with a ``backbone`` ``nn.Sequential`` (its children are the units) and an
-      ``aggregation`` module, whose forward is ``aggregation(backbone(x))`` (the
-      EigenPlaces VGG16 layout);
-    - an ``nn.Sequential`` model.
-
-    Any other model raises :class:`~vprbench.errors.VPRBenchError`: its forward is
-    unknown, so no split can be trusted to be the same function.
-
-        >>> net = nn.Sequential(nn.Linear(4, 4), nn.ReLU(), nn.Linear(4, 2))
-        >>> prefix, rest = split_frozen(net, 2)
-        >>> x = torch.ones(1, 4)
-        >>> torch.equal(rest(prefix(x)), net(x))
-        True
-    """
-    units = freeze_units(model)
-    if isinstance(freeze, bool) or not isinstance(freeze, int) or not 0 <= freeze <= len(units):
-        raise VPRBenchError(
-            f"split_frozen: freeze must be an integer in [0, {len(units)}] (this model's "
-            f"units), got {freeze!r}"
-        )
-    backbone = getattr(model, "backbone", None)
-    aggregation = getattr(model, "aggregation", None)
-    if isinstance(backbone, nn.Module) and hasattr(backbone, "_blocks"):
-        if not isinstance(aggregation, nn.Module):
-            raise VPRBenchError(
-                f"split_frozen: {type(model).__name__} has an EfficientNet backbone but no "
-                "'aggregation' module after it"
-            )
-        n = len(units)
-
-        def prefix(x: torch.Tensor) -> torch.Tensor:
-            return _efficientnet_units(backbone, x, 0, freeze)
-
-        def rest(x: torch.Tensor) -> torch.Tensor:
-            return aggregation(_efficientnet_units(backbone, x, freeze, n))
-
-        return prefix, rest
-    if _is_plain_sequential(backbone) and isinstance(aggregation, nn.Module):
-        children = list(backbone.children())
-        return (
-            lambda x: _run_children(children[:freeze], x),
-            lambda x: aggregation(_run_children(children[freeze:], x)),
-        )
-    if _is_plain_sequential(model):
-        children = list(model.children())
-        return (
-            lambda x: _run_children(children[:freeze], x),
-            lambda x: _run_children(children[freeze:], x),
-        )
-    raise VPRBenchError(
-        f"split_frozen: cannot split a {type(model).__name__} into its frozen prefix and the "
-        "rest (supported: the EfficientNet-Lite0 VPRNet, a model with a 'backbone' "
-        "nn.Sequential and an 'aggregation' module, an nn.Sequential); train it with "
-        "cache_frozen=False"
-    )
-
-
-def checkpoints(checkpoint_dir: Path) -> list[Path]:
-    """The ``step_XXXXXX.pt`` files of a directory, by step (empty when there is none)."""
-    checkpoint_dir = Path(checkpoint_dir)
-    if not checkpoint_dir.is_dir():
-        return []
-    found = [
-        (int(m.group(1)), p)
-        for p in checkpoint_dir.iterdir()
-        if (m := CHECKPOINT_RE.match(p.name)) and p.is_file()
-    ]
-    return [p for _, p in sorted(found)]
-
-
-def load_checkpoint(path: Path, model: nn.Module | None = None) -> dict[str, Any]:
-    """Read a checkpoint written by :func:`train`; load its weights into ``model`` if given.
-
-    A checkpoint whose ``.sha256`` sidecar does not match its bytes is refused.
-    """
-    damage = sidecar_damage(Path(path))
-    if damage is not None and damage != "no checksum":
-        raise VPRBenchError(f"cannot read checkpoint '{path}': {damage}")
-    try:
-        state = torch.load(Path(path), map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for bad files
-        raise VPRBenchError(f"cannot read checkpoint '{path}': {exc}") from None
-    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-        raise VPRBenchError(
-            f"'{path}' is not a vprbench training checkpoint (version {CHECKPOINT_VERSION})"
-        )
-    if model is not None:
-        model.load_state_dict(state["model"])
-    return state
 
 
 def _check_inputs(
@@ -366,19 +168,6 @@ def _set_modes(model: nn.Module, frozen: list[nn.Module], bn: str) -> None:
                 module.eval()
 
 
-def _rng_state(device: torch.device) -> dict[str, torch.Tensor]:
-    state = {"cpu": torch.get_rng_state()}
-    if device.type == "cuda":
-        state["cuda"] = torch.cuda.get_rng_state(device)
-    return state
-
-
-def _set_rng_state(state: dict[str, torch.Tensor], device: torch.device) -> None:
-    torch.set_rng_state(state["cpu"])
-    if device.type == "cuda" and "cuda" in state:
-        torch.cuda.set_rng_state(state["cuda"], device)
-
-
 def train(
     model: nn.Module,
     images: np.ndarray | LazyImages,
@@ -415,9 +204,9 @@ def train(
 
     ``cache_frozen=True`` (with ``freeze > 0``) runs the frozen prefix once per image and
     trains the rest on the cached features: the same training, several times faster
-    when the prefix is deep; see the module docstring for the memory it takes. It is
-    part of the config hash (its checkpoints are not mixed with uncached ones) and
-    raises for a model :func:`split_frozen` cannot split.
+    when the prefix is deep; see :mod:`vprbench.train.prefix_cache` for the memory it
+    takes. It is part of the config hash (its checkpoints are not mixed with uncached
+    ones) and raises for a model :func:`split_frozen` cannot split.
 
     The model's ``requires_grad`` flags and train/eval mode are restored on return.
     """
@@ -511,12 +300,7 @@ def _run(
     losses: list[float] = []
     ws: list[float | None] = []
     start = 0
-    discarded: list[str] = []
-    found = checkpoints(checkpoint_dir) if checkpoint_dir is not None else []
-    while found and (damage := sidecar_damage(found[-1])) is not None:
-        # never resume from a damaged checkpoint: drop it and go on from the one before
-        discarded.append(f"{found[-1].name}: {damage}")
-        remove_with_sidecar(found.pop())
+    found, discarded = intact_checkpoints(checkpoint_dir)
     if found:
         state = load_checkpoint(found[-1])
         if state["config_hash"] != config_hash:
@@ -526,7 +310,7 @@ def _run(
             )
         model.load_state_dict(state["model"])
         opt.load_state_dict(state["optimizer"])
-        _set_rng_state(state["rng"], device)
+        set_rng_state(state["rng"], device)
         start, losses, ws = state["step"], list(state["losses"]), list(state["ws"])
 
     def save(step: int) -> None:
@@ -537,26 +321,17 @@ def _run(
             "total_steps": total_steps,
             "model": model.state_dict(),
             "optimizer": opt.state_dict(),
-            "rng": _rng_state(device),
+            "rng": rng_state(device),
             "losses": losses,
             "ws": ws,
         }
-        path = Path(checkpoint_dir) / f"step_{step:06d}.pt"
-        digest: list[str] = []
-
-        def write(tmp: Path) -> None:
-            torch.save(state, tmp)
-            digest.append(file_sha256(tmp))  # of the bytes that are renamed into place
-
-        write_atomic(path, write)
-        # the digest goes last: a kill between the two leaves a checkpoint that is not used
-        write_sidecar_digest(path, digest[0])
+        save_checkpoint(Path(checkpoint_dir), step, state)
 
     cache, rows, cache_seconds = None, None, 0.0
     if split is not None and start < total_steps:
         began = time.perf_counter()
-        cache, rows = _fill_cache(model, split, images, triplets, preprocess, device,
-                                  3 * batch_size, progress)  # fmt: skip
+        cache, rows = fill_cache(model, split, images, triplets, preprocess, device,
+                                 3 * batch_size, progress)  # fmt: skip
         cache_seconds = time.perf_counter() - began
     _set_modes(model, frozen, bn)
     curriculum = hasattr(loss, "set_progress")
@@ -613,63 +388,3 @@ def _run(
         cache_bytes=0 if cache is None else cache.element_size() * cache.nelement(),
         discarded=discarded,
     )
-
-
-def _fill_cache(
-    model: nn.Module,
-    split: tuple[Stage, Stage],
-    images: np.ndarray | LazyImages,
-    triplets: np.ndarray,
-    preprocess: Callable[[np.ndarray], torch.Tensor],
-    device: torch.device,
-    chunk: int,
-    progress: bool,
-) -> tuple[torch.Tensor, np.ndarray]:
-    """The prefix's output for each image the triplets use ``(n, C, h, w)``, and image -> row.
-
-    Every used image, not only those of the steps left after a resume, so a resumed run
-    trains on the same cache, bit for bit. ``chunk`` images at a time: a training step
-    already fits that many through the whole network with gradients. The model is left
-    in eval mode; the RNG state is restored, so the steps draw what uncached ones would.
-    """
-    prefix, rest = split
-    used = np.unique(triplets)
-    rows = np.full(len(images), -1, np.int64)
-    rows[used] = np.arange(len(used))
-    rng = _rng_state(device)
-    model.eval()
-    cache: torch.Tensor | None = None
-    bar = tqdm(total=len(used), unit="image", desc="cache frozen", disable=not progress)
-    with torch.no_grad(), bar:
-        for i in range(0, len(used), chunk):
-            x = preprocess(images[used[i : i + chunk]]).to(device)  # (c, 3, H, W)
-            out = prefix(x)  # (c, C, h, w)
-            if cache is None:
-                _check_split(model, rest, x[:2], out[:2].clone())  # rest may work in place
-                cache = torch.empty((len(used), *out.shape[1:]), dtype=out.dtype, device=device)
-            cache[i : i + len(out)] = out
-            bar.update(len(out))
-    _set_rng_state(rng, device)
-    assert cache is not None  # triplets are never empty
-    return cache, rows
-
-
-def _check_split(model: nn.Module, rest: Stage, x: torch.Tensor, features: torch.Tensor) -> None:
-    """Raise unless ``rest(features) == model(x)`` in eval mode, ``features = prefix(x)``.
-
-    A model with the right layout but another forward (say, an extra step between the
-    backbone and the aggregation) would otherwise silently train a different network.
-    """
-    want, got = model(x), rest(features)
-    same = (
-        isinstance(want, torch.Tensor)
-        and isinstance(got, torch.Tensor)
-        and want.shape == got.shape
-        and torch.allclose(got, want, rtol=1e-3, atol=1e-4 * max(1.0, float(want.abs().max())))
-    )
-    if not same:
-        raise VPRBenchError(
-            f"train: cache_frozen: {type(model).__name__}'s output differs from its frozen "
-            "prefix followed by the rest (its forward is not the composition split_frozen "
-            "assumes); train it with cache_frozen=False"
-        )

@@ -1,0 +1,135 @@
+"""Training checkpoints: their directory's key, the files, writing, reading, resuming.
+
+Checkpoints: ``checkpoint_dir/step_XXXXXX.pt`` (XXXXXX = steps done), written atomically
+(:func:`save_checkpoint`) every ``checkpoint_every`` steps of :func:`~vprbench.train.train`
+and after the last; each holds the model and optimizer state dicts, the step, the RNG
+state (:func:`rng_state`), the loss and ``w`` history and the run's config hash, and a
+``.sha256`` sidecar written after it. Calling :func:`~vprbench.train.train` again with
+the same directory resumes from the last intact one (:func:`intact_checkpoints`; a
+damaged one is removed); a different config is an error. Name the directory with
+:func:`checkpoint_key` so different configurations never share one.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from vprbench.errors import VPRBenchError
+from vprbench.results import write_atomic
+from vprbench.seals import (
+    file_sha256,
+    remove_with_sidecar,
+    sidecar_damage,
+    write_sidecar_digest,
+)
+
+__all__ = [
+    "CHECKPOINT_RE",
+    "CHECKPOINT_VERSION",
+    "checkpoint_key",
+    "checkpoints",
+    "intact_checkpoints",
+    "load_checkpoint",
+    "rng_state",
+    "save_checkpoint",
+    "set_rng_state",
+]
+
+CHECKPOINT_RE = re.compile(r"^step_(\d{6,})\.pt$")
+#: Bumped when the checkpoint layout changes, so old checkpoints are not resumed.
+CHECKPOINT_VERSION = 1
+
+
+def checkpoint_key(config: dict[str, Any], data_fingerprint: str, seed: int) -> str:
+    """sha256 hex of the training config, the training data's fingerprint and the seed.
+
+    Use it (or a prefix) as the checkpoint directory name, so runs that differ in any
+    of the three never resume each other. ``config`` must be JSON-serialisable (values
+    that are not are hashed by ``str``).
+
+        >>> checkpoint_key({"loss": "TL", "lr": 0.001}, "abc", 0)[:12]  # doctest: +SKIP
+        '1f0c...'
+    """
+    payload = {"config": config, "data": data_fingerprint, "seed": seed}
+    text = json.dumps(payload, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def checkpoints(checkpoint_dir: Path) -> list[Path]:
+    """The ``step_XXXXXX.pt`` files of a directory, by step (empty when there is none)."""
+    checkpoint_dir = Path(checkpoint_dir)
+    if not checkpoint_dir.is_dir():
+        return []
+    found = [
+        (int(m.group(1)), p)
+        for p in checkpoint_dir.iterdir()
+        if (m := CHECKPOINT_RE.match(p.name)) and p.is_file()
+    ]
+    return [p for _, p in sorted(found)]
+
+
+def load_checkpoint(path: Path, model: nn.Module | None = None) -> dict[str, Any]:
+    """Read a checkpoint written by :func:`train`; load its weights into ``model`` if given.
+
+    A checkpoint whose ``.sha256`` sidecar does not match its bytes is refused.
+    """
+    damage = sidecar_damage(Path(path))
+    if damage is not None and damage != "no checksum":
+        raise VPRBenchError(f"cannot read checkpoint '{path}': {damage}")
+    try:
+        state = torch.load(Path(path), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for bad files
+        raise VPRBenchError(f"cannot read checkpoint '{path}': {exc}") from None
+    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
+        raise VPRBenchError(
+            f"'{path}' is not a vprbench training checkpoint (version {CHECKPOINT_VERSION})"
+        )
+    if model is not None:
+        model.load_state_dict(state["model"])
+    return state
+
+
+def intact_checkpoints(checkpoint_dir: Path | None) -> tuple[list[Path], list[str]]:
+    """:func:`checkpoints` of ``checkpoint_dir`` (none for None) that a run may resume from,
+    and "name: why" of each damaged one found (and removed) at their end."""
+    discarded: list[str] = []
+    found = checkpoints(checkpoint_dir) if checkpoint_dir is not None else []
+    while found and (damage := sidecar_damage(found[-1])) is not None:
+        # never resume from a damaged checkpoint: drop it and go on from the one before
+        discarded.append(f"{found[-1].name}: {damage}")
+        remove_with_sidecar(found.pop())
+    return found, discarded
+
+
+def save_checkpoint(checkpoint_dir: Path, step: int, state: dict[str, Any]) -> None:
+    """Write ``state`` as ``checkpoint_dir/step_XXXXXX.pt`` atomically, then its digest."""
+    path = Path(checkpoint_dir) / f"step_{step:06d}.pt"
+    digest: list[str] = []
+
+    def write(tmp: Path) -> None:
+        torch.save(state, tmp)
+        digest.append(file_sha256(tmp))  # of the bytes that are renamed into place
+
+    write_atomic(path, write)
+    # the digest goes last: a kill between the two leaves a checkpoint that is not used
+    write_sidecar_digest(path, digest[0])
+
+
+def rng_state(device: torch.device) -> dict[str, torch.Tensor]:
+    state = {"cpu": torch.get_rng_state()}
+    if device.type == "cuda":
+        state["cuda"] = torch.cuda.get_rng_state(device)
+    return state
+
+
+def set_rng_state(state: dict[str, torch.Tensor], device: torch.device) -> None:
+    torch.set_rng_state(state["cpu"])
+    if device.type == "cuda" and "cuda" in state:
+        torch.cuda.set_rng_state(state["cuda"], device)
