@@ -17,9 +17,10 @@ from tests.test_adapters import damage_middle, logged_warning
 from vprbench.data.folder import FOLDER
 from vprbench.data.images import BadImageError, ImageReader, ImageRecord, _decode_all
 from vprbench.describe import build_describer, describe_images
+from vprbench.describe.stream import describe_stream
 from vprbench.errors import VPRBenchError
 from vprbench.perturb import build_perturbation
-from vprbench.pipeline import describe_stream, effective_jobs, ordered_map, prefetch
+from vprbench.pipeline import effective_jobs, ordered_map, prefetch
 
 WAIT = 5.0  # seconds: a generous bound for events that should happen at once
 

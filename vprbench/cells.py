@@ -19,12 +19,12 @@ from vprbench.data import ADAPTERS, PlaceSet, select
 from vprbench.data.store import ImageStore
 from vprbench.describe import Describer
 from vprbench.describe.backend import backend_of, configure
+from vprbench.describe.stream import describe_stream
 from vprbench.finetune import training_code
 from vprbench.integrity import check_descriptors, check_records, read_cell_records
 from vprbench.localize import GlobalLocalizer, HierarchicalLocalizer, LocalizerCache, Prediction
 from vprbench.matrix import Cell, Setting, config_hash
 from vprbench.metrics import CELL_KEYS, SCORING_VERSION, score_queries
-from vprbench.pipeline import describe_stream
 from vprbench.protocol import Protocol
 from vprbench.timing import StageTimer
 

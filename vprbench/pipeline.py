@@ -1,10 +1,13 @@
-"""Overlapping CPU-bound image work with description: worker counts, ordered maps, prefetching.
+"""Overlapping CPU-bound image work with the work that uses it: worker counts, ordered
+maps, prefetching.
 
 Perturbing and decoding images is numpy/OpenCV work that releases the GIL, so it runs on
 threads (joblib) next to torch instead of in front of it. Everything here keeps results
 independent of the number of workers: work is split by position, results and errors come
 back in input order, and each image's randomness depends only on its id (see
-:func:`vprbench.perturb.image_rng`).
+:func:`vprbench.perturb.image_rng`). Nothing here knows what a describer is, so the data
+and perturbation stages use it as well as the describers
+(:func:`vprbench.describe.stream.describe_stream` prefetches the batches one reads).
 
     >>> for batch in prefetch(load(idx) for idx in chunks):  # doctest: +SKIP
     ...     describe(batch)  # the next batch loads meanwhile
@@ -16,14 +19,11 @@ import contextlib
 import queue
 import threading
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from typing import TYPE_CHECKING, Any, TypeVar
+from typing import Any, TypeVar
 
 import numpy as np
 
 from vprbench.errors import VPRBenchError
-
-if TYPE_CHECKING:
-    from vprbench.describe.base import Describer
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -158,49 +158,3 @@ def _prefetch(source: Iterator[T], depth: int) -> Iterator[T]:
         stop.set()
         slots.release()  # wake a producer waiting for a slot
         thread.join()
-
-
-# ----------------------------------------------------------------------------- describing
-
-
-def describe_stream(
-    describer: Describer,
-    n: int,
-    load: Callable[[np.ndarray], np.ndarray],
-    progress: bool = False,
-    desc: str = "",
-) -> np.ndarray:
-    """``describe_images(describer, load, n=n)`` with batch ``i + 1`` loaded during batch ``i``.
-
-    ``load`` takes an index array and returns those images (read, perturbed); it runs on
-    a background thread, one call at a time and in order, while the describer (torch)
-    works on the previous batch. The result is the same array as ``describe_images``
-    gives, and an exception from ``load`` is raised as is.
-    """
-    from vprbench.describe.base import describe_images
-
-    if not callable(load):
-        raise VPRBenchError(
-            f"describe_stream: load must be a function of an index array, got {type(load)}"
-        )
-    if isinstance(n, bool) or not isinstance(n, int | np.integer) or n < 0:
-        raise VPRBenchError(f"describe_stream: n must be an integer >= 0, got {n!r}")
-    step = describer.batch_size
-
-    def batches() -> Iterator[tuple[np.ndarray, np.ndarray]]:
-        for start in range(0, n, step):  # the batches describe_images asks for, in order
-            idx = np.arange(start, min(start + step, n))
-            yield idx, load(idx)
-
-    with contextlib.closing(prefetch(batches())) as stream:
-
-        def next_batch(idx: np.ndarray) -> np.ndarray:
-            loaded, batch = next(stream)
-            if not np.array_equal(loaded, idx):
-                raise VPRBenchError(
-                    f"describe_stream: prefetched images {loaded[0]}..{loaded[-1]} but "
-                    f"describe_images asked for {idx[0]}..{idx[-1]}"
-                )
-            return batch
-
-        return describe_images(describer, next_batch, n=int(n), progress=progress, desc=desc)
