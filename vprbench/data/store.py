@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 import pandas as pd
 
 from vprbench.data.places import PlaceSet
 
-if TYPE_CHECKING:
-    from vprbench.matrix import Cell
+
+class StagedCell(Protocol):
+    """What :meth:`ImageStore.for_cells` reads of a cell (a :class:`vprbench.matrix.Cell`):
+    its stages and the loss each stage trains with (``"none"``: no training)."""
+
+    @property
+    def stages(self) -> tuple[str, ...]: ...
+
+    def stage_loss(self, stage: str) -> Any: ...
 
 
 class ImageStore:
@@ -52,7 +60,11 @@ class ImageStore:
 
     @classmethod
     def for_cells(
-        cls, places: PlaceSet, map_all: pd.DataFrame, query_rows: pd.DataFrame, cells: list[Cell]
+        cls,
+        places: PlaceSet,
+        map_all: pd.DataFrame,
+        query_rows: pd.DataFrame,
+        cells: Sequence[StagedCell],
     ) -> ImageStore:
         """The store ``cells`` read from: map and queries, and the validation images when
         one of them fine-tunes (checkpoint selection), so those are rendered only then."""
