@@ -2,7 +2,7 @@
 whether a PNG ends where PNG files end.
 
 Building a place set checks every listed file before any pixel is decoded or cached
-(:func:`vprbench.data.images.probe`). The checks here cost a header read and a few
+(:func:`vprbench.data.reader.probe`). The checks here cost a header read and a few
 bytes from the end of the file:
 
 - :func:`frame_size`: ``(width, height)`` from the header (Pillow reads it lazily;
