@@ -25,7 +25,14 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from vprbench.data.images import ImageRecord, is_image_file
+from vprbench.data.images import ImageRecord
+from vprbench.data.loc360_poses import (
+    ImageFinder,
+    claim_image,
+    read_poses,
+    yaw_from_quaternion,
+)
+from vprbench.data.params import is_image_file
 from vprbench.errors import VPRBenchError
 
 DEVICES = ("pinhole", "fisheye1", "fisheye2", "fisheye3")
@@ -70,13 +77,11 @@ def _crops_of(folder: Path, frame_name: str) -> list[Path]:
 def device_records(scene: Path, listed: dict[Path, str]) -> list[ImageRecord]:
     """The cross-device query records of ``scene``; ``listed`` (path -> where) is shared
     with the 360 records so an image listed twice is an error."""
-    from vprbench.data.loc360 import _Finder, claim_image, read_poses, yaw_from_quaternion
-
     records: list[ImageRecord] = []
-    finders: dict[str, _Finder] = {}
+    finders: dict[str, ImageFinder] = {}
     for pose_file, device, condition in device_pose_files(scene):
         base = scene / f"query_{device}"
-        finder = finders.setdefault(device, _Finder(scene, base))
+        finder = finders.setdefault(device, ImageFinder(scene, base))
         rel = pose_file.relative_to(scene.parent).as_posix()
         for number, name, (x, y, _z, qw, qx, qy, qz) in read_poses(pose_file, rel):
             where = f"{rel} line {number}"
