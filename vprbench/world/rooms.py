@@ -2,142 +2,43 @@
 
 Each function furnishes one room through its ``RoomCtx``. The context's random generator
 is seeded by the room's *style*, so two rooms of one style and size come out identical:
-the deliberate look-alike offices of every building.
+the deliberate look-alike offices of every building. The pieces several recipes share
+(windows, desks, shelves, ...) are in :mod:`vprbench.world.furniture`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 
-from vprbench.world import palette
+from vprbench.world import furniture, palette
 from vprbench.world.placement import RoomCtx
 from vprbench.world.plan import DOOR_HEIGHT, RGB, Face, Segment, box
 
 
-def _windows(ctx: RoomCtx, big: bool = False) -> None:
-    """Evenly spaced windows with radiators on every exterior side."""
-    sill, top = (0.3, 2.35) if big else (0.88, 2.25)
-    for side in ctx.sides_of("exterior"):
-        length = ctx.room.edge_length(side)
-        n = max(1, int(length / 2.4))
-        width = min(1.5, length / n - 0.6)
-        if width < 0.6:
-            continue
-        for k in range(n):
-            s = (k + 0.5) * length / n
-            ctx.decal(side, "window", s - width / 2, s + width / 2, sill, top, (0.9, 0.9, 0.9))
-            if not big:
-                ctx.decal(
-                    side,
-                    "radiator",
-                    s - width / 2 + 0.1,
-                    s + width / 2 - 0.1,
-                    0.15,
-                    0.7,
-                    (0.85, 0.85, 0.83),
-                )
-
-
-def _posters(ctx: RoomCtx, n: int, sides: list[int] | None = None) -> None:
-    sides = sides if sides is not None else [0, 1, 2, 3]
-    for _ in range(n):
-        side = int(ctx.rng.choice(sides))
-        w = float(ctx.rng.uniform(0.45, 0.8))
-        h = w * float(ctx.rng.uniform(1.2, 1.45))
-        z0 = float(ctx.rng.uniform(1.05, 1.35))
-        ctx.decal_free(side, "poster", w, z0, z0 + h, palette.pick(ctx.rng, palette.ACCENTS))
-
-
-def _plant(ctx: RoomCtx, side: int) -> None:
-    s = ctx.free_along(side, 0.5, 0.5, True, "end")
-    if s is None:
-        return
-    pot = ctx.face("pot", (0.55, 0.28, 0.16))
-    ctx.place(side, s, 0.38, 0.38, 0.0, 0.38, pot, (0.2, 0.14, 0.08))
-    leaves = ctx.face("foliage", palette.pick(ctx.rng, [(0.12, 0.32, 0.10), (0.18, 0.40, 0.14)]))
-    cx, cy, ang, _ = ctx.frame(side, s, 0.27)
-    ctx.segments += box(
-        cx,
-        cy,
-        0.5,
-        0.5,
-        0.38,
-        float(ctx.rng.uniform(1.1, 1.5)),
-        leaves,
-        Face("cap", (0.10, 0.25, 0.08), 0, ctx.index),
-        ang,
-    )
-
-
-def _desk(ctx: RoomCtx, side: int, where: str = "any", monitor: bool = True) -> bool:
-    width, depth = float(ctx.rng.uniform(1.4, 1.7)), 0.75
-    color = palette.pick(ctx.rng, palette.LAMINATES, 0.02)
-    s = ctx.place_free(
-        side,
-        width,
-        depth,
-        0.0,
-        0.74,
-        ctx.face("desk", color),
-        tuple(min(1.0, c * 1.1) for c in color),
-        where,
-    )
-    if s is None:
-        return False
-    if monitor:
-        off = float(ctx.rng.uniform(-0.3, 0.3))
-        screen = ctx.face("screen", (0.05, 0.05, 0.06))
-        back = ctx.face("plastic", (0.15, 0.15, 0.16))
-        ctx.panel(side, s + off, 0.56, 0.25, 0.8, 1.16, screen, back)
-    return True
-
-
-def _shelf(ctx: RoomCtx, side: int, paper: bool = False, where: str = "any") -> None:
-    wood = ctx.face("wood", palette.pick(ctx.rng, palette.WOODS))
-    front = ctx.face("paper" if paper else "books", wood.color)
-    w = float(ctx.rng.choice([0.8, 0.9, 1.0]))
-    h = float(ctx.rng.uniform(1.75, 2.05))
-    ctx.place_free(side, w, 0.38, 0.0, h, [wood, wood, front, wood], wood.color, where)
-
-
-def _cabinet(ctx: RoomCtx, side: int, tall: bool = False) -> None:
-    color = palette.pick(ctx.rng, [(0.62, 0.63, 0.64), (0.78, 0.78, 0.76), (0.45, 0.32, 0.2)])
-    h = float(ctx.rng.uniform(1.8, 2.0)) if tall else float(ctx.rng.uniform(0.72, 1.1))
-    ctx.place_free(
-        side,
-        float(ctx.rng.choice([0.8, 1.0, 1.2])),
-        0.45,
-        0.0,
-        h,
-        ctx.face("cabinet", color),
-        color,
-    )
-
-
 def _office(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     ext = ctx.sides_of("exterior") or ctx.sides_of("interior")
     for side in ext[:1]:
-        _desk(ctx, side, "middle")
+        furniture.desk(ctx, side, "middle")
     inner = ctx.sides_of("interior")
     if inner:
-        _desk(ctx, int(ctx.rng.choice(inner)))
-        _shelf(ctx, inner[0])
-        _shelf(ctx, inner[-1])
-        _cabinet(ctx, int(ctx.rng.choice(inner)))
+        furniture.desk(ctx, int(ctx.rng.choice(inner)))
+        furniture.shelf(ctx, inner[0])
+        furniture.shelf(ctx, inner[-1])
+        furniture.cabinet(ctx, int(ctx.rng.choice(inner)))
         wb = int(ctx.rng.choice(inner))
         ctx.decal_free(wb, "whiteboard", float(ctx.rng.uniform(1.2, 1.8)), 0.95, 1.95)
-    _posters(ctx, int(ctx.rng.integers(1, 4)), inner or None)
+    furniture.posters(ctx, int(ctx.rng.integers(1, 4)), inner or None)
     door = ctx.sides_of("door")
     if door:
         ctx.decal_free(door[0], "board", 0.7, 1.2, 1.8, (0.62, 0.45, 0.28))
-        _cabinet(ctx, door[0])
+        furniture.cabinet(ctx, door[0])
     if ctx.rng.random() < 0.7 and inner:
-        _plant(ctx, inner[-1])
+        furniture.plant(ctx, inner[-1])
 
 
 def _kitchen(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     inner = ctx.sides_of("interior") or ctx.sides_of("exterior")
     side = inner[0]
     length = ctx.room.edge_length(side)
@@ -172,22 +73,22 @@ def _kitchen(ctx: RoomCtx) -> None:
     table = palette.pick(ctx.rng, palette.LAMINATES)
     ctx.place_free(ext[0], 1.2, 0.75, 0.0, 0.74, ctx.face("desk", table), table, "middle")
     ctx.decal_free(inner[-1], "board", 0.9, 1.15, 1.85, (0.62, 0.45, 0.28))
-    _posters(ctx, 1, inner)
+    furniture.posters(ctx, 1, inner)
     ctx.decal_free(inner[-1], "clock", 0.32, 2.0, 2.32, (0.95, 0.95, 0.95))
 
 
 def _printer(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     sides = ctx.sides_of("interior") + ctx.sides_of("exterior")
     copier = ctx.face("printer", (0.78, 0.78, 0.76))
     ctx.place_free(sides[0], 0.95, 0.66, 0.0, 1.08, copier, (0.7, 0.7, 0.69), "middle")
     ctx.place_free(
         sides[-1], 0.7, 0.6, 0.0, 0.95, ctx.face("printer", (0.3, 0.3, 0.32)), (0.28, 0.28, 0.3)
     )
-    _shelf(ctx, sides[-1], paper=True)
+    furniture.shelf(ctx, sides[-1], paper=True)
     ctx.decal_free(sides[0], "pigeonholes", 1.2, 1.25, 2.0, (0.6, 0.5, 0.36))
     if len(sides) > 1:
-        _cabinet(ctx, sides[1], tall=True)
+        furniture.cabinet(ctx, sides[1], tall=True)
     ctx.decal_free(sides[-1], "board", 0.8, 1.2, 1.8, (0.62, 0.45, 0.28))
     bin_face = ctx.face("plastic", palette.pick(ctx.rng, [(0.1, 0.3, 0.6), (0.7, 0.6, 0.1)]))
     ctx.place_free(sides[0], 0.4, 0.4, 0.0, 0.6, bin_face, (0.08, 0.08, 0.08))
@@ -229,19 +130,19 @@ def _bathroom(ctx: RoomCtx) -> None:
 
 
 def _meeting(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     inner = ctx.sides_of("interior") or ctx.sides_of("exterior")
     ctx.decal_free(inner[0], "screen", 1.6, 1.0, 1.9, (0.05, 0.05, 0.06), "middle")
     if len(inner) > 1:
         ctx.decal_free(inner[1], "whiteboard", 1.8, 0.95, 1.95)
     table = palette.pick(ctx.rng, palette.WOODS)
     ctx.place_free(inner[-1], 2.0, 0.8, 0.0, 0.74, ctx.face("wood", table), table, "middle")
-    _posters(ctx, 2, inner)
-    _plant(ctx, inner[0])
+    furniture.posters(ctx, 2, inner)
+    furniture.plant(ctx, inner[0])
 
 
 def _stairs(ctx: RoomCtx) -> None:
-    _windows(ctx, big=True)
+    furniture.windows(ctx, big=True)
     inner = ctx.sides_of("interior") or ctx.sides_of("door")
     side = inner[0]
     stone = ctx.face("stone", (0.55, 0.55, 0.53))
@@ -264,7 +165,7 @@ def _stairs(ctx: RoomCtx) -> None:
 
 
 def _lounge(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     inner = ctx.sides_of("interior") or ctx.sides_of("exterior")
     fabric = palette.pick(ctx.rng, palette.FABRICS)
     for side in inner[:2]:
@@ -273,19 +174,19 @@ def _lounge(ctx: RoomCtx) -> None:
             ctx.place(side, s, 1.9, 0.22, 0.0, 0.85, ctx.face("fabric", fabric), fabric)
     vend = ctx.face("vending", (0.6, 0.1, 0.1))
     ctx.place_free(inner[-1], 0.9, 0.8, 0.0, 1.85, vend, (0.5, 0.08, 0.08), "end")
-    _posters(ctx, 2, inner)
-    _plant(ctx, inner[0])
+    furniture.posters(ctx, 2, inner)
+    furniture.plant(ctx, inner[0])
 
 
 def _storage(ctx: RoomCtx) -> None:
     for side in ctx.sides_of("interior") + ctx.sides_of("exterior"):
         for _ in range(3):
-            _shelf(ctx, side)
-        _cabinet(ctx, side, tall=True)
+            furniture.shelf(ctx, side)
+        furniture.cabinet(ctx, side, tall=True)
 
 
 def _lab(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     metal = (0.5, 0.52, 0.55)
     for side in (ctx.sides_of("interior") + ctx.sides_of("exterior"))[:2]:
         length = ctx.room.edge_length(side)
@@ -311,24 +212,24 @@ def _lab(ctx: RoomCtx) -> None:
                 ang,
             )
     inner = ctx.sides_of("interior") or ctx.sides_of("exterior")
-    _shelf(ctx, inner[-1])
-    _cabinet(ctx, inner[-1], tall=True)
+    furniture.shelf(ctx, inner[-1])
+    furniture.cabinet(ctx, inner[-1], tall=True)
     ctx.decal_free(inner[-1], "whiteboard", 1.6, 0.95, 1.95)
-    _posters(ctx, 1, inner)
+    furniture.posters(ctx, 1, inner)
     robot = ctx.face("plastic", (0.8, 0.45, 0.1))
     ctx.place_free(inner[0], 0.55, 0.55, 0.0, 0.5, robot, (0.25, 0.25, 0.25))
 
 
 def _terminal(ctx: RoomCtx) -> None:
-    _windows(ctx)
+    furniture.windows(ctx)
     for side in ctx.sides_of("interior") + ctx.sides_of("exterior"):
         for _ in range(3):
-            _desk(ctx, side)
-    _posters(ctx, 1, ctx.sides_of("interior") or None)
+            furniture.desk(ctx, side)
+    furniture.posters(ctx, 1, ctx.sides_of("interior") or None)
 
 
 def _hall(ctx: RoomCtx) -> None:
-    _windows(ctx, big=True)
+    furniture.windows(ctx, big=True)
     ext = ctx.sides_of("exterior")
     desk = ctx.face("desk", (0.55, 0.36, 0.22))
     if ext:
@@ -343,8 +244,8 @@ def _hall(ctx: RoomCtx) -> None:
         side, 0.9, 0.8, 0.0, 1.85, ctx.face("vending", (0.1, 0.25, 0.6)), (0.08, 0.15, 0.4)
     )
     ctx.decal_free(side, "board", 1.4, 1.1, 1.9, (0.62, 0.45, 0.28))
-    _plant(ctx, side)
-    _posters(ctx, 2)
+    furniture.plant(ctx, side)
+    furniture.posters(ctx, 2)
 
 
 def _corridor(ctx: RoomCtx) -> None:
@@ -371,13 +272,13 @@ def _corridor(ctx: RoomCtx) -> None:
             ctx.decal(side, "sign", g1 + 0.12, g1 + 0.27, 1.45, 1.6, (0.85, 0.85, 0.8))
         ctx.decal_free(side, "board", 1.1, 1.15, 1.85, (0.62, 0.45, 0.28))
         ctx.decal_free(side, "extinguisher", 0.25, 0.3, 0.9, (0.75, 0.08, 0.06))
-        _posters(ctx, 2, [side])
+        furniture.posters(ctx, 2, [side])
     if longs:
         lock = ctx.face("lockers", palette.pick(ctx.rng, [(0.55, 0.6, 0.65), (0.7, 0.5, 0.2)]))
         ctx.place_free(longs[0], 1.8, 0.42, 0.0, 1.8, lock, lock.color)
         bench = ctx.face("wood", palette.pick(ctx.rng, palette.WOODS))
         ctx.place_free(longs[-1], 1.4, 0.4, 0.0, 0.45, bench, bench.color)
-        _plant(ctx, longs[-1])
+        furniture.plant(ctx, longs[-1])
 
 
 FURNISH: dict[str, Callable[[RoomCtx], None]] = {
