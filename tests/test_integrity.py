@@ -206,7 +206,10 @@ def test_non_finite_descriptors_name_the_describer_and_images(bad):
 
 
 def test_cache_refuses_to_store_or_load_non_finite(tmp_path):
-    from vprbench.cache import DescriptorCache, _Damaged, _decode, _encode
+    from vprbench.cache import DescriptorCache
+    from vprbench.cache_format import DamagedChunk as _Damaged
+    from vprbench.cache_format import decode_chunk as _decode
+    from vprbench.cache_format import encode_chunk as _encode
 
     cache = DescriptorCache(tmp_path)
     key = cache.key("d", "ds", "none", None)

@@ -6,18 +6,11 @@ is stored under ``<root>/<key[:2]>/<key>/`` as append-only *chunks*: one file fo
 :meth:`~DescriptorCache.get` call that computed something. Adding images therefore
 never rewrites descriptors that are already stored.
 
-A chunk file ``<time_ns>-<random>.chunk`` holds, little-endian::
-
-    b"VPRBENCH-DESC-1\\n"     magic (16 bytes)
-    uint64                    length of the header
-    header, UTF-8 JSON        {"dim", "ids", "key", "n", "sha256"}
-    float32[n, dim]           the descriptors, row i for ids[i]
-
-``sha256`` covers the header's other fields and the descriptor bytes. A chunk that is
-truncated, padded, altered or unreadable is treated as absent and deleted. The ids
-its header still names count in ``stats.recomputed`` when they are described again.
-A chunk whose header is lost cannot say which ids it held, so those ids count as
-ordinary misses.
+Each chunk file (``<time_ns>-<random>.chunk``: magic, header, float32 descriptors,
+with a sha256 over both; :mod:`vprbench.cache_format`) that is truncated, padded,
+altered or unreadable is treated as absent and deleted. The ids its header still names
+count in ``stats.recomputed`` when they are described again. A chunk whose header is
+lost cannot say which ids it held, so those ids count as ordinary misses.
 
 Concurrency: ``write_atomic`` writes each chunk to a dot-prefixed temporary file,
 which readers ignore, and then renames it into place. Readers therefore see a whole
@@ -32,10 +25,8 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import json
 import os
 import re
-import struct
 import time
 import uuid
 from collections.abc import Callable, Iterator, Sequence
@@ -45,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from vprbench.cache_format import DamagedChunk, canonical, decode_chunk, encode_chunk
 from vprbench.errors import VPRBenchError
 from vprbench.results import write_atomic
 
@@ -53,11 +45,8 @@ IDENTITY = "none"
 #: part of every key: bump when the chunk format or the meaning of a key changes
 FORMAT = "vprbench-descriptor-cache/1"
 
-_MAGIC = b"VPRBENCH-DESC-1\n"
-_LENGTH = struct.Struct("<Q")
 _SUFFIX = ".chunk"
 _KEY = re.compile(r"[0-9a-f]{64}")
-_FIELDS = {"dim", "ids", "key", "n"}
 
 
 @dataclass
@@ -104,7 +93,7 @@ def block_key(
         "perturbation": perturbation_fingerprint,
         "seed": seed,
     }
-    return hashlib.sha256(_canonical(payload)).hexdigest()
+    return hashlib.sha256(canonical(payload)).hexdigest()
 
 
 class DescriptorCache:
@@ -236,8 +225,8 @@ class DescriptorCache:
                 except OSError:
                     blob = b""
                 try:
-                    chunk_ids, desc = _decode(blob, key)
-                except _Damaged as damaged:
+                    chunk_ids, desc = decode_chunk(blob, key)
+                except DamagedChunk as damaged:
                     block.suspect.update(damaged.ids)
                     _remove(folder / name)
                     continue
@@ -253,7 +242,7 @@ class DescriptorCache:
 
     def _write(self, key: str, ids: list[str], desc: np.ndarray) -> str:
         name = f"{time.time_ns():020d}-{uuid.uuid4().hex[:16]}{_SUFFIX}"
-        blob = _encode(key, ids, desc)
+        blob = encode_chunk(key, ids, desc)
         try:
             write_atomic(self._dir(key) / name, lambda tmp: tmp.write_bytes(blob))
         except OSError as error:  # a ResourceError: one line naming the file and the cause
@@ -307,65 +296,6 @@ class _Block:
             rows = where[:, 0] == number
             out[rows] = self.arrays[number][where[rows, 1]]
         return out
-
-
-class _Damaged(Exception):
-    """A chunk failed its checks; ``ids`` are the ids its header still names (maybe none)."""
-
-    def __init__(self, ids: list[str]) -> None:
-        super().__init__(len(ids))
-        self.ids = ids
-
-
-def _canonical(obj: Any) -> bytes:
-    return json.dumps(obj, sort_keys=True, separators=(",", ":")).encode()
-
-
-def _digest(fields: dict[str, Any], data: bytes | memoryview) -> str:
-    hasher = hashlib.sha256(_canonical(fields))
-    hasher.update(data)
-    return hasher.hexdigest()
-
-
-def _encode(key: str, ids: list[str], desc: np.ndarray) -> bytes:
-    data = np.ascontiguousarray(desc, dtype="<f4").tobytes()
-    fields: dict[str, Any] = {"dim": int(desc.shape[1]), "ids": ids, "key": key, "n": len(ids)}
-    header = _canonical({**fields, "sha256": _digest(fields, data)})
-    return _MAGIC + _LENGTH.pack(len(header)) + header + data
-
-
-def _decode(blob: bytes, key: str) -> tuple[list[str], np.ndarray]:
-    """``(ids, desc)`` of an intact chunk of block ``key``; else raises ``_Damaged``."""
-    start = len(_MAGIC) + _LENGTH.size
-    if len(blob) < start or not blob.startswith(_MAGIC):
-        raise _Damaged([])
-    (size,) = _LENGTH.unpack_from(blob, len(_MAGIC))
-    try:
-        fields = json.loads(blob[start : start + size])
-    except ValueError:
-        raise _Damaged([]) from None
-    ids = fields.get("ids") if isinstance(fields, dict) else None
-    if not isinstance(ids, list) or not all(isinstance(i, str) for i in ids):
-        raise _Damaged([])
-    digest = fields.pop("sha256", None)
-    n, dim = fields.get("n"), fields.get("dim")
-    data = memoryview(blob)[start + size :]
-    intact = (
-        set(fields) == _FIELDS
-        and fields["key"] == key
-        and type(n) is int
-        and type(dim) is int
-        and n == len(ids)
-        and dim >= 1
-        and len(data) == n * dim * 4
-        and digest == _digest(fields, data)
-    )
-    if not intact:
-        raise _Damaged(ids)
-    desc = np.frombuffer(data, dtype="<f4").reshape(n, dim).astype(np.float32, copy=False)
-    if not np.isfinite(desc).all():
-        raise _Damaged(ids)  # never written by this cache: it refuses non-finite rows
-    return ids, desc
 
 
 def _check_key(key: str) -> None:
