@@ -105,6 +105,8 @@ TRAINING_MODULES = (
     "vprbench.losses.paramsets",
     "vprbench.losses.schedule",
     "vprbench.train",
+    "vprbench.train.checkpoint",
+    "vprbench.train.prefix_cache",
     "vprbench.train.sampling",
     "vprbench.train.select",
     "vprbench.train.trainer",
