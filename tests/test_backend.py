@@ -80,6 +80,7 @@ def test_mismatch_falls_back_to_eager_and_says_so(tmp_path, monkeypatch):
     assert not list(tmp_path.glob("*.onnx"))  # a mismatching export is never cached
 
 
+@pytest.mark.slow
 def test_a_cache_that_cannot_take_the_export_still_runs_on_onnxruntime(tmp_path):
     cache = tmp_path / "onnx"
     cache.write_text("a file where the cache folder should be")  # every write fails
@@ -186,6 +187,7 @@ class TinyViTBoQ(Describer):
             return forward(self, x)
 
 
+@pytest.mark.slow
 def test_vit_position_embeddings_and_transformer_layers_export(tmp_path):
     eager = TinyViTBoQ().describe(images())
     d = TinyViTBoQ()

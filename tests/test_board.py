@@ -95,6 +95,7 @@ def test_board_writes_every_format_and_refuses_other_queries(folders, tmp_path, 
     assert "none of the rows" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_an_unsealed_folder_is_refused_without_a_flag_board_does_not_have(folders, tmp_path):
     import json
     import shutil

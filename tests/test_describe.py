@@ -198,6 +198,7 @@ def test_describe_images_errors(images: np.ndarray) -> None:
 # -- CNN weights --------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_cnn_identical_and_different_images(cnn: Describer, images: np.ndarray) -> None:
     batch = np.stack([images[0], images[0], images[1]])
     out = cnn.describe(batch)
@@ -229,6 +230,7 @@ def test_cnn_weights_keys_checked(tmp_path) -> None:
         build_describer("efficientnet-lite0", {"weights": str(path)}, device="cpu")
 
 
+@pytest.mark.slow
 def test_cnn_saved_model_round_trip(tmp_path, images: np.ndarray) -> None:
     torch = pytest.importorskip("torch")
     conf = {"layer": 12, "dim": 32}

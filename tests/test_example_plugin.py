@@ -90,6 +90,7 @@ def test_fine_tuning_changes_the_fingerprint_and_the_numbers(runs):
     assert differs.any()  # the fine-tuned rows are not the untrained rows
 
 
+@pytest.mark.slow
 def test_a_rerun_resumes_every_cell_without_training(runs):
     _, out, _, (first, second) = runs
     # nothing computed, nothing changed: the first run's manifest is kept as it was

@@ -168,6 +168,7 @@ def test_fine_radii_grow_only_on_a_map_sparser_than_r_pos():
     assert fine_radii(sparse, StageTraining(adapt_radius=False)) == (0.4, 0.4)
 
 
+@pytest.mark.slow
 def test_plan_sees_trained_models_and_their_cached_descriptors(trained):
     from vprbench.plan import plan_protocol
 

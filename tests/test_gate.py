@@ -265,6 +265,7 @@ def test_gate_usage_errors_exit_2(workspace, tmp_path, capsys):
     assert code == 2 and "gate rules" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_a_stripped_seal_is_judged_only_when_the_user_says_so(workspace, tmp_path, capsys):
     import shutil
 

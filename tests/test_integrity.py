@@ -255,6 +255,7 @@ def _train_toy(tmp_path, **extra):
     return model, result
 
 
+@pytest.mark.slow
 def test_damaged_last_checkpoint_is_retrained_not_used(tmp_path):
     import torch
 
@@ -273,6 +274,7 @@ def test_damaged_last_checkpoint_is_retrained_not_used(tmp_path):
     assert sidecar_damage(last) is None  # written again
 
 
+@pytest.mark.slow
 def test_selection_whose_chosen_checkpoint_is_gone_is_redone(tmp_path):
     from vprbench.finetune.stage import _check_stored
     from vprbench.integrity import file_sha256
@@ -491,6 +493,7 @@ def test_resumed_run_keeps_describe_timing(workspace):
 PROGRESS_LINES = ("vprbench: load ", "vprbench: synth-", "vprbench: summary ", "vprbench: cell ")
 
 
+@pytest.mark.slow
 def test_nan_describer_is_refused_with_one_line(workspace, tmp_path, capsys):
     root, _, _ = workspace
     data = {**TINY, "name": "tiny-nan", "describers": [{"name": "tests.plugins:NaNRaw"}]}

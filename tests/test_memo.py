@@ -41,6 +41,7 @@ class Builds:
         return EfficientNetLite0(self.conf, device="cpu")
 
 
+@pytest.mark.slow
 def test_a_remembered_fingerprint_is_the_built_describers(tmp_path):
     memo, build = FingerprintMemo(tmp_path), Builds()
     first = memo.fingerprint(EfficientNetLite0, {}, "auto", build)
@@ -53,6 +54,7 @@ def test_a_remembered_fingerprint_is_the_built_describers(tmp_path):
     assert memo.fingerprint(EfficientNetLite0, {}, "cpu", build) == first and build.calls == 2
 
 
+@pytest.mark.slow
 def test_changed_weights_are_another_key(tmp_path):
     weights = tmp_path / "w.pth"
     state = torch.load(default_weights_path(), map_location="cpu", weights_only=True)

@@ -98,6 +98,7 @@ def test_results_json_holds_the_summary_and_the_headline(first):
         assert row["recall_at_1_ci_low"] == pytest.approx(expected["recall_at_1_ci_low"])
 
 
+@pytest.mark.slow
 def test_a_run_regenerates_its_report(first):
     root = first[0]
     out_dir = root / "r" / "folder"

@@ -66,6 +66,7 @@ def test_bootstrap_is_paired_across_levels(swept):
     )
 
 
+@pytest.mark.slow
 def test_cold_run_does_the_minimum_number_of_forward_passes(swept):
     _, _, plan, cold = swept
     n_map = cold.manifest["dataset"]["environments"]["synth-office-a"]["n_map"]
@@ -76,6 +77,7 @@ def test_cold_run_does_the_minimum_number_of_forward_passes(swept):
     assert plan.to_describe == plan.forward_passes
 
 
+@pytest.mark.slow
 def test_warm_rerun_describes_nothing_and_gives_the_same_tables(swept):
     root, protocol, _, cold = swept
     warm = run_protocol(protocol, results_root=root / "r", cache_dir=root / "c", progress=False)

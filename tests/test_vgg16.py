@@ -174,6 +174,7 @@ def test_batch_split_does_not_change_rows(ep_path, d, images) -> None:
     np.testing.assert_allclose(one.describe(images), d.describe(images), atol=1e-6)
 
 
+@pytest.mark.slow
 def test_size_resizes_first(ep_path, d, images) -> None:
     # Each pixel repeated 2x2: an area resize back to 32x64 is exact.
     big = images.repeat(2, axis=1).repeat(2, axis=2)
@@ -186,6 +187,7 @@ def test_size_resizes_first(ep_path, d, images) -> None:
 # -- weight files -------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_torchvision_state_dict_loads_backbone_only(tv_path, state) -> None:
     d = build_describer("eigenplaces-vgg16", {"weights": str(tv_path), "p": 4.0}, device="cpu")
     assert d.weights_layout == "torchvision"
@@ -200,6 +202,7 @@ def test_torchvision_state_dict_loads_backbone_only(tv_path, state) -> None:
     assert again.fingerprint() == d.fingerprint()  # the fixed seed-0 projection
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("wrapper", ["model_state_dict", "state_dict"])
 def test_wrapped_and_dataparallel_checkpoints(wrapper, state, d, images, tmp_path) -> None:
     path = tmp_path / "checkpoint.pth"
@@ -327,6 +330,7 @@ def test_freeze_units_are_the_backbone_layers(d) -> None:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("freeze", [0, 24, 29])
 def test_one_training_step_respects_freeze(freeze, ep_path, images) -> None:
     d = build_describer("eigenplaces-vgg16", {"weights": str(ep_path)}, device="cpu")

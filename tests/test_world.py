@@ -222,6 +222,7 @@ def test_courtyard_has_no_rooms(courtyard):
     assert image.shape == (32, 128, 3) and image.std() > 5
 
 
+@pytest.mark.slow
 def test_cold_export_names_and_counts(courtyard, tmp_path):
     root = write_cold_layout(courtyard, tmp_path)
     files = sorted(root.rglob("*.png"))
@@ -240,6 +241,7 @@ def test_cold_export_names_and_counts(courtyard, tmp_path):
     assert len(list((root / "Train").rglob("*.png"))) == (table["role"] == "map").sum()
 
 
+@pytest.mark.slow
 def test_angular_culling_changes_no_pixel(office):
     table = office.records()
     camera = office._camera
@@ -253,6 +255,7 @@ def test_angular_culling_changes_no_pixel(office):
         camera.cull = True
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["synth-office-b", "synth-lab-a"])
 def test_other_environments_render(name):
     world = get_world(name, {**SMALL, "map_spacing": 2.0, "query_spacing": 2.5})
