@@ -532,7 +532,7 @@ def _condition_blocks(ctx: _Context) -> list[Block]:
 
 
 def _pivot_block(ctx: _Context, table: pd.DataFrame, caption: str) -> Block:
-    from vprbench.report.experiments import table_markdown
+    from vprbench.report.table_format import table_markdown
 
     parsed = _md_table(table_markdown(table, ""))
     assert parsed is not None

@@ -23,7 +23,7 @@ def condition_table(
 
 def _markdown(table: pd.DataFrame, digits: int = 2) -> str:
     """Markdown with the best value per column in bold (the one Markdown table writer)."""
-    from vprbench.report.experiments import table_markdown
+    from vprbench.report.table_format import table_markdown
 
     return table_markdown(table, "", digits).rstrip("\n")
 

@@ -2,7 +2,7 @@
 environment tables, report.md / report.html, gate.md).
 
 Cells arrive as text (numbers already formatted by the caller's rule, e.g.
-:func:`vprbench.report.experiments.table_markdown` for bold-best tables); the writers
+:func:`vprbench.report.table_format.table_markdown` for bold-best tables); the writers
 only lay them out and escape them: ``|`` in a Markdown cell (a sweep or loss name such
 as ``"a | b"`` would otherwise add a column), HTML special characters in HTML.
 ``**text**`` in a cell is bold in both formats.
