@@ -25,7 +25,7 @@ __all__ = ["redraw"]
 
 def redraw(results_dir: Path) -> list[Path]:
     """Rewrite the summary-derived figures and summary.md of ``results_dir``."""
-    from vprbench.report.html import ReportError
+    from vprbench.report.blocks import ReportError
 
     results_dir = Path(results_dir)
     if not (results_dir / "summary.csv").is_file():
