@@ -8,8 +8,8 @@ import pytest
 import yaml
 
 from tests.test_rerun import TWO_CELLS
+from vprbench.board import build_board
 from vprbench.cli import main
-from vprbench.report.board import build_board
 from vprbench.stats import holm, mcnemar_exact
 
 
@@ -97,7 +97,7 @@ def test_an_unsealed_folder_is_refused_without_a_flag_board_does_not_have(folder
     import json
     import shutil
 
-    from vprbench.report.board import BoardError
+    from vprbench.board import BoardError
 
     stripped = tmp_path / "stripped"
     shutil.copytree(folders["single"], stripped)

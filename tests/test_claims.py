@@ -6,8 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from vprbench.cli import main
-from vprbench.report.claims import (
+from vprbench.claims import (
     NOT_REPRODUCED,
     NOT_SIGNIFICANT,
     NOT_TESTED,
@@ -15,6 +14,7 @@ from vprbench.report.claims import (
     ClaimsError,
     evaluate_claims,
 )
+from vprbench.cli import main
 from vprbench.results import write_table
 from vprbench.stats import bootstrap_mean_p, holm, mcnemar_exact
 

@@ -123,7 +123,7 @@ def test_report_renders(report: Path, tmp_path: Path):
 def test_board_page_renders(tmp_path: Path):
     import pandas as pd
 
-    from vprbench.report.board import Board, write_board
+    from vprbench.board import Board, write_board
 
     table = pd.DataFrame(
         {"R@1 cloudy": [80.0, 85.5], "R@1 avg": [80.0, 85.5],

@@ -143,7 +143,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_claims(args: argparse.Namespace) -> int:
-    from vprbench.report.claims import claims_markdown, evaluate_claims
+    from vprbench.claims import claims_markdown, evaluate_claims
     from vprbench.results import write_text
 
     if not 0 < args.alpha < 1:
@@ -157,7 +157,7 @@ def _cmd_claims(args: argparse.Namespace) -> int:
 
 
 def _cmd_board(args: argparse.Namespace) -> int:
-    from vprbench.report.board import board_markdown, build_board, write_board
+    from vprbench.board import board_markdown, build_board, write_board
 
     if not 0 < args.alpha < 1:
         raise UsageError(f"--alpha must be in (0, 1), got {args.alpha:g}")

@@ -195,3 +195,30 @@ def git_commit() -> dict[str, Any] | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return {"commit": commit.stdout.strip(), "dirty": bool(status.stdout.strip())}
+
+
+def write_results_json(path: Path, summary: pd.DataFrame, manifest: dict[str, Any]) -> Path:
+    """``results.json`` for dashboards: the manifest's headline and every summary row."""
+    git = manifest.get("git") or {}
+    head = {
+        "protocol": manifest["protocol"]["name"],
+        "protocol_hash": manifest["protocol_hash"],
+        "protocol_source": manifest.get("protocol_source"),
+        "profile": manifest.get("profile"),
+        "overrides": manifest.get("overrides"),
+        "dataset": {
+            k: manifest["dataset"][k]
+            for k in ("adapter", "fingerprint")
+            if k in manifest["dataset"]
+        },
+        "seeds": manifest.get("seeds"),
+        "git_commit": git.get("commit"),
+        "git_dirty": git.get("dirty"),
+        "vprbench": manifest.get("versions", {}).get("vprbench"),
+        "started": manifest.get("started"),
+        "finished": manifest.get("finished"),
+        "cells": manifest.get("matrix", {}).get("cells"),
+    }
+    # NaN is not JSON: a missing metric (no rooms in global mode) is null
+    rows = json.loads(summary.to_json(orient="records", double_precision=15))
+    return write_json(path, {"run": head, "summary": rows})

@@ -13,7 +13,6 @@ image is described twice by the same model under the same perturbation.
 from __future__ import annotations
 
 import contextlib
-import json
 import logging
 import resource
 import sys
@@ -56,7 +55,13 @@ from vprbench.output_index import RUN_ONLY, unchanged_manifest
 from vprbench.outputs import write_outputs
 from vprbench.overlay import usable_cache
 from vprbench.protocol import Protocol
-from vprbench.results import git_commit, package_versions, write_json, write_text
+from vprbench.results import (
+    git_commit,
+    package_versions,
+    write_json,
+    write_results_json,
+    write_text,
+)
 from vprbench.runlog import LOG_FILE, log, run_log
 from vprbench.runlog import stage as log_stage
 from vprbench.timing import StageTimer as _Timer  # stages exclusive: render inside describe
@@ -561,33 +566,6 @@ def _run(
 
         files += write_report(out_dir)
     return RunResult(out_dir, summary, records, files, resumed, manifest, invocation)
-
-
-def write_results_json(path: Path, summary: pd.DataFrame, manifest: dict[str, Any]) -> Path:
-    """``results.json`` for dashboards: the manifest's headline and every summary row."""
-    git = manifest.get("git") or {}
-    head = {
-        "protocol": manifest["protocol"]["name"],
-        "protocol_hash": manifest["protocol_hash"],
-        "protocol_source": manifest.get("protocol_source"),
-        "profile": manifest.get("profile"),
-        "overrides": manifest.get("overrides"),
-        "dataset": {
-            k: manifest["dataset"][k]
-            for k in ("adapter", "fingerprint")
-            if k in manifest["dataset"]
-        },
-        "seeds": manifest.get("seeds"),
-        "git_commit": git.get("commit"),
-        "git_dirty": git.get("dirty"),
-        "vprbench": manifest.get("versions", {}).get("vprbench"),
-        "started": manifest.get("started"),
-        "finished": manifest.get("finished"),
-        "cells": manifest.get("matrix", {}).get("cells"),
-    }
-    # NaN is not JSON: a missing metric (no rooms in global mode) is null
-    rows = json.loads(summary.to_json(orient="records", double_precision=15))
-    return write_json(path, {"run": head, "summary": rows})
 
 
 class _CallableModule(types.ModuleType):

@@ -18,7 +18,7 @@ from typing import Any
 import pandas as pd
 
 from vprbench.metrics import restore_strings
-from vprbench.results import read_table, write_text
+from vprbench.results import read_table, write_results_json, write_text
 
 __all__ = ["redraw"]
 
@@ -65,8 +65,6 @@ def redraw(results_dir: Path) -> list[Path]:
     if (results_dir / "summary.md").is_file():
         written.append(write_text(results_dir / "summary.md", _summary_md(summary, manifest)))
     if manifest.get("protocol_hash"):  # results.json, as a run of this version writes it
-        from vprbench.run import write_results_json
-
         written.append(write_results_json(results_dir / "results.json", summary, manifest))
     return written
 

@@ -33,7 +33,7 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import VPRBenchError
-from vprbench.report.experiments import is_curriculum
+from vprbench.report.loss_tables import is_curriculum
 from vprbench.report.significance import paired_outcomes
 from vprbench.report.writers import markdown_table
 from vprbench.stats import bootstrap_mean_p, holm, mcnemar_exact

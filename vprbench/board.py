@@ -218,7 +218,7 @@ def _caption(board: Board) -> str:
 
 
 def _blocks(board: Board) -> list[Any]:
-    from vprbench.report.html import Block
+    from vprbench.report.blocks import Block
 
     header, rows, align = _text_table(board)
     blocks = [
@@ -233,15 +233,15 @@ def _blocks(board: Board) -> list[Any]:
 
 def board_markdown(board: Board) -> str:
     """The board as Markdown (what ``vprbench board`` prints)."""
-    from vprbench.report.html import render_markdown
+    from vprbench.report.render import render_markdown
 
     return render_markdown(_blocks(board))
 
 
 def write_board(board: Board, out_dir: Path) -> list[Path]:
     """board.md, board.tex, board.csv and a self-contained board.html in ``out_dir``."""
-    from vprbench.report.experiments import latex_escape
-    from vprbench.report.html import render_html
+    from vprbench.report.render import render_html
+    from vprbench.report.table_format import latex_escape
     from vprbench.results import write_table, write_text
 
     header, rows, align = _text_table(board)
