@@ -367,7 +367,7 @@ class SweepConf(_Strict):
         already lists (the protocol as run lists them all) is not added twice."""
         if not isinstance(value, dict) or value.get("suite") is None:
             return value
-        from vprbench.suite import suite_axes
+        from vprbench.perturb.vprc import suite_axes
 
         try:
             axes = suite_axes(str(value["suite"]))

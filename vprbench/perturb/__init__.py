@@ -31,7 +31,8 @@ Built-ins (registered in ``PERTURBATIONS``, ``Registry("perturbation")``):
   image rendered from the panorama (``perturb/view.py``), with the environment's camera
   model bound by the harness (``Perturbation.bind``); queries only by default.
 - ``exposure(stops)``: an exposure change in linear light (gamma 2.2).
-- ``vprc.<type>(severity)``: the pinned corruption suite (``vprbench/suite``).
+- ``vprc.<type>(severity)``: the pinned corruption suite VPR-C (``perturb/vprc.py``,
+  built on the above; :mod:`vprbench.suite`).
 - ``none``: the identity (the clean cell).
 
 ``default_apply_to`` follows the paper: the authors' code applies every effect to all
@@ -39,7 +40,7 @@ image sets (``"both"``); a yaw shift models a query taken facing elsewhere
 (``"queries"``).
 """
 
-from vprbench.perturb import albu, builtins, exposure, view  # noqa: F401  (registers them)
+from vprbench.perturb import albu, builtins, exposure, view, vprc  # noqa: F401  (registers them)
 from vprbench.perturb.albu import Albumentations
 from vprbench.perturb.base import (
     PERTURBATIONS,
@@ -69,6 +70,3 @@ __all__ = [
     "check_image",
     "image_rng",
 ]
-
-# The pinned corruption suite registers its ``vprc.<type>`` perturbations (built on the above).
-from vprbench import suite as _suite  # noqa: F401
