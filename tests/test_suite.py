@@ -16,10 +16,10 @@ from vprbench.describe import build_describer
 from vprbench.errors import ProtocolError
 from vprbench.perturb import PERTURBATIONS, build_perturbation
 from vprbench.protocol import load_protocol, parse_protocol
+from vprbench.report.vprc import REFERENCE_MODEL, suite_tables
 from vprbench.suite import CORRUPTIONS, SEVERITIES, SUITE, SUITE_WORLD, suite_axes, suite_table
 from vprbench.suite.export import export_corruptions, read_png, verify_export
 from vprbench.suite.reference import is_suite_world, suite_world
-from vprbench.suite.report import REFERENCE_MODEL, suite_tables
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD = {"height": 16, "width": 64, "map_spacing": 2.0, "query_spacing": 3.0}
@@ -195,7 +195,7 @@ def _stale() -> dict:
 
 
 def test_a_stale_reference_is_said_loudly(capsys, tmp_path, monkeypatch):
-    import vprbench.suite.reference as ref
+    import vprbench.perturb.vprc_reference as ref
 
     stale = _stale()
     problem = ref.reference_problem(stale)
@@ -214,7 +214,7 @@ def test_a_stale_reference_is_said_loudly(capsys, tmp_path, monkeypatch):
     assert main(["validate", str(ROOT / "protocols" / "vprc.yaml"), *other]) == 0
     assert "report no CE" not in capsys.readouterr().err
     # the run's suite.md says why first, and the manifest's warnings carry it
-    from vprbench.suite.report import no_ce_note, write_suite
+    from vprbench.report.vprc import no_ce_note, write_suite
 
     note, is_stale = no_ce_note({"synth-office-a": suite_world()["fingerprint"]})
     assert is_stale and "renderer version 0" in note
@@ -257,17 +257,20 @@ def _fake_run(order: np.ndarray) -> tuple[pd.DataFrame, dict]:
     return summary, manifest
 
 
-def test_the_reference_module_is_written_deterministically(tmp_path):
-    from vprbench.suite.reference import reference_from_run, reference_problem, write_module
+def test_the_reference_file_is_written_deterministically(tmp_path):
+    from vprbench.suite.reference import (
+        load_reference,
+        reference_from_run,
+        reference_problem,
+        write_reference,
+    )
 
     n = 18 * 6 * 3
-    a = write_module(reference_from_run(*_fake_run(np.arange(n))), tmp_path / "a.py")
+    a = write_reference(reference_from_run(*_fake_run(np.arange(n))), tmp_path / "a.json")
     shuffled = np.random.default_rng(0).permutation(n)  # cells finish in another order
-    b = write_module(reference_from_run(*_fake_run(shuffled)), tmp_path / "b.py")
+    b = write_reference(reference_from_run(*_fake_run(shuffled)), tmp_path / "b.json")
     assert a.read_bytes() == b.read_bytes()
-    scope: dict = {}
-    exec(a.read_text(), scope)
-    made = scope["REFERENCE"]
+    made = load_reference(a)
     assert made["renderer_version"] == suite_world()["renderer_version"]
     assert made["world_params"] == suite_world()["world_params"]
     assert made["describe"] == {"backend": "onnxruntime", "threads": 1}
@@ -275,10 +278,51 @@ def test_the_reference_module_is_written_deterministically(tmp_path):
     assert len(made["rows"]) == n and made["rows"][0]["perturbation"] == "vprc.brightness"
 
 
+def test_the_pinned_reference_is_sealed_data(tmp_path, monkeypatch, capsys):
+    """The shipped reference is JSON as its writer writes it, vouched for by its .sha256;
+    an edited, damaged or unsealed copy is refused in one line that names the file and
+    the command that remakes it; without the file there is no reference (no CE)."""
+    import vprbench.perturb.vprc_reference as ref
+    from vprbench.errors import VPRBenchError
+    from vprbench.seals import sidecar_damage
+
+    shipped = ref.load_reference(ref.REFERENCE_FILE)
+    assert sidecar_damage(ref.REFERENCE_FILE) is None
+    assert ref.REFERENCE_FILE.read_text() == ref.reference_text(shipped)
+    copy = tmp_path / ref.REFERENCE_FILE.name
+    digest = tmp_path / f"{copy.name}.sha256"
+    ref.write_reference(shipped, copy)
+    assert copy.read_bytes() == ref.REFERENCE_FILE.read_bytes()
+    assert digest.read_bytes() == Path(f"{ref.REFERENCE_FILE}.sha256").read_bytes()
+    assert ref.load_reference(copy) == shipped
+    edited = copy.read_text().replace('"recall_at_1": 8', '"recall_at_1": 9', 1)
+    assert edited != copy.read_text()
+    copy.write_text(edited)
+    with pytest.raises(VPRBenchError) as err:
+        ref.load_reference(copy)
+    message = str(err.value)
+    assert "\n" not in message and str(copy) in message and ref.REGENERATE in message
+    assert "checksum mismatch" in message
+    # used where the reference is needed: validation of the suite protocol, one line, exit 2
+    monkeypatch.setattr(ref, "REFERENCE_FILE", copy)
+    monkeypatch.delitem(vars(ref), "REFERENCE", raising=False)
+    assert main(["validate", str(ROOT / "protocols" / "vprc.yaml")]) == 2
+    err_text = capsys.readouterr().err.strip()
+    assert err_text.count("\n") == 0 and str(copy) in err_text and ref.REGENERATE in err_text
+    digest.unlink()
+    with pytest.raises(VPRBenchError, match="no checksum"):
+        ref.load_reference(copy)
+    # no file: no reference, and the suite's check says how to make one
+    monkeypatch.setattr(ref, "REFERENCE_FILE", tmp_path / "absent.json")
+    monkeypatch.delitem(vars(ref), "REFERENCE", raising=False)
+    assert ref.REFERENCE is None
+    assert "there is no pinned vprc-1 reference" in ref.reference_problem()
+
+
 def test_the_reference_is_reproduced_byte_for_byte_by_a_fresh_run(tmp_path):
-    """Two reference runs from empty caches write the same module (a tiny world and two
+    """Two reference runs from empty caches write the same file (a tiny world and two
     types here; the real one is the suite world and all 18)."""
-    from vprbench.suite.reference import BACKEND, make_reference, write_module
+    from vprbench.suite.reference import BACKEND, make_reference, write_reference
 
     raw = {
         "name": "tiny-reference",
@@ -297,7 +341,7 @@ def test_the_reference_is_reproduced_byte_for_byte_by_a_fresh_run(tmp_path):
     files = []
     for k in range(2):
         made = make_reference(parse_protocol(raw), tmp_path / f"r{k}", tmp_path / f"c{k}")
-        files.append(write_module(made, tmp_path / f"ref{k}.py").read_bytes())
+        files.append(write_reference(made, tmp_path / f"ref{k}.json").read_bytes())
     assert files[0] == files[1]
     assert b"vprc.partial_fov" in files[0] and b"renderer_version" in files[0]
 
@@ -319,7 +363,7 @@ def test_the_reference_run_is_the_suite_protocol_with_the_model_alone(tmp_path, 
     raw["dataset"]["params"] = WORLD
     other = tmp_path / "other.yaml"
     other.write_text(yaml.safe_dump(raw))
-    out = tmp_path / "ref.py"
+    out = tmp_path / "ref.json"
     assert (
         make_reference(["--protocol", str(other), "--results", str(tmp_path), "--out", str(out)])
         == 2

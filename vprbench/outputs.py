@@ -189,7 +189,7 @@ def _sweep_outputs(
         table = robustness_table(summary, reference=protocol.sweep.reference)
         files.append(write_table(out_dir / "robustness.csv", table))
         if protocol.sweep.suite:
-            from vprbench.suite.report import write_suite
+            from vprbench.report.vprc import write_suite
 
             prints = {env: d["fingerprint"] for env, d in state.get("datasets", {}).items()}
             files += write_suite(summary, out_dir, prints, state.setdefault("warnings", []))

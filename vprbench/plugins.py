@@ -101,7 +101,7 @@ def check_perturbations(protocol: Any, infos: Mapping[str, Any], fail: Fail) -> 
         if level_built and level_built.needs_panorama:
             _check_panoramic_queries(protocol, axis, level_built, i, infos, fail)
     if protocol.sweep.suite:
-        from vprbench.suite.reference import warn_if_stale
+        from vprbench.perturb.vprc_reference import warn_if_stale
 
         warn_if_stale(protocol)
 

@@ -14,7 +14,7 @@ the conditions at each level, as in the paper's tables. With E(s) = 100 - metric
   error and relative CE (Hendrycks & Dietterich 2019) with the sum over severities
   replaced by the normalized area. They only mean something against a pinned reference.
 
-With ``area="severities"`` (the corruption suite, :mod:`vprbench.suite.report`) the area
+With ``area="severities"`` (the corruption suite, :mod:`vprbench.report.vprc`) the area
 is instead the mean error over every level but the smallest (the clean one): then ``ce``
 is ImageNet-C's sum_s E(s) / sum_s E_ref(s) over severities 1-5 exactly, and
 ``relative_ce`` its sum_s (E(s) - E_clean) / sum_s (E_ref(s) - E_ref_clean).

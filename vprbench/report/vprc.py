@@ -1,7 +1,7 @@
-"""The suite's scores: per-type Recall@1 and room accuracy, CE, mCE, relative mCE and mRR.
+"""The VPR-C suite's scores: per-type Recall@1 and room accuracy, CE, mCE, relative mCE, mRR.
 
 Built on :mod:`vprbench.report.robustness`: the pinned reference's per-severity results
-(:mod:`vprbench.suite.reference`) are added to the run's summary as one more model,
+(:mod:`vprbench.perturb.vprc_reference`) are added to the run's summary as one more model,
 ``REFERENCE_MODEL``, and ``robustness_table(..., area="severities")`` computes
 ImageNet-C's CE and relative CE against it, ``mean_ce`` their means over the types.
 The reference is used only where the run's environment is the one it was computed on
@@ -22,9 +22,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from vprbench.perturb.vprc import PREFIX, SEVERITIES, SUITE
 from vprbench.report.robustness import AVG, mean_ce, robustness_table
 from vprbench.results import write_table, write_text
-from vprbench.suite import PREFIX, SEVERITIES, SUITE
 
 REFERENCE_MODEL = f"{SUITE} reference (efficientnet-lite0, untrained)"
 METRICS = ("room_accuracy", "recall_at_1")
@@ -54,10 +54,10 @@ def suite_tables(
     """(per type, overall) tables of the suite cells of ``summary``.
 
     ``fingerprints``: environment -> dataset fingerprint of the run; ``reference``: the
-    pinned reference (default :data:`vprbench.suite.reference.REFERENCE`).
+    pinned reference (default :data:`vprbench.perturb.vprc_reference.REFERENCE`).
     """
     if reference is None:
-        from vprbench.suite.reference import REFERENCE as reference
+        from vprbench.perturb.vprc_reference import REFERENCE as reference
     rows = summary[summary["perturbation"].astype(str).str.startswith(PREFIX)].copy()
     if rows.empty:
         return pd.DataFrame(), pd.DataFrame()
@@ -168,7 +168,7 @@ def no_ce_note(
     Stale: an environment of the run is the suite world as it renders now, but the pinned
     reference was made on another rendering of it.
     """
-    from vprbench.suite.reference import REFERENCE, reference_problem, suite_world
+    from vprbench.perturb.vprc_reference import REFERENCE, reference_problem, suite_world
 
     reference = REFERENCE if reference is None else reference
     prints = set((fingerprints or {}).values())
