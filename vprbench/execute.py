@@ -306,5 +306,3 @@ def _examples(
         out = built.apply_batch(image, first["id"].tolist(), cell.seed)[0]
         examples.setdefault(p.name, []).append((float(p.level), out))
     return examples
-
-

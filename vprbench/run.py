@@ -254,8 +254,6 @@ def run(
     protocol's ``profiles.<name>``. The result has ``summary`` and ``queries``
     (DataFrames), ``out_dir`` (the results folder) and ``manifest``.
     """
-    from vprbench.run import run_protocol
-
     overrides = list(overrides or [])
     if isinstance(protocol_or_path, Protocol):
         source = "<protocol>"

@@ -12,9 +12,9 @@ from vprbench.errors import ProtocolError, RegistryError, VPRBenchError, excerpt
 from vprbench.losses import build_loss
 from vprbench.matrix import expand
 from vprbench.perturb import build_perturbation
+from vprbench.perturb.vprc import suite_axes
 from vprbench.protocol import Protocol
 from vprbench.search import faiss_available
-from vprbench.suite import suite_axes
 from vprbench.validate.plugins import (
     check_describers,
     check_perturbations,
