@@ -44,4 +44,5 @@ nav:
   - Scaling with Dask: scaling.md
   - Departures from the paper: departures.md
   - Benchmarks: benchmarks.md
+  - Architecture: architecture.md
   - Development: development.md

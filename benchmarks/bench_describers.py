@@ -5,7 +5,7 @@
 Describes ``n`` synthetic panoramas (smooth random colour fields with noise, so the
 handcrafted describers see gradients) after a one-image warm-up and prints the best of
 ``repeats`` runs: images per second, ms per image, the descriptor length, the size the
-network sees (zoo models resize a panorama to their input, see README "Model zoo") and
+network sees (zoo models resize a panorama to their input, see docs/models.md) and
 the peak resident memory of a fresh process that built the describer and ran it. The
 ViT models (salad, boq) run at the panorama's size rounded to 14 pixels (126x504).
 Zoo models whose weights are not given (``eigenplaces-vgg16``, ``cosplace``, ...) run

@@ -1,6 +1,6 @@
 # Experiment 3 on 360Loc (paper Figure 9b), for users who have the dataset:
 # <root>/<scene>/{mapping/,query_360/<sequence>/image/,pose/} with the pose text files
-# (README, "Real datasets"). Point at it with VPRBENCH_360LOC_ROOT=/path/to/360Loc or
+# (docs/datasets.md). Point at it with VPRBENCH_360LOC_ROOT=/path/to/360Loc or
 # --set dataset.params.root=... No rooms: single-step localization; d is each scene's
 # (10 m, 5 m for concourse) since localization.d is left to the environment.
 # Paper set sizes (map / day, night): atrium 581 / 875, 1219; concourse 491 / 593, 514;

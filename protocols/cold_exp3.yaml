@@ -1,6 +1,6 @@
 # Experiment 3 on COLD (paper Figure 9a), for users who have the dataset in the layout the
 # authors' code prepares: <root>/<ENV>/{Train,RepImages,Validation,TestCloudy,TestNight,
-# TestSunny}/<room>/<name>_x<X>_y<Y>_a<A>.jpeg (README, "Real datasets"). Point at it with
+# TestSunny}/<room>/<name>_x<X>_y<Y>_a<A>.jpeg (docs/datasets.md). Point at it with
 # VPRBENCH_COLD_ROOT=/path/to/COLD or --set dataset.params.root=/path/to/COLD.
 # Paper set sizes (map / tests): FR-A 556 / 2595, 2707, 2114; FR-B 560 / 2008, 1797;
 # SA-A 586 / 2774, 2267; SA-B 321 / 836, 870, 872. d = 0.5 m; the paper's full training.

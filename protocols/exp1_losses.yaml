@@ -4,7 +4,7 @@
 # (the seven of Table 1 and the three proposed curricula) plus the untrained baseline;
 # each cell pairs loss L for both stages, so Table 5's R@1 of L runs on coarse model L.
 #
-# Defaults sized for a 2-core CPU (see README for the measured time): 64x256 panoramas,
+# Defaults sized for a 2-core CPU (see docs/experiments.md for the measured time): 64x256 panoramas,
 # 5,000 triplets per network (not 50,000), and the first 16 of EfficientNet-Lite0's 18
 # units frozen (stem and MBConv blocks 0-14) with their outputs computed once
 # (cache_frozen), so each step trains only the last MBConv block (15), the 1x1 head conv

@@ -5,7 +5,7 @@
 # (kernel 1) is the clean image and shares its descriptors with every clean cell.
 #
 # The fine-tuned pair is Experiment 1's best by the paper (coarse CV_TL->BH, fine
-# CV_TL->LT), trained as in exp1_losses.yaml; sized for a 2-core CPU (see README).
+# CV_TL->LT), trained as in exp1_losses.yaml; sized for a 2-core CPU (see docs/experiments.md).
 name: exp2_robustness
 seed: 0
 dataset:

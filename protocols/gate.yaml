@@ -1,7 +1,7 @@
 # The project's own regression gate (run by .ci/run after the tests).
 # The quickstart's setting at a quarter of the pixels (64x256), so it runs in about a
 # minute on 2 CPU cores; its blessed baseline lives in results/baselines/gate/.
-# Re-bless after an intended change of results (see README, "Regression gating").
+# Re-bless after an intended change of results (see docs/gate.md).
 name: gate
 seed: 0
 dataset:

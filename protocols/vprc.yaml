@@ -1,4 +1,4 @@
-# VPR-C, the pinned corruption suite (version vprc-1; vprbench/suite/__init__.py holds the
+# VPR-C, the pinned corruption suite (version vprc-1; vprbench/perturb/vprc.py holds the
 # 18 types and their five severities). Queries only: the map is the clean database.
 # The world is pinned (vprbench.suite.SUITE_WORLD: synth-office-a at 64x256, map every
 # 0.5 m, queries every 1 m: 85 per condition) because the reference errors that normalise
@@ -6,7 +6,7 @@
 # 10 CPU-minutes); change it and the run reports no CE, only mRR. If the renderer changes,
 # the stored reference no longer matches and validate/plan/run say so (regenerate it).
 # Add your describer to `describers` (or --set describers=[...]) and cite `suite: vprc-1`
-# with the reference world's fingerprint (vprbench/suite/_reference_vprc1.py).
+# with the reference world's fingerprint (vprbench/perturb/vprc-1-reference.json).
 name: vprc
 seed: 0
 dataset:

@@ -4,7 +4,7 @@
 # retrieval over the whole map (results in results/zoo-global).
 #
 # Weights are never downloaded: each zoo model reads its official checkpoint from the
-# environment variable its conf names (see README, "Model zoo", for each file), e.g.
+# environment variable its conf names (see docs/models.md for each file), e.g.
 #   VPRBENCH_COSPLACE_WEIGHTS=~/weights/ResNet50_512_cosplace.pth vprbench run protocols/zoo.yaml
 # or `--set describers.<i>.conf.weights=/path/file`. A model whose variable is unset is
 # listed as skipped with the reason (vprbench plan shows it), never failed.

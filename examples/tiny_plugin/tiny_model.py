@@ -1,9 +1,9 @@
 """An example trainable describer: a tiny CNN that vprbench can fine-tune.
 
-It follows the contract of ``vprbench.describe.base`` (see the README's "Bring your
-own model"): subclass ``TrainableDescriber``, list every conf key with its default in
-``default_conf``, build ``self.model`` and set ``self.torch_device`` in ``__init__``,
-implement ``dim`` and ``preprocess``. The harness does the rest: batching, L2
+It follows the contract of ``vprbench.describe.base`` (see docs/plugins.md): subclass
+``TrainableDescriber``, list every conf key with its default in ``default_conf``, build
+``self.model`` and set ``self.torch_device`` in ``__init__``, implement ``dim`` and
+``preprocess``. The harness does the rest: batching, L2
 normalisation, the fingerprint (this folder's code and the model's actual tensors),
 fine-tuning with any loss, freezing ``training.<stage>.freeze`` leading units of
 ``model.backbone`` (an ``nn.Sequential``, so frozen features can be cached).

@@ -4,7 +4,7 @@ functions, one module per group of commands (:mod:`~vprbench.cli.run`,
 :mod:`~vprbench.cli.catalog`, :mod:`~vprbench.cli.data`) over this small parser.
 
 Errors the user can fix (bad protocol, unknown names, missing files) print one line
-and no traceback. Exit codes (the README has the same table):
+and no traceback. Exit codes (docs/cli.md has the same table):
 
 ====  =====================================================================
 code  meaning

@@ -132,7 +132,7 @@ def preprocess(describer: Any, images: np.ndarray) -> Any:
     """``describer.preprocess(images)``, on one torch thread when ONNX Runtime runs the
     network on the CPU: a second torch thread left over from the (cheap, elementwise)
     preprocessing contends with ORT's own threads for the cores. Measured on 2 cores
-    (``benchmarks/bench_backend.py``, README "Benchmarks"): describing took up to 1.43x
+    (``benchmarks/bench_backend.py``, docs/benchmarks.md): describing took up to 1.43x
     the best bare loop's time with 2 torch threads here, 0.96-1.26x with 1."""
     import torch
 

@@ -34,7 +34,7 @@ view. Rays that leave the panorama's vertical field are black. Sampling is bilin
 Checks. The parameters (model, FOV range, yaw in [-360, 360], pitch in [-90, 90], size)
 are checked when the view is built; the camera model it needs from the environment
 (``EnvironmentInfo.camera``, vprbench/data/camera.py) when the protocol is validated
-(:func:`vprbench.plugins.check_perturbations`, the path ``validate``, ``plan`` and ``run``
+(:func:`vprbench.validate.plugins.check_perturbations`, the path ``validate``, ``plan`` and ``run``
 share): an unknown projection, or the unknown vertical FOV of a cylindrical panorama
 under a pinhole or fisheye view, is an error naming the field to set; so are a ``size``
 below a describer's ``min_size`` and queries that are not panoramas (360Loc's crops).

@@ -12,8 +12,8 @@ with ``describers: [efficientnet-lite0]``, ONNX Runtime on one thread (pinned, s
 numbers do not depend on the machine's core count), and rewrites that file and its
 digest atomically. The same code, world and package versions give the same file byte
 for byte (rows sorted, keys sorted; nothing time- or machine-dependent is written).
-About 10 CPU-minutes on the 2-core machine here (``benchmarks/bench_suite.py``; README,
-VPR-C).
+About 10 CPU-minutes on the 2-core machine here (``benchmarks/bench_suite.py``;
+docs/benchmarks.md).
 """
 
 from __future__ import annotations

@@ -42,7 +42,7 @@ class Condition:
 CONDITIONS: dict[str, Condition] = {
     # overcast daylight: dull diffuse windows, so the lamps of windowless rooms and every
     # other corridor lamp (daylight sensors) and the ambient term weigh about as much as
-    # they do at night; calibrated with benchmarks/bench_world_profile.py (README)
+    # they do at night; calibrated with benchmarks/bench_world_profile.py (docs/benchmarks.md)
     "cloudy": Condition(
         "cloudy",
         sky=1.3,
