@@ -1,7 +1,7 @@
-"""The steps of one cell that a local run (:mod:`vprbench.run`), a plan
-(:mod:`vprbench.plan`) and a Dask graph (:mod:`vprbench.graph`) share: select the
-environment and the cell's map, tag the cell, find its stored records, describe through
-the descriptor cache, localize and score."""
+"""The steps of one cell that executing it (:mod:`vprbench.execute`, for the local runner
+and a Dask cell task alike), a plan (:mod:`vprbench.plan`) and the Dask graph
+(:mod:`vprbench.graph`) share: select the environment and the cell's map, tag the cell,
+find its stored records, describe through the descriptor cache, localize and score."""
 
 from __future__ import annotations
 

@@ -1,6 +1,12 @@
-"""Run a protocol: expand its matrix, train, describe, localize, score, write results.
+"""The local runner: claim and lock the folders, execute every cell, write the results.
 
-    protocol -> matrix -> data -> (finetune) -> describe (cached) -> localize -> score -> report
+    protocol -> matrix -> execute (per cell: select -> train -> describe -> localize ->
+    score -> write) -> outputs -> manifest -> report
+
+The cells run through :func:`vprbench.execute.run_cells`, as a Dask cell task runs them
+(:mod:`vprbench.graph`); this module adds what only a whole run does: the folders' locks
+and claim, ``run.log``, the tables and figures, the manifest and the report. It also
+holds :func:`run`, the Python entry point (``vprbench.run(...)``).
 
 Each finished cell's per-query records are stored under ``cells/`` as soon as the cell
 ends, tagged with a hash of everything the cell depends on (its config, the dataset
