@@ -18,53 +18,23 @@ from __future__ import annotations
 
 import math
 import threading
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from vprbench.errors import VPRBenchError
+from vprbench.index_spec import EXACT, KINDS, PARAMS, IndexSpec
 from vprbench.search import Candidates, FlatIndex
 
-#: The index kinds and the IndexSpec parameters each one takes.
-PARAMS: dict[str, tuple[str, ...]] = {
-    "exact": (),
-    "hnsw": ("m", "ef_construction", "ef_search"),
-    "ivf": ("nlist", "nprobe"),
-}
-KINDS = tuple(PARAMS)
+__all__ = [
+    "EXACT", "KINDS", "PARAMS", "ApproxIndex", "IndexSpec", "build_index", "index_recall",
+    "ivf_lists",
+]  # fmt: skip
+
 #: faiss's minimum number of training points per IVF list (fewer: it warns)
 IVF_POINTS_PER_LIST = 39
 #: training points per IVF list at most (faiss's default, 256, trains 4x longer)
 IVF_TRAIN_PER_LIST = 64
-
-
-@dataclass(frozen=True)
-class IndexSpec:
-    """Which index a search uses, and its parameters (faiss's names).
-
-    ``m``: HNSW links per node; ``ef_construction`` / ``ef_search``: HNSW candidate list
-    while building / searching. ``nlist``: IVF lists (None: 4 sqrt(rows)); ``nprobe``:
-    lists an IVF search visits.
-    """
-
-    kind: str = "exact"
-    m: int = 32
-    ef_construction: int = 40
-    ef_search: int = 64
-    nlist: int | None = None
-    nprobe: int = 16
-
-    def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise VPRBenchError(f"unknown search index {self.kind!r} (expected one of {KINDS})")
-
-    @property
-    def exact(self) -> bool:
-        return self.kind == "exact"
-
-
-EXACT = IndexSpec()
 
 
 def ivf_lists(rows: int, nlist: int | None) -> int:

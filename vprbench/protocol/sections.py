@@ -7,7 +7,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-from vprbench.approximate import EXACT, PARAMS, IndexSpec
+from vprbench.index_spec import EXACT, PARAMS, IndexSpec
 
 #: Seeds reach ``np.random.seed`` (0 .. 2**32 - 1) and ``torch.manual_seed``.
 SEED_MAX = 2**32 - 1
