@@ -10,23 +10,15 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from vprbench.metrics import CELL_KEYS
 from vprbench.report.blocks import LOSS_TABLES, Block, format_cells, raw_block
 from vprbench.report.robustness import mean_ce
 from vprbench.results import read_table
 
+#: The summary's columns the report's full table shows: a cell's keys (its mode is the
+#: section's), then the condition and its headline numbers.
 SUMMARY_COLUMNS = [
-    "cell",
-    "model",
-    "describer_coarse",
-    "describer_fine",
-    "loss_coarse",
-    "loss_fine",
-    "perturbation",
-    "level",
-    "apply_to",
-    "train_size",
-    "environment",
-    "seed",
+    *(key for key in CELL_KEYS if key != "mode"),
     "condition",
     "n_queries",
     "room_accuracy",

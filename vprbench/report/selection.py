@@ -19,24 +19,12 @@ import numpy as np
 import pandas as pd
 
 from vprbench.errors import VPRBenchError
+from vprbench.metrics import CELL_KEYS
 
 #: The label of an untrained model in ``loss_coarse`` / ``loss_fine``.
 BASELINE = "none"
-#: Columns that identify a row; the error for a duplicate names those that differ.
-IDENTITY = (
-    "protocol",
-    "cell",
-    "model",
-    "describer_coarse",
-    "describer_fine",
-    "loss_coarse",
-    "loss_fine",
-    "perturbation",
-    "level",
-    "apply_to",
-    "train_size",
-    "environment",
-)
+#: Columns that identify a row (seeds are averaged over); a duplicate names those that differ.
+IDENTITY = ("protocol", *(key for key in CELL_KEYS if key not in ("seed", "mode")))
 
 
 def row_modes(rows: pd.DataFrame) -> pd.Series:
