@@ -285,3 +285,29 @@ def test_a_slurm_cluster_asks_for_what_the_spec_names(tmp_path):
     assert "--resources GPU=1" in script and "--nthreads 4" in script
     with pytest.raises(VPRBenchError, match="gpus=G"):
         slurm_cluster(parse_cluster("slurm:1"), gpu=True, logs=tmp_path)
+
+
+def test_cli_starts_the_forkserver_early_but_no_worker_on_bad_input(tmp_path, monkeypatch, capsys):
+    """`run --cluster local:N` starts the workers' forkserver (its imports overlap this
+    process's) before the protocol is read, yet a bad protocol starts no worker, exits 2
+    on one line and leaves no folder."""
+    import yaml
+
+    import vprbench.distributed as dist
+    from vprbench.cli import main
+
+    started = []
+    monkeypatch.setattr(dist, "start_forkserver", lambda training=True: started.append(1))
+
+    def no_cluster(*args, **kwargs):
+        raise AssertionError("a worker was started for a bad protocol")
+
+    monkeypatch.setattr(dist, "local_cluster", no_cluster)
+    bad = dict(SWEEP, localization={"mode": "hierarchical", "d": -1})
+    path = tmp_path / "bad.yaml"
+    path.write_text(yaml.safe_dump(bad))
+    code = main(["run", str(path), "--cluster", "local:2", "--results", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "localization.d" in err[0], err
+    assert started == [1]
+    assert not (tmp_path / "r").exists()

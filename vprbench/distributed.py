@@ -92,6 +92,20 @@ PRELOAD += ["vprbench.execute", "vprbench.cells", "vprbench.describe", "vprbench
 PRELOAD_TRAINING = ["torch.optim", "torch._dynamo", "vprbench.finetune"]
 
 
+def start_forkserver(training: bool = True) -> None:
+    """Start the forkserver local workers fork from, with its imports, now: it imports
+    torch and vprbench (about 4.5 s on the quiet 2-core development machine) on the
+    other core while this process imports, validates the protocol, builds the graph and
+    renders; no worker starts until the graph is built (:func:`local_cluster`). When
+    ``training`` is unknown yet it preloads the optimizer's imports too."""
+    import multiprocessing
+    from multiprocessing import forkserver
+
+    preload = PRELOAD + (PRELOAD_TRAINING if training else [])
+    multiprocessing.get_context("forkserver").set_forkserver_preload(preload)
+    forkserver.ensure_running()
+
+
 def local_cluster(n: int, training: bool = False) -> Any:
     """A LocalCluster of ``n`` one-thread worker processes, forked from a forkserver that
     has imported torch and vprbench once (spawned workers import them each, about 15 s
@@ -104,7 +118,7 @@ def local_cluster(n: int, training: bool = False) -> Any:
 
     with dask.config.set({"distributed.worker.multiprocessing-method": "forkserver"}):
         preload = PRELOAD + (PRELOAD_TRAINING if training else [])
-        get_mp_context().set_forkserver_preload(preload)  # the server is not started yet
+        get_mp_context().set_forkserver_preload(preload)  # unless start_forkserver ran
         return LocalCluster(
             n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
             resources={"GPU": 1},

@@ -58,6 +58,12 @@ def add(cli: Builders) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
+    if args.cluster and args.cluster.startswith("local:"):
+        # the workers' forkserver imports torch on the other core while this process
+        # does; no worker starts before the protocol is validated and its graph built
+        from vprbench.distributed import start_forkserver
+
+        start_forkserver()
     from vprbench.report import condition_table
     from vprbench.report.tables import INDEX_RECALL_TITLE, has_index_recall
     from vprbench.run import run_protocol
