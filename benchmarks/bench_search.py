@@ -171,8 +171,8 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
         return out
 
     def more_rounds():
-        for _ in range(args.rounds - 1):
-            for row, fn, n in again:
+        for r in range(1, args.rounds):
+            for row, fn, n in again[r % len(again) :] + again[: r % len(again)]:
                 start = time.perf_counter()
                 fn()
                 rows[row][3].append((time.perf_counter() - start) * 1e3 / n)
@@ -252,10 +252,12 @@ def interleaved(fns: dict, rounds: int) -> dict:
     """Seconds of each ``fns[name]()`` over ``rounds`` rounds, the names interleaved in
     each round (so a change of load hits every mode alike)."""
     times: dict = {name: [] for name in fns}
-    for _ in range(rounds):
-        for name, fn in fns.items():
+    names = list(fns)
+    for r in range(rounds):
+        # each round starts one mode later: no mode always runs on the caches another warmed
+        for name in names[r % len(names) :] + names[: r % len(names)]:
             start = time.perf_counter()
-            fn()
+            fns[name]()
             times[name].append(time.perf_counter() - start)
     return times
 
@@ -266,7 +268,6 @@ def sweep(args: argparse.Namespace, rng: np.random.Generator) -> None:
     against what ``auto`` does and the bare baselines."""
     import faiss
 
-    import vprbench.search as search_module
     from vprbench.search import faiss_batch
 
     sizes = [int(v) for v in args.sweep_sizes.split(",")]
@@ -276,10 +277,9 @@ def sweep(args: argparse.Namespace, rng: np.random.Generator) -> None:
           "search_ms (a room index is the same FlatIndex: rows = the room's, queries = "
           "those sent to it)")  # fmt: skip
     print()
-    print("| rows | queries | faiss path | numpy path | auto | auto picks | auto / faster "
-          "| bare faiss search | bare numpy matmul |")  # fmt: skip
-    print("|--:|--:|--:|--:|--:|---|--:|--:|--:|")
-    real_rule = search_module.faiss_batch
+    print("| rows | queries | faiss path | numpy path | auto | auto picks | picked / faster "
+          "| auto / faster | bare faiss search | bare numpy matmul |")  # fmt: skip
+    print("|--:|--:|--:|--:|--:|---|--:|--:|--:|--:|")
     for size in sizes:
         base = unit(rng.standard_normal((size, args.dim), dtype=np.float32))
         with_faiss = FlatIndex(base, "faiss", args.batch)
@@ -291,19 +291,14 @@ def sweep(args: argparse.Namespace, rng: np.random.Generator) -> None:
             picks = rng.choice(size, n_q, replace=n_q > size)
             q = unit(base[picks] + rng.standard_normal((n_q, args.dim), dtype=np.float32) * 0.03)
 
-            def ours(index, forced=None, q=q):
+            def ours(index, q=q):
                 def run():
-                    if forced is not None:
-                        search_module.faiss_batch = forced
-                    try:
-                        rerank_many(q, index.shortlist(q, K), index.base, K)
-                    finally:
-                        search_module.faiss_batch = real_rule
+                    rerank_many(q, index.shortlist(q, K), index.base, K)
 
                 return run
 
             fns = {
-                "faiss": ours(with_faiss, lambda rows, queries: True),
+                "faiss": ours(with_faiss),
                 "numpy": ours(with_numpy),
                 "auto": ours(auto),
                 "bare faiss": lambda q=q, index=bare: index.search(q, K),
@@ -315,12 +310,15 @@ def sweep(args: argparse.Namespace, rng: np.random.Generator) -> None:
             times = interleaved(fns, args.rounds)
             ms = {n: [t * 1e3 / (reps[n] * n_q) for t in v] for n, v in times.items()}
             med = {n: float(np.median(v)) for n, v in ms.items()}
-            pick = "faiss" if auto.backend == "faiss" and faiss_batch(size, n_q) else "numpy"
+            pick = "faiss" if auto.backend == "auto" and faiss_batch(size, n_q) else "numpy"
             cell = {n: f"{med[n]:.4f} ({min(ms[n]):.4f})" for n in ms}
-            ratio = med["auto"] / min(med["faiss"], med["numpy"])
+            faster = min(med["faiss"], med["numpy"])
+            # auto runs exactly the code of the path it picks, so "picked / faster" (from
+            # the forced paths' medians) is the bar; "auto / faster" adds auto's own noise
             print(
                 f"| {size:,} | {n_q} | {cell['faiss']} | {cell['numpy']} | {cell['auto']} | "
-                f"{pick} | {ratio:.2f} | {cell['bare faiss']} | {cell['bare numpy']} |"
+                f"{pick} | {med[pick] / faster:.2f} | {med['auto'] / faster:.2f} | "
+                f"{cell['bare faiss']} | {cell['bare numpy']} |"
             )
         bare.reset()  # frees its copy of the map before the next size
 

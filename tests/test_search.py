@@ -7,7 +7,7 @@ import pytest
 
 from vprbench.errors import VPRBenchError
 from vprbench.localize import localize_global, localize_hierarchical, room_confidences
-from vprbench.search import FAISS_MIN_BATCH, Candidates, FlatIndex, float32_margin, search
+from vprbench.search import Candidates, FlatIndex, float32_margin, search
 
 BACKENDS = ["faiss", "numpy"]
 
@@ -92,10 +92,9 @@ def test_margin_covers_the_float32_error():
 
 
 def test_faiss_shortlist_deepens_until_complete():
-    # 200 identical rows: every one ties with the k-th, far beyond the first depth (k + 16);
-    # 30 queries, enough for faiss to search them (fewer go through numpy)
+    # 200 identical rows: every one ties with the k-th, far beyond the first depth (k + 16)
     base = np.tile(np.array([[1.0, 0.0]], np.float32), (200, 1))
-    queries = np.tile(np.array([[1.0, 0.0]]), (FAISS_MIN_BATCH + 10, 1))
+    queries = np.tile(np.array([[1.0, 0.0]]), (30, 1))
     found = FlatIndex(base, "faiss").shortlist(queries, 3)
     for q in range(len(queries)):
         assert found.of(q).tolist() == list(range(200))
@@ -185,55 +184,69 @@ def test_candidates_padded_keeps_each_querys_rows_in_order():
     assert padded.tolist() == [[5, 1, 9], [-1, -1, -1], [4, -1, -1]]
 
 
-def test_auto_backend_is_numpy_for_small_maps_and_faiss_for_large():
-    from vprbench.search import FAISS_MIN_ROWS, resolve_backend
+def test_auto_builds_a_faiss_index_and_the_named_backends_are_kept():
+    from vprbench.search import resolve_backend
 
-    assert resolve_backend("auto", FAISS_MIN_ROWS - 1) == "numpy"
-    assert resolve_backend("auto", FAISS_MIN_ROWS) == "faiss"
+    assert resolve_backend("auto", 10) == "auto" and resolve_backend("auto", 10**7) == "auto"
     assert resolve_backend("numpy", 10**7) == "numpy"
-    assert FlatIndex(np.eye(3, dtype=np.float32)).backend == "numpy"
+    assert resolve_backend("faiss", 10) == "faiss"
+    assert FlatIndex(np.eye(3, dtype=np.float32))._faiss is not None
+    assert FlatIndex(np.eye(3, dtype=np.float32), "numpy")._faiss is None
 
 
-def test_which_path_scores_a_batch_for_given_sizes():
-    """The rule by rows and queries: faiss for batches of FAISS_MIN_BATCH queries and
-    more, and for any batch from FAISS_ANY_BATCH_ROWS rows (a room of a large map that a
-    dozen queries ask for); numpy for a handful of queries on a smaller index."""
-    from vprbench.search import FAISS_ANY_BATCH_ROWS, FAISS_MIN_ROWS, faiss_batch, resolve_backend
+def test_auto_falls_back_to_numpy_without_faiss(monkeypatch):
+    import vprbench.search as search_module
 
-    assert FAISS_MIN_ROWS <= FAISS_ANY_BATCH_ROWS
-    assert faiss_batch(FAISS_MIN_ROWS, FAISS_MIN_BATCH)
-    assert not faiss_batch(FAISS_MIN_ROWS, FAISS_MIN_BATCH - 1)
-    assert not faiss_batch(FAISS_ANY_BATCH_ROWS - 1, 12)
-    assert faiss_batch(FAISS_ANY_BATCH_ROWS, 12) and faiss_batch(FAISS_ANY_BATCH_ROWS, 1)
+    monkeypatch.setattr(search_module, "faiss_available", lambda: False)
+    assert search_module.resolve_backend("auto", 10**6) == "numpy"
+    with pytest.raises(VPRBenchError, match="faiss is not installed"):
+        search_module.resolve_backend("faiss", 10)
+
+
+def test_which_path_auto_scores_a_batch_with():
+    """The measured rule (docs/benchmarks.md): numpy for one query at any size and for any
+    batch on a small index; faiss from MID_INDEX_FAISS_QUERIES queries on a mid-size
+    index (a room of a large map) and from 2 on a large one."""
+    import vprbench.search as s
+
+    small, large, mid_q, faiss_batch = (
+        s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES, s.faiss_batch
+    )  # fmt: skip
+    assert small < large
+    for rows in (10, small, large, 10**6):
+        assert not faiss_batch(rows, 1)
+    assert not faiss_batch(small - 1, 1000) and faiss_batch(small, 1000)
+    assert not faiss_batch(large - 1, mid_q - 1) and faiss_batch(large - 1, mid_q)
+    assert faiss_batch(large, 2) and faiss_batch(10**6, 1000)
     # 1e6 rows in 16 rooms, 200 queries: 62,500 rows per room, ~12 queries each -> faiss
-    assert resolve_backend("auto", 10**6 // 16) == "faiss" and faiss_batch(10**6 // 16, 12)
-    # 1e3-row map: numpy whatever the batch (auto builds no faiss index)
-    assert resolve_backend("auto", 1000) == "numpy"
+    assert faiss_batch(10**6 // 16, 12)
 
 
-@pytest.mark.parametrize("n_queries", [1, 5, FAISS_MIN_BATCH + 3])
-def test_small_batches_on_a_large_index_go_through_faiss_and_rank_alike(n_queries, monkeypatch):
+@pytest.mark.parametrize("n_queries", [1, 2, 5, 23])
+def test_every_path_ranks_alike_and_auto_follows_its_rule(n_queries, monkeypatch):
     import vprbench.search as search_module
 
     rng = np.random.default_rng(8)
     base = tied_map(rng, n_unique=60, dim=8, copies=3)
     queries = unit_rows(rng, n_queries, 8, np.float64)
     want = [brute_topk(q, base, 7) for q in queries]
-    monkeypatch.setattr(search_module, "FAISS_ANY_BATCH_ROWS", len(base))  # "large"
-    monkeypatch.setattr(search_module, "FAISS_MIN_ROWS", len(base))  # auto builds faiss
-    assert FlatIndex(base).backend == "faiss"
     calls = []
     real = FlatIndex._shortlist_faiss
     monkeypatch.setattr(
-        FlatIndex, "_shortlist_faiss", lambda self, *a: calls.append(1) or real(self, *a)
+        FlatIndex, "_shortlist_faiss", lambda self, *a: calls.append(len(a[0])) or real(self, *a)
     )
+    monkeypatch.setattr(search_module, "SMALL_INDEX_ROWS", 100)  # the 180 rows: "mid-size"
+    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 3)
     for backend in ("auto", "faiss", "numpy"):
+        calls.clear()
         assert search(queries, base, 7, backend=backend, batch_size=4).tolist() == want
-    assert calls  # auto and faiss scored even the 1-query batches through faiss
-    monkeypatch.setattr(search_module, "FAISS_ANY_BATCH_ROWS", len(base) + 1)
-    calls.clear()
-    assert search(queries[:1], base, 7, backend="faiss").tolist() == want[:1]
-    assert not calls  # one query on a small index: numpy
+        batches = [len(queries[i : i + 4]) for i in range(0, len(queries), 4)]
+        expected = {
+            "faiss": batches,
+            "numpy": [],
+            "auto": [b for b in batches if search_module.faiss_batch(len(base), b)],
+        }[backend]
+        assert calls == expected, backend
 
 
 def test_candidates_read_as_a_list_of_arrays_and_rerank_takes_either():

@@ -2,9 +2,9 @@
 
 Two stages keep it fast and exact:
 
-1. Shortlist, in float32 batches: faiss ``IndexFlatIP`` (or a numpy matmul, the
-   ``numpy`` backend, which ``auto`` picks for maps under ``FAISS_MIN_ROWS``) scores
-   every row against a batch of queries. Each query keeps every row whose float32
+1. Shortlist, in float32 batches: faiss ``IndexFlatIP`` or a numpy matmul scores every
+   row against a batch of queries (``auto`` picks per batch, by the index's rows and the
+   batch's queries: :func:`faiss_batch`). Each query keeps every row whose float32
    score is within ``margin`` of its k-th best float32 score.
    ``margin`` is twice a worst-case bound on the float32 inner-product error (Higham's
    gamma_D for a D-term dot product, scaled by the norms), so the shortlist provably
@@ -29,11 +29,13 @@ from vprbench.errors import VPRBenchError
 
 BACKENDS = ("auto", "faiss", "numpy")
 SCORE_BUDGET_BYTES = 64 * 2**20  # numpy backend: score matrix of one batch at most
-FAISS_MIN_BATCH = 20  # faiss's own threshold for switching to BLAS
-FAISS_MIN_ROWS = 20_000  # auto: numpy below (see resolve_backend)
-#: rows from which faiss's one-query-at-a-time scan beats numpy's matmul + partition even
-#: for a batch under FAISS_MIN_BATCH (a room of a large map that a dozen queries ask for)
-FAISS_ANY_BATCH_ROWS = 50_000
+#: ``auto``'s rule (:func:`faiss_batch`), from ``benchmarks/bench_search.py --sweep`` on
+#: the 2-core development machine, quiet and with the other core busy (docs/benchmarks.md,
+#: "Exact search"): numpy for one query and for indexes under SMALL_INDEX_ROWS rows;
+#: faiss from MID_INDEX_FAISS_QUERIES queries up to LARGE_INDEX_ROWS rows, from 2 above.
+SMALL_INDEX_ROWS = 5_000
+LARGE_INDEX_ROWS = 50_000
+MID_INDEX_FAISS_QUERIES = 5
 _UNIT = 2.0**-24  # float32 unit roundoff
 
 
@@ -46,26 +48,29 @@ def faiss_available() -> bool:
 
 
 def resolve_backend(backend: str, rows: int | None = None) -> str:
-    """``auto`` is faiss for maps of ``FAISS_MIN_ROWS`` rows and more (when it imports),
-    numpy below, where one BLAS matmul beats faiss's per-query heaps
-    (benchmarks/bench_search.py: 0.027 against 0.050 ms/query at 1,000 rows, equal at
-    10,000, faiss 1.8-2.9x faster at 100,000 and 1,000,000). Both rank identically."""
+    """The backend an index of ``rows`` rows is built for: ``auto`` builds a faiss index
+    when faiss imports (and picks faiss or numpy per batch, :func:`faiss_batch`), numpy
+    otherwise; ``faiss`` and ``numpy`` score every batch with that one. All rank alike."""
     if backend not in BACKENDS:
         raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
     if backend == "auto":
-        large = rows is None or rows >= FAISS_MIN_ROWS
-        return "faiss" if large and faiss_available() else "numpy"
+        return "auto" if faiss_available() else "numpy"
     if backend == "faiss" and not faiss_available():
         raise VPRBenchError("search backend faiss requested but faiss is not installed")
     return backend
 
 
 def faiss_batch(rows: int, queries: int) -> bool:
-    """Whether a faiss index scores a batch of ``queries`` against its ``rows`` rows
-    (else numpy does, same shortlist): faiss scores fewer than ``FAISS_MIN_BATCH``
-    queries one by one (no BLAS), slower than numpy's matrix product on a small index
-    but faster from ``FAISS_ANY_BATCH_ROWS`` rows (benchmarks/bench_search.py --sweep)."""
-    return queries >= FAISS_MIN_BATCH or rows >= FAISS_ANY_BATCH_ROWS
+    """Whether ``auto`` scores a batch of ``queries`` against an index of ``rows`` rows
+    with faiss (else numpy; the same shortlist either way). Faiss scans a batch of
+    fewer than 20 queries without BLAS, splitting the queries over its threads: one
+    query runs on one core while numpy's matrix-vector product uses both (numpy 1.7-2.9x
+    faster from 1e5 rows), and on a small index its threads wait on a busy core (up to
+    15x numpy's time with the other core busy, against at most 2x faster when quiet); a
+    few queries on a large index are faster in its single pass than in numpy's matmul."""
+    if queries < 2 or rows < SMALL_INDEX_ROWS:
+        return False
+    return rows >= LARGE_INDEX_ROWS or queries >= MID_INDEX_FAISS_QUERIES
 
 
 def float32_margin(dim: int, query_norm: float, row_norm: float) -> float:
@@ -90,7 +95,7 @@ class FlatIndex:
         self.row_norm = _max_norm(self.base)
         self.batch_size = batch_size
         self._faiss = None
-        if self.backend == "faiss" and self.n:
+        if self.backend in ("auto", "faiss") and self.n:
             import faiss
 
             self._faiss = faiss.IndexFlatIP(self.dim)
@@ -115,7 +120,9 @@ class FlatIndex:
         step = self._batch_rows()
         for start in range(0, len(q32), step):
             batch = q32[start : start + step]
-            if self._faiss is not None and faiss_batch(self.n, len(batch)):
+            if self._faiss is not None and (
+                self.backend == "faiss" or faiss_batch(self.n, len(batch))
+            ):
                 query, row = self._shortlist_faiss(batch, k, margin)
             else:
                 query, row = self._shortlist_numpy(batch, k, margin)
