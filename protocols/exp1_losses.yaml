@@ -5,10 +5,11 @@
 # each cell pairs loss L for both stages, so Table 5's R@1 of L runs on coarse model L.
 #
 # Defaults sized for a 2-core CPU (see docs/experiments.md for the measured time): 64x256 panoramas,
-# 5,000 triplets per network (not 50,000), and the first 16 of EfficientNet-Lite0's 18
-# units frozen (stem and MBConv blocks 0-14) with their outputs computed once
-# (cache_frozen), so each step trains only the last MBConv block (15), the 1x1 head conv
-# and GeM's p: 191 triplets/s here against 16 with every layer training
+# 10,000 coarse and 5,000 fine triplets per network (not 50,000; the fine stage at lr
+# 0.0003, not 0.001: docs/training.md, learning curves), and the first 16 of
+# EfficientNet-Lite0's 18 units frozen (stem and MBConv blocks 0-14) with their outputs
+# computed once (cache_frozen), so each step trains only the last MBConv block (15), the
+# 1x1 head conv and GeM's p: 191 triplets/s here against 16 with every layer training
 # (python benchmarks/bench_train.py --quick).
 # `vprbench run protocols/exp1_losses.yaml --profile paper` trains as the paper does
 # (50,000 triplets, all layers, 128x512) on a GPU machine.
@@ -43,17 +44,23 @@ losses:
   - {name: CV_LT->BH, seeds: [0, 1, 2]}
 training:
   validation: {split: auto, holdout_every: 10}   # every 10th map image picks the checkpoint
+  # Length and learning rate from the measured learning curves (docs/training.md): the
+  # coarse stage levels off by 7,000-10,000 triplets at lr 0.001; the fine stage gains
+  # under a point at lr 0.0003 (best at 4,000 in both seeds) and loses up to 8 at 0.001.
   coarse: &stage
-    triplets: 5000
+    triplets: 10000
     params: paper     # each loss's margins and N from Table 4 (coarse) / Table 5 (fine)
     optimizer: sgd
     lr: 0.001
     momentum: 0.9
     freeze: 16
     cache_frozen: true
-    checkpoints: 5
+    checkpoints: 10
   fine:
     <<: *stage
+    triplets: 5000
+    lr: 0.0003
+    checkpoints: 5
     r_pos: 0.4
     r_neg: 0.4
 localization: {mode: hierarchical, d: 0.5}
@@ -64,5 +71,6 @@ profiles:
     training.fine.triplets: 50000
     training.coarse.freeze: 0
     training.fine.freeze: 0
+    training.fine.lr: 0.001   # the paper's, for every stage
     training.coarse.checkpoints: 10
     training.fine.checkpoints: 10

@@ -16,8 +16,9 @@ losses:
   - none
   - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
 training:
-  coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
-  fine: *stage
+  # as Experiment 1 (protocols/exp1_losses.yaml): lengths and rates from the learning curves
+  coarse: &stage {triplets: 10000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 10}
+  fine: {<<: *stage, triplets: 5000, lr: 0.0003, checkpoints: 5}
 sweep:
   # 3 seeds for the baseline and the curriculum pair (the claim's rows): 24 networks
   # instead of 8, about 3x the single-seed run's training time (estimated from the
@@ -33,3 +34,4 @@ profiles:
     training.fine.triplets: 50000
     training.coarse.freeze: 0
     training.fine.freeze: 0
+    training.fine.lr: 0.001   # the paper's, for every stage

@@ -20,8 +20,9 @@ losses:
   - none
   - {coarse: CV_TL->BH, fine: CV_TL->LT, label: curriculum}
 training:
-  coarse: &stage {triplets: 5000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 5}
-  fine: *stage
+  # as Experiment 1 (protocols/exp1_losses.yaml): lengths and rates from the learning curves
+  coarse: &stage {triplets: 10000, params: paper, lr: 0.001, freeze: 16, cache_frozen: true, checkpoints: 10}
+  fine: {<<: *stage, triplets: 5000, lr: 0.0003, checkpoints: 5}
 sweep:
   # 3 seeds (training and perturbation draws). To keep the cost near 2x the single-seed
   # run, the sweep has 10 non-identity levels (was 15): 1 + 3 x 10 = 31 distinct image
@@ -46,3 +47,4 @@ profiles:
     training.fine.triplets: 50000
     training.coarse.freeze: 0
     training.fine.freeze: 0
+    training.fine.lr: 0.001   # the paper's, for every stage

@@ -1,7 +1,8 @@
 # The learning curve behind the experiments' training budget (issue 23, point 6): how
 # the validation score of each stage rises with the triplets seen, at the trainable
 # depth the experiment protocols use. One loss (TL, the paper's simplest) on the world
-# and size of Experiment 1, 20,000 triplets per network (4x Experiment 1's), validated
+# and size of Experiment 1, 20,000 triplets per network (Experiment 1: 10,000 coarse,
+# 5,000 fine), validated
 # at 10 evenly spaced checkpoints; the report draws the curve (plots/learning_curve.png)
 # and says per network whether validation had stopped rising.
 # Deeper or shallower training: --profile freeze16 / freeze8 (each is its own run).

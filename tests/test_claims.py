@@ -289,3 +289,18 @@ def test_cli_prints_and_writes_the_table(tmp_path, capsys):
     printed = capsys.readouterr().out
     assert printed.startswith("| claim | verdict | evidence | folder |")
     assert out.read_text() in printed and "Holm" in out.read_text()
+
+
+def test_settings_note_names_each_stage_where_they_differ():
+    from vprbench.claims.paper import settings_note
+
+    stages = {"coarse": {"triplets": 10000, "lr": 0.001, "freeze": 16},
+              "fine": {"triplets": 5000, "lr": 0.0003, "freeze": 16}}  # fmt: skip
+    note = settings_note({"protocol": {"training": stages}, "profile": None})
+    assert "coarse 10,000 / fine 5,000 triplets per network (paper: 50,000)" in note
+    assert "learning rate coarse 0.001 / fine 0.0003 (paper: 0.001)" in note
+    assert "the first 16 backbone units frozen (paper: all trained)" in note
+    paper = {s: {"triplets": 50000, "lr": 0.001, "freeze": 0} for s in ("coarse", "fine")}
+    assert settings_note({"protocol": {"training": paper}, "profile": "paper"}) == (
+        "profile paper: the paper's settings."
+    )

@@ -78,14 +78,31 @@ def settings_note(manifest: dict[str, Any]) -> str:
         parts.append(f"images {params['height']}x{params['width']} (the paper states no size)")
     if dataset.get("adapter") == "synthetic":
         parts.append("the synthetic world (paper: COLD FR-A and others)")
-    coarse = (protocol.get("training") or {}).get("coarse") or {}
-    if coarse.get("triplets") not in (None, 50000):
-        parts.append(f"{coarse['triplets']:,} triplets per network (paper: 50,000)")
-    if coarse.get("freeze"):
-        parts.append(f"the first {coarse['freeze']} backbone units frozen (paper: all trained)")
+    training = protocol.get("training") or {}
+    stages = {s: training.get(s) or {} for s in ("coarse", "fine")}
+    triplets = _per_stage(stages, "triplets", 50000, "{:,}")
+    if triplets:
+        parts.append(f"{triplets} triplets per network (paper: 50,000)")
+    rate = _per_stage(stages, "lr", 0.001, "{:g}")
+    if rate:
+        parts.append(f"learning rate {rate} (paper: 0.001)")
+    frozen = _per_stage(stages, "freeze", 0, "{}")
+    if frozen:
+        parts.append(f"the first {frozen} backbone units frozen (paper: all trained)")
     profile = manifest.get("profile")
     which = f"profile {profile}" if profile else "the protocol's defaults"
     return f"{which}: " + ("; ".join(parts) if parts else "the paper's settings") + "."
+
+
+def _per_stage(stages: dict[str, dict[str, Any]], key: str, papers: Any, form: str) -> str:
+    """A training setting that is not the paper's: its value when both stages share it,
+    else "coarse X / fine Y"; "" when every stage has the paper's (or none says)."""
+    values = {s: conf[key] for s, conf in stages.items() if conf.get(key) is not None}
+    if all(v == papers for v in values.values()):
+        return ""
+    if len(set(values.values())) == 1:
+        return form.format(next(iter(values.values())))
+    return " / ".join(f"{s} {form.format(v)}" for s, v in values.items())
 
 
 def _describer_names(describers: list[Any]) -> list[str]:
