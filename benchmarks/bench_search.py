@@ -339,6 +339,7 @@ def main() -> None:
         help="only the crossover sweep (--sweep-sizes x --sweep-queries) that sets auto's "
         "thresholds",
     )  # fmt: skip
+    parser.add_argument("--no-sweep", action="store_true", help="only the size tables")
     parser.add_argument("--sweep-sizes", default="1000,3000,10000,30000,100000,300000")
     parser.add_argument("--sweep-queries", default="1,5,12,20,50,200,1000")
     parser.add_argument(
@@ -371,8 +372,9 @@ def main() -> None:
           f"threads {args.threads}; OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
           f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")  # fmt: skip
-    sweep(args, rng)
-    print()
+    if not args.no_sweep:
+        sweep(args, rng)
+        print()
     if args.sweep:
         return
     rows = []
