@@ -205,6 +205,10 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
                 np.argsort(d, kind="stable")[:K]
 
         add("global", "per-query float64 (before)", per_query_float64, n=n_old)
+    # the global modes' rounds end here, so their indexes are freed before the hierarchical
+    # ones are built (all of one size at once: about 24 GB at 1e6 rows)
+    more_rounds()
+    index.reset()  # frees faiss's copy of the map
     for backend in ("faiss", "numpy"):
         add("hierarchical", f"vprbench ({backend})",
             lambda b=backend: localize_hierarchical(
@@ -217,7 +221,6 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
         del built
     add("hierarchical", "faiss flat per room", faiss_rooms(qc, qf, reps, rooms, base, args.rooms))
     more_rounds()
-    index.reset()  # frees faiss's copy of the map
     if args.no_approx or size < 10_000:
         return rows
     for kind in ("hnsw", "ivf") if size <= args.hnsw_max else ("ivf",):
