@@ -37,7 +37,7 @@ losses:
   seeds: null
 training:
   coarse:
-    triplets: 5000
+    triplets: 10000
     params: paper
     batch_size: null
     optimizer: sgd
@@ -47,7 +47,8 @@ training:
     freeze: 16
     bn: frozen
     cache_frozen: true
-    checkpoints: 5
+    checkpoints: 10
+    sampler: room
     r_pos: 0.4
     r_neg: 0.4
     adapt_radius: true
@@ -56,13 +57,14 @@ training:
     params: paper
     batch_size: null
     optimizer: sgd
-    lr: 0.001
+    lr: 0.0003
     momentum: 0.9
     weight_decay: 0.0
     freeze: 16
     bn: frozen
     cache_frozen: true
     checkpoints: 5
+    sampler: room
     r_pos: 0.4
     r_neg: 0.4
     adapt_radius: true
@@ -93,9 +95,16 @@ localization:
   h1: 0.5
   h2: 0.1
   confidence:
-    kind: softmax
-    temperature: 0.05
+    kind: softmax-median
+    temperature: 0.075
   k: 5
+  index:
+    kind: exact
+    m: 32
+    ef_construction: 40
+    ef_search: 64
+    nlist: null
+    nprobe: 16
 describe:
   backend: auto
   threads: null
@@ -113,3 +122,4 @@ profiles:
     training.fine.triplets: 50000
     training.coarse.freeze: 0
     training.fine.freeze: 0
+    training.fine.lr: 0.001
