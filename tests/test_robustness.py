@@ -3,6 +3,8 @@ degradation figures drawn from them."""
 
 from __future__ import annotations
 
+import itertools
+
 import matplotlib
 
 matplotlib.use("Agg")
@@ -313,6 +315,36 @@ def test_degradation_lines_and_bands_follow_the_levels():
     np.testing.assert_allclose(first.get_ydata(), [90, 70, 50])
     np.testing.assert_allclose(coarse.lines[0].get_ydata(), [85, 65, 45])
     assert first.get_color() != fine.lines[1].get_color()  # a colour per model
+    plt.close(fig)
+
+
+def test_level_labels_at_another_width_do_not_overlap():
+    """Blur kernels 1, 3, 7, 11 px @ 512 at 256 columns: labels like "3 px @ 512 (1 px
+    here)" on the actual level positions, where 1 and 3 sit close together."""
+    from vprbench.perturb import build_perturbation
+
+    levels = [1.0, 3.0, 7.0, 11.0]
+    rows = _sweep_summary()
+    rows = rows[rows["perturbation"] == "motion_blur"]
+    rows = pd.concat(
+        [
+            rows[rows["level"] == old].assign(level=new)
+            for old, new in zip([1.0, 9.0, 31.0, 31.0], levels, strict=True)
+        ]
+    )
+    text = {
+        lv: build_perturbation("motion_blur", lv, relative_to=512).level_text(256) for lv in levels
+    }
+    assert text[3.0] == "3 px @ 512 (1 px here)"
+    fig = degradation_figure(rows, "t", "level", tick_text=text)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    for ax in fig.axes:
+        labels = ax.get_xticklabels()
+        assert [t.get_text() for t in labels][1] == "3 px @ 512\n(1 px here)"
+        boxes = [t.get_window_extent(renderer) for t in labels]
+        for a, b in itertools.pairwise(boxes):
+            assert a.x1 < b.x0, "neighbouring tick labels overlap"
     plt.close(fig)
 
 

@@ -194,12 +194,15 @@ def _sweep_outputs(
             prints = {env: d["fingerprint"] for env, d in state.get("datasets", {}).items()}
             files += write_suite(summary, out_dir, prints, state.setdefault("warnings", []))
         if plots:
-            from vprbench.report.degradation import level_texts, plot_degradation, plot_examples
+            from vprbench.report.degradation import (
+                plot_degradation,
+                plot_examples,
+                sweep_level_texts,
+            )
 
-            # a level given at another width is labelled with its pixels here too
-            params = protocol.dataset.params
-            width = params.get("width") or (params.get("size") or [None, None])[1]
-            ticks = level_texts(protocol.sweep.perturbations, width)
+            ticks = sweep_level_texts(
+                protocol
+            )  # a level given at another width: its pixels here too
             files += index.produce(
                 "degradation",
                 summary,

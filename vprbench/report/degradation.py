@@ -124,6 +124,14 @@ def level_label(perturbation: str) -> str:
     return f"{perturbation}: {label}" if label != "level" else f"{perturbation} level"
 
 
+def sweep_level_texts(protocol: Any) -> dict[str, dict[float, str]]:
+    """:func:`level_texts` of a protocol's sweep at the width its dataset renders (the run
+    and ``vprbench report --redraw`` label a folder's levels alike)."""
+    params = protocol.dataset.params
+    width = params.get("width") or (params.get("size") or [None, None])[1]
+    return level_texts(protocol.sweep.perturbations, width)
+
+
 def level_texts(axes: Any, width: int | None) -> dict[str, dict[float, str]]:
     """perturbation -> level -> its label, for the axes whose perturbation labels its own
     levels (``level_text``: "128 px @ 512 (64 px here)" for a level given at another
@@ -260,6 +268,8 @@ def _figure(
     }
     named = lines if color_by == "line" else conditions
     palette = {k: OKABE_ITO[i % len(OKABE_ITO)] for i, k in enumerate(named)}
+    tick_labels = [_two_lines(text) for text in ticks[1]]
+    tick_font = {"fontsize": 8} if any("\n" in text for text in tick_labels) else {}
     fig, axes = plt.subplots(
         len(panels), len(metrics), figsize=(5.5 * len(metrics), 4 * len(panels)), squeeze=False
     )
@@ -273,7 +283,7 @@ def _figure(
                 color = palette[line if color_by == "line" else condition]
                 _draw_line(ax, group, metric, color, style, marker)
             ax.set(xlabel=xlabel, ylabel=label, ylim=(0, 100))
-            ax.set_xticks(list(ticks[0]), list(ticks[1]))
+            ax.set_xticks(list(ticks[0]), tick_labels, **tick_font)
             ax.set_title(f"({letter}) {title}, {label.split(':')[0]}", fontsize=10)
             ax.grid(alpha=0.3)
     if color_by == "line":
@@ -292,6 +302,13 @@ def _figure(
     # outside the panels, on the right: the saved figure's tight box grows to hold it
     fig.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.0, 0.97), frameon=False)
     return fig
+
+
+def _two_lines(text: str) -> str:
+    """ "128 px @ 512 (64 px here)" as "128 px @ 512" over "(64 px here)": on one line,
+    the labels of levels as close as blur kernels 1 and 3 run into each other."""
+    head, sep, tail = text.partition(" (")
+    return f"{head}\n({tail}" if sep else text
 
 
 def _draw_line(ax, group: pd.DataFrame, metric: str, color, style: str, marker: str) -> None:

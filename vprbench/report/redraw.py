@@ -44,7 +44,7 @@ def redraw(results_dir: Path) -> list[Path]:
     if list(plots.glob("degradation_*.png")):
         from vprbench.report.degradation import plot_degradation
 
-        written += plot_degradation(summary, plots)
+        written += plot_degradation(summary, plots, tick_text=_level_texts(manifest))
     if (plots / "train_size.png").is_file():
         from vprbench.report.degradation import plot_train_size
 
@@ -67,6 +67,21 @@ def redraw(results_dir: Path) -> list[Path]:
     if manifest.get("protocol_hash"):  # results.json, as a run of this version writes it
         written.append(write_results_json(results_dir / "results.json", summary, manifest))
     return written
+
+
+def _level_texts(manifest: dict[str, Any]) -> dict[str, dict[float, str]] | None:
+    """The run's level labels ("128 px @ 512 (64 px here)"), from the protocol it ran; None
+    (plain numbers) for a manifest without one or with one this version cannot read."""
+    from vprbench.errors import VPRBenchError
+    from vprbench.protocol import parse_schema
+    from vprbench.report.degradation import sweep_level_texts
+
+    if not isinstance(manifest.get("protocol"), dict):
+        return None
+    try:
+        return sweep_level_texts(parse_schema(manifest["protocol"], "manifest.json"))
+    except VPRBenchError:
+        return None
 
 
 def _conditions(rows: pd.DataFrame, setting: dict[str, Any]) -> list[str]:
