@@ -114,6 +114,20 @@ def test_fine_tuning_changes_the_model_and_rerun_never_retrains(trained):
     assert s.loc["none", "n_queries"] == s.loc["CV_TL->LT", "n_queries"]
 
 
+@pytest.mark.slow
+def test_a_resumed_run_still_names_who_trained_its_networks(trained):
+    """Every cell finished before: the manifest's training block comes from the cells'
+    sealed sidecars (the networks are not even loaded), not an empty {}."""
+    root, first = trained
+    again = run_protocol(parse_protocol(TRAINED), results_root=root, progress=False)
+    assert sorted(again.manifest["cells_resumed"]) == sorted(set(first.summary["cell"]))
+    assert again.manifest["training"].keys() == first.manifest["training"].keys()
+    for name, entry in again.manifest["training"].items():
+        before = first.manifest["training"][name]
+        for key in ("checkpoint", "fingerprint", "trained_on", "loss_spec", "triplets"):
+            assert entry[key] == before[key], (name, key)
+
+
 def test_holdout_validation_is_every_kth_map_image_and_disjoint(tmp_path):
     places = ADAPTERS.get("synthetic").load("synth-office-a", WORLD, tmp_path)
     map_rows = places.table[places.table["role"] == "map"].reset_index(drop=True)

@@ -120,6 +120,8 @@ def finished_cell(
         return None
     for name, entry in (meta.get("describe") or {}).items():
         add_timing(state, name, entry)
+    for name, entry in (meta.get("training") or {}).items():
+        state["training"].setdefault(name, entry)  # the networks behind resumed records
     return records
 
 

@@ -246,7 +246,12 @@ def run_environment(
         # which checkpoint made these records, by content, beside them
         labels = {getattr(cell.describers, s).label for s in cell.stages}
         weights = {k: v["sha256"] for k, v in state["weights"].items() if k in labels}
-        write_cell_records(path, records, tag, cell.cell_id, describe=timing, weights=weights)
+        # and who trained its networks: a resumed run's manifest still names them
+        names = [models.network_name(cell, s) for s in cell.stages]
+        trained = {n: models.info[n] for n in names if n in models.info}
+        write_cell_records(
+            path, records, tag, cell.cell_id, describe=timing, weights=weights, training=trained
+        )
         # what a rerun reads back, not the frame in memory: the outputs drawn from them
         # (their index digests) must not depend on whether a cell was computed or resumed
         # (a single-step cell's room outcomes are None in memory, NaN read back)

@@ -82,6 +82,14 @@ class Models:
              cell.train_size, cell.seed]
         )  # fmt: skip
 
+    @staticmethod
+    def network_name(cell: Cell, stage: str) -> str:
+        """The name a trained network goes by in the manifest's ``training`` block."""
+        return (
+            f"{cell.model} [{stage}] {cell.setting.environment} n={cell.train_size} "
+            f"seed={cell.seed}"
+        )
+
     def untrained(self, conf: Any) -> Describer:
         if conf.label not in self.base:
             self.base[conf.label] = self._shared(
@@ -131,7 +139,7 @@ class Models:
             checkpoint_root=self.root, device=self.protocol.device, progress=self.progress,
         )  # fmt: skip
         log.info("fine-tuning %s: finished in %.1f s", name, time.perf_counter() - start)
-        self.info[f"{name} seed={cell.seed}"] = model.info
+        self.info[self.network_name(cell, stage)] = model.info
         return model.describer
 
     def done(self, cell: Cell) -> None:
