@@ -22,6 +22,21 @@ def test_redrawing_a_shipped_folder_reproduces_its_files_byte_for_byte(tmp_path)
         assert (folder / name).read_bytes() == (SHIPPED / name).read_bytes(), name
 
 
+@pytest.mark.parametrize(
+    "name", ["exp1_losses", "exp2_robustness", "exp3_environments", "exp1_train_size"]
+)
+def test_redrawing_each_shipped_experiment_reproduces_its_figures(tmp_path, name):
+    """The run and the redraw draw alike: the degradation curves keep the run's level
+    labels ("128 px @ 512 (64 px here)"), read back from the manifest's protocol."""
+    shipped = SHIPPED.parent / name
+    folder = tmp_path / name
+    shutil.copytree(shipped, folder)
+    written = sorted(path.relative_to(folder).as_posix() for path in redraw(folder))
+    assert any(name.startswith("plots/") for name in written)
+    for name in written:
+        assert (folder / name).read_bytes() == (shipped / name).read_bytes(), name
+
+
 def test_redraw_refuses_a_folder_without_a_summary(tmp_path, capsys):
     with pytest.raises(ReportError, match="not a vprbench results folder"):
         redraw(tmp_path)
