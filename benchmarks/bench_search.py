@@ -9,9 +9,9 @@ has near neighbours, like a real query), k = 5. Per map size it times, for all q
 at once:
 
 - ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
-  the numpy backend (``auto``, what a run uses, picks numpy for indexes under 20,000
-  rows: the ratio table's last column; float32 batches, float64 re-rank of the
-  shortlist), index build included; ``index prebuilt``: the same search on a built
+  the numpy backend and ``auto`` (what a run uses: it picks per batch by the index's
+  rows and the batch's queries, ``vprbench.search.faiss_batch``; the ratio table's last
+  column; float32 batches, float64 re-rank of the shortlist), index build included; ``index prebuilt``: the same search on a built
   index (``FlatIndex``, or ``RoomIndex`` through ``search_hierarchical``: what a
   run's ``search_ms`` times);
 - ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
