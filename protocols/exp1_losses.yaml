@@ -23,22 +23,21 @@ map: {conditions: [cloudy]}
 queries: {conditions: [cloudy, night, sunny]}
 describers:
   - efficientnet-lite0
-# The rows the paper's claims rest on run with 3 seeds (training triplets and order):
-# the baseline (untrained; single-step and hierarchical, identical across seeds on clean
-# images), the best single loss (LT: the paper's best single loss on the coarse stage,
-# within 0.01 of SH on the fine one) and the three curricula. That is 2 x (6 + 4 x 3) = 36
-# networks instead of 20: about 1.8x the single-seed run's training time (estimated from
-# the network count; not measured in this session; the paper's N = 4 for most losses,
-# against 8 before, also means twice the steps of half the size for those networks).
+# Every loss runs with 3 seeds (training triplets and order): the claims of Tables 4
+# and 5 compare each curriculum with every single loss, and one training run has no
+# run-to-run variance to test against (its spread is larger than the paper's effects:
+# docs/training.md). The baseline (untrained; single-step and hierarchical) is identical
+# across seeds on clean images. That is 2 x 10 x 3 = 60 networks: about 2 h 20 min here
+# (36 of them took 79 min of a 88-min run on 2026-12-21).
 losses:
   - {name: none, seeds: [0, 1, 2]}   # the untrained (ImageNet) baseline
-  - TL
-  - LE
+  - {name: TL, seeds: [0, 1, 2]}
+  - {name: LE, seeds: [0, 1, 2]}
   - {name: LT, seeds: [0, 1, 2]}
-  - SH
-  - BH
-  - CL
-  - AL
+  - {name: SH, seeds: [0, 1, 2]}
+  - {name: BH, seeds: [0, 1, 2]}
+  - {name: CL, seeds: [0, 1, 2]}
+  - {name: AL, seeds: [0, 1, 2]}
   - {name: CV_TL->LT, seeds: [0, 1, 2]}
   - {name: CV_TL->BH, seeds: [0, 1, 2]}
   - {name: CV_LT->BH, seeds: [0, 1, 2]}
