@@ -37,11 +37,17 @@ losses:
 - coarse: TL
   fine: TL
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: LE
   fine: LE
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: LT
   fine: LT
   label: null
@@ -52,19 +58,31 @@ losses:
 - coarse: SH
   fine: SH
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: BH
   fine: BH
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: CL
   fine: CL
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: AL
   fine: AL
   label: null
-  seeds: null
+  seeds:
+  - 0
+  - 1
+  - 2
 - coarse: CV_TL->LT
   fine: CV_TL->LT
   label: null
