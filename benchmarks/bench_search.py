@@ -11,9 +11,9 @@ at once:
 - ``vprbench global`` / ``vprbench hierarchical``: vprbench.localize with the faiss and
   the numpy backend and ``auto`` (what a run uses: it picks per batch by the index's
   rows and the batch's queries, ``vprbench.search.faiss_batch``; the ratio table's last
-  column; float32 batches, float64 re-rank of the shortlist), index build included; ``index prebuilt``: the same search on a built
-  index (``FlatIndex``, or ``RoomIndex`` through ``search_hierarchical``: what a
-  run's ``search_ms`` times);
+  column; float32 batches, float64 re-rank of the shortlist), index build included;
+  ``index prebuilt``: the same search on a built index (``FlatIndex``, or ``RoomIndex``
+  through ``search_hierarchical``: what a run's ``search_ms`` times);
 - ``faiss flat``: faiss ``IndexFlatIP.search`` of the same queries (no re-rank) and, for
   the hierarchical rule, the same rule written directly on one faiss flat index per
   room; ``numpy``: one float32 matmul per batch + ``argpartition``;
@@ -28,6 +28,9 @@ at once:
 ms/query is wall time divided by queries (amortised, index build excluded);
 "peak MB" is the largest resident-memory growth above the start of that step (sampled
 every 2 ms), so the map itself is not counted.
+
+Where faiss and numpy cross, and the thresholds of ``auto``'s rule fitted to it:
+``benchmarks/bench_search_rule.py``.
 """
 
 from __future__ import annotations
@@ -237,95 +240,6 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
     return rows
 
 
-def per_call(fn, budget: float = 0.05):
-    """``fn`` repeated enough to take about ``budget`` seconds per sample (a 1-query call
-    is too short to time alone); returns (callable, repeats)."""
-    start = time.perf_counter()
-    fn()
-    reps = max(1, min(1000, int(budget / max(time.perf_counter() - start, 1e-6))))
-
-    def run():
-        for _ in range(reps):
-            fn()
-
-    return run, reps
-
-
-def interleaved(fns: dict, rounds: int) -> dict:
-    """Seconds of each ``fns[name]()`` over ``rounds`` rounds, the names interleaved in
-    each round (so a change of load hits every mode alike)."""
-    times: dict = {name: [] for name in fns}
-    names = list(fns)
-    for r in range(rounds):
-        # each round starts one mode later: no mode always runs on the caches another warmed
-        for name in names[r % len(names) :] + names[: r % len(names)]:
-            start = time.perf_counter()
-            fns[name]()
-            times[name].append(time.perf_counter() - start)
-    return times
-
-
-def sweep(args: argparse.Namespace, rng: np.random.Generator) -> None:
-    """Where faiss and numpy cross: one index (the map, or one room: a room index is the
-    same FlatIndex) of each size against batches of each query count, both paths forced,
-    against what ``auto`` does and the bare baselines."""
-    import faiss
-
-    from vprbench.search import faiss_batch
-
-    sizes = [int(v) for v in args.sweep_sizes.split(",")]
-    counts = [int(v) for v in args.sweep_queries.split(",")]
-    print(f"sweep: D = {args.dim}, k = {K}, {args.rounds} interleaved rounds, ms per query "
-          "(median, min); shortlist + float64 re-rank on a prebuilt index, as a run times "
-          "search_ms (a room index is the same FlatIndex: rows = the room's, queries = "
-          "those sent to it)")  # fmt: skip
-    print()
-    print("| rows | queries | faiss path | numpy path | auto | auto picks | picked / faster "
-          "| auto / faster | bare faiss search | bare numpy matmul |")  # fmt: skip
-    print("|--:|--:|--:|--:|--:|---|--:|--:|--:|--:|")
-    for size in sizes:
-        base = unit(rng.standard_normal((size, args.dim), dtype=np.float32))
-        with_faiss = FlatIndex(base, "faiss", args.batch)
-        with_numpy = FlatIndex(base, "numpy", args.batch)
-        auto = FlatIndex(base, "auto", args.batch)
-        bare = faiss.IndexFlatIP(args.dim)
-        bare.add(base)
-        for n_q in counts:
-            picks = rng.choice(size, n_q, replace=n_q > size)
-            q = unit(base[picks] + rng.standard_normal((n_q, args.dim), dtype=np.float32) * 0.03)
-
-            def ours(index, q=q):
-                def run():
-                    rerank_many(q, index.shortlist(q, K), index.base, K)
-
-                return run
-
-            fns = {
-                "faiss": ours(with_faiss),
-                "numpy": ours(with_numpy),
-                "auto": ours(auto),
-                "bare faiss": lambda q=q, index=bare: index.search(q, K),
-                "bare numpy": lambda q=q, b=base: numpy_topk(q, b, args.batch),
-            }
-            reps = {}
-            for name in list(fns):
-                fns[name], reps[name] = per_call(fns[name])
-            times = interleaved(fns, args.rounds)
-            ms = {n: [t * 1e3 / (reps[n] * n_q) for t in v] for n, v in times.items()}
-            med = {n: float(np.median(v)) for n, v in ms.items()}
-            pick = "faiss" if auto.backend == "auto" and faiss_batch(size, n_q) else "numpy"
-            cell = {n: f"{med[n]:.4f} ({min(ms[n]):.4f})" for n in ms}
-            faster = min(med["faiss"], med["numpy"])
-            # auto runs exactly the code of the path it picks, so "picked / faster" (from
-            # the forced paths' medians) is the bar; "auto / faster" adds auto's own noise
-            print(
-                f"| {size:,} | {n_q} | {cell['faiss']} | {cell['numpy']} | {cell['auto']} | "
-                f"{pick} | {med[pick] / faster:.2f} | {med['auto'] / faster:.2f} | "
-                f"{cell['bare faiss']} | {cell['bare numpy']} |"
-            )
-        bare.reset()  # frees its copy of the map before the next size
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="1000,10000,100000")
@@ -338,17 +252,9 @@ def main() -> None:
     parser.add_argument("--hnsw-max", type=int, default=100_000, help="largest map for hnsw")
     parser.add_argument("--rounds", type=int, default=5, help="interleaved rounds per mode")
     parser.add_argument(
-        "--sweep", action="store_true",
-        help="only the crossover sweep (--sweep-sizes x --sweep-queries) that sets auto's "
-        "thresholds",
-    )  # fmt: skip
-    parser.add_argument("--no-sweep", action="store_true", help="only the size tables")
-    parser.add_argument("--sweep-sizes", default="1000,3000,10000,30000,100000,300000")
-    parser.add_argument("--sweep-queries", default="1,5,12,20,50,200,1000")
-    parser.add_argument(
         "--big", action="store_true",
-        help="add 1,000,000 rows to --sizes/--sweep-sizes (about 2 GB for the map, its "
-        "faiss copy and a batch's scores)",
+        help="add 1,000,000 rows to --sizes (about 2 GB for the map, its faiss copy and a "
+        "batch's scores)",
     )  # fmt: skip
     parser.add_argument(
         "--quick", action="store_true",
@@ -356,15 +262,10 @@ def main() -> None:
     )  # fmt: skip
     args = parser.parse_args()
     if args.quick:
-        args.sizes, args.sweep_sizes, args.sweep_queries = (
-            "1000,10000",
-            "1000,10000,100000",
-            "1,12,200",
-        )
+        args.sizes = "1000,10000"
         args.rounds, args.no_approx, args.queries = 3, True, 200
     if args.big:
         args.sizes += ",1000000" if "1000000" not in args.sizes else ""
-        args.sweep_sizes += ",1000000"
 
     import faiss
 
@@ -375,11 +276,6 @@ def main() -> None:
           f"threads {args.threads}; OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
           f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")  # fmt: skip
-    if not args.no_sweep:
-        sweep(args, rng)
-        print()
-    if args.sweep:
-        return
     rows = []
     for size in (int(s) for s in args.sizes.split(",")):
         rows.extend(bench_size(size, args, rng))

@@ -184,12 +184,18 @@ def test_candidates_padded_keeps_each_querys_rows_in_order():
     assert padded.tolist() == [[5, 1, 9], [-1, -1, -1], [4, -1, -1]]
 
 
-def test_auto_builds_a_faiss_index_and_the_named_backends_are_kept():
-    from vprbench.search import resolve_backend
+def test_auto_builds_a_faiss_index_only_where_a_batch_can_use_it(monkeypatch):
+    import vprbench.search as s
 
-    assert resolve_backend("auto", 10) == "auto" and resolve_backend("auto", 10**7) == "auto"
-    assert resolve_backend("numpy", 10**7) == "numpy"
-    assert resolve_backend("faiss", 10) == "faiss"
+    small = s.SMALL_INDEX_ROWS
+    # under SMALL_INDEX_ROWS no batch goes to faiss, so no faiss copy of the map is made
+    assert s.resolve_backend("auto", small - 1) == "numpy"
+    assert s.resolve_backend("auto", small) == "auto" and s.resolve_backend("auto") == "auto"
+    assert s.resolve_backend("numpy", 10**7) == "numpy"
+    assert s.resolve_backend("faiss", 10) == "faiss"
+    assert FlatIndex(np.eye(3, dtype=np.float32))._faiss is None
+    assert FlatIndex(np.eye(3, dtype=np.float32), "faiss")._faiss is not None
+    monkeypatch.setattr(s, "SMALL_INDEX_ROWS", 3)
     assert FlatIndex(np.eye(3, dtype=np.float32))._faiss is not None
     assert FlatIndex(np.eye(3, dtype=np.float32), "numpy")._faiss is None
 
@@ -204,20 +210,21 @@ def test_auto_falls_back_to_numpy_without_faiss(monkeypatch):
 
 
 def test_which_path_auto_scores_a_batch_with():
-    """The measured rule (docs/benchmarks.md): numpy for one query at any size and for any
-    batch on a small index; faiss from MID_INDEX_FAISS_QUERIES queries on a mid-size
-    index (a room of a large map) and from 2 on a large one."""
+    """The measured rule (docs/benchmarks.md): numpy under FAISS_MIN_QUERIES queries at any
+    size and for any batch on a small index; faiss from MID_INDEX_FAISS_QUERIES queries on
+    a mid-size index (a room of a large map) and from FAISS_MIN_QUERIES on a large one."""
     import vprbench.search as s
 
-    small, large, mid_q, faiss_batch = (
-        s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES, s.faiss_batch
+    small, large, mid_q, min_q, faiss_batch = (
+        s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES,
+        s.FAISS_MIN_QUERIES, s.faiss_batch,
     )  # fmt: skip
-    assert small < large
+    assert small <= large and 1 <= min_q <= mid_q
     for rows in (10, small, large, 10**6):
-        assert not faiss_batch(rows, 1)
+        assert not faiss_batch(rows, min_q - 1)
     assert not faiss_batch(small - 1, 1000) and faiss_batch(small, 1000)
     assert not faiss_batch(large - 1, mid_q - 1) and faiss_batch(large - 1, mid_q)
-    assert faiss_batch(large, 2) and faiss_batch(10**6, 1000)
+    assert faiss_batch(large, min_q) and faiss_batch(10**6, 1000)
     # 1e6 rows in 16 rooms, 200 queries: 62,500 rows per room, ~12 queries each -> faiss
     assert faiss_batch(10**6 // 16, 12)
 

@@ -29,13 +29,16 @@ from vprbench.errors import VPRBenchError
 
 BACKENDS = ("auto", "faiss", "numpy")
 SCORE_BUDGET_BYTES = 64 * 2**20  # numpy backend: score matrix of one batch at most
-#: ``auto``'s rule (:func:`faiss_batch`), from ``benchmarks/bench_search.py --sweep`` on
-#: the 2-core development machine, quiet and with the other core busy (docs/benchmarks.md,
-#: "Exact search"): numpy for one query and for indexes under SMALL_INDEX_ROWS rows;
-#: faiss from MID_INDEX_FAISS_QUERIES queries up to LARGE_INDEX_ROWS rows, from 2 above.
-SMALL_INDEX_ROWS = 5_000
-LARGE_INDEX_ROWS = 50_000
-MID_INDEX_FAISS_QUERIES = 5
+#: ``auto``'s rule (:func:`faiss_batch`): the thresholds that ``bench_search_rule.py fit``
+#: (benchmarks/) scores best over seven sweeps on two instances of the 2-core development
+#: VM, quiet and with the other core busy (docs/benchmarks.md, "Exact search"): numpy
+#: for batches under FAISS_MIN_QUERIES queries and for indexes under SMALL_INDEX_ROWS rows;
+#: faiss from MID_INDEX_FAISS_QUERIES queries up to LARGE_INDEX_ROWS rows, from
+#: FAISS_MIN_QUERIES above.
+SMALL_INDEX_ROWS = 10_000
+LARGE_INDEX_ROWS = 300_000
+MID_INDEX_FAISS_QUERIES = 12
+FAISS_MIN_QUERIES = 2
 _UNIT = 2.0**-24  # float32 unit roundoff
 
 
@@ -49,11 +52,14 @@ def faiss_available() -> bool:
 
 def resolve_backend(backend: str, rows: int | None = None) -> str:
     """The backend an index of ``rows`` rows is built for: ``auto`` builds a faiss index
-    when faiss imports (and picks faiss or numpy per batch, :func:`faiss_batch`), numpy
-    otherwise; ``faiss`` and ``numpy`` score every batch with that one. All rank alike."""
+    when faiss imports and the index is large enough for :func:`faiss_batch` to pick it
+    (then picks faiss or numpy per batch), numpy otherwise; ``faiss`` and ``numpy`` score
+    every batch with that one. All rank alike."""
     if backend not in BACKENDS:
         raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
     if backend == "auto":
+        if rows is not None and rows < SMALL_INDEX_ROWS:
+            return "numpy"  # no batch would go to faiss: its copy of the map is waste
         return "auto" if faiss_available() else "numpy"
     if backend == "faiss" and not faiss_available():
         raise VPRBenchError("search backend faiss requested but faiss is not installed")
@@ -64,11 +70,11 @@ def faiss_batch(rows: int, queries: int) -> bool:
     """Whether ``auto`` scores a batch of ``queries`` against an index of ``rows`` rows
     with faiss (else numpy; the same shortlist either way). Faiss scans a batch of
     fewer than 20 queries without BLAS, splitting the queries over its threads: one
-    query runs on one core while numpy's matrix-vector product uses both (numpy 1.7-2.9x
-    faster from 1e5 rows), and on a small index its threads wait on a busy core (up to
-    15x numpy's time with the other core busy, against at most 2x faster when quiet); a
-    few queries on a large index are faster in its single pass than in numpy's matmul."""
-    if queries < 2 or rows < SMALL_INDEX_ROWS:
+    query runs on one core while numpy's matrix-vector product uses both (numpy 2.3x
+    faster at 1e6 rows), and on a small index the two libraries' thread pools wait on
+    each other and on a busy core; from a dozen queries on a mid-size index, and a few
+    on a large one, faiss's single pass is faster than numpy's matmul."""
+    if queries < FAISS_MIN_QUERIES or rows < SMALL_INDEX_ROWS:
         return False
     return rows >= LARGE_INDEX_ROWS or queries >= MID_INDEX_FAISS_QUERIES
 
