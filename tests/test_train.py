@@ -391,7 +391,7 @@ def test_checkpoint_written_atomically(toy, tmp_path: Path, monkeypatch) -> None
     real_save = torch.save
 
     def broken_save(obj, f) -> None:  # writes half a file, then dies
-        Path(f).write_bytes(b"partial")
+        f.write(b"partial")
         raise OSError("disk full")
 
     monkeypatch.setattr(torch, "save", broken_save)
@@ -408,6 +408,19 @@ def test_checkpoint_written_atomically(toy, tmp_path: Path, monkeypatch) -> None
         "step_000004.pt",
         "step_000005.pt",
     ]
+
+
+def test_one_training_writes_the_same_checkpoint_bytes_twice(toy, tmp_path: Path) -> None:
+    # the atomic write's temporary file name must not reach the archive (torch names the
+    # zip's folder after a path it is given)
+    images, triplets = toy
+    runs = []
+    for name in ("a", "b"):
+        torch.manual_seed(0)
+        result = train(tiny_model(), images, triplets[:24], build_loss("TL"), batch_size=8,
+                       checkpoint_dir=tmp_path / name, checkpoint_every=2, seed=3)  # fmt: skip
+        runs.append([p.read_bytes() for p in result.checkpoints])
+    assert len(runs[0]) == 2 and runs[0] == runs[1]
 
 
 def test_train_input_errors(toy) -> None:

@@ -200,9 +200,8 @@ def _sweep_outputs(
                 sweep_level_texts,
             )
 
-            ticks = sweep_level_texts(
-                protocol
-            )  # a level given at another width: its pixels here too
+            # a level given at another width: its pixels here too
+            ticks = sweep_level_texts(protocol)
             files += index.produce(
                 "degradation",
                 summary,

@@ -117,7 +117,10 @@ def save_checkpoint(checkpoint_dir: Path, step: int, state: dict[str, Any]) -> N
     digest: list[str] = []
 
     def write(tmp: Path) -> None:
-        torch.save(state, tmp)
+        # through a file object, torch names the archive's folder "archive", not after the
+        # temporary file, so one state always gives the same bytes
+        with open(tmp, "wb") as f:
+            torch.save(state, f)
         digest.append(file_sha256(tmp))  # of the bytes that are renamed into place
 
     write_atomic(path, write)
