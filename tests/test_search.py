@@ -248,12 +248,56 @@ def test_every_path_ranks_alike_and_auto_follows_its_rule(n_queries, monkeypatch
         calls.clear()
         assert search(queries, base, 7, backend=backend, batch_size=4).tolist() == want
         batches = [len(queries[i : i + 4]) for i in range(0, len(queries), 4)]
-        expected = {
-            "faiss": batches,
-            "numpy": [],
-            "auto": [b for b in batches if search_module.faiss_batch(len(base), b)],
-        }[backend]
+        # auto: one library for the whole call, by its first batch's size
+        auto = search_module.faiss_batch(len(base), batches[0])
+        expected = {"faiss": batches, "numpy": [], "auto": batches if auto else []}[backend]
         assert calls == expected, backend
+
+
+def test_a_search_over_several_indexes_uses_one_library():
+    import vprbench.search as s
+
+    small, large, mid_q = s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES
+    assert s.search_library([]) == "numpy" and s.search_library([(10**6, 0)]) == "numpy"
+    # 1e6 rows in 16 rooms, 200 queries: rooms of 62,500 rows get 11-14 queries each,
+    # which faiss_batch alone would split between the two libraries
+    rooms = [(10**6 // 16, q) for q in [11, 14] * 8]
+    assert {s.faiss_batch(r, q) for r, q in rooms} == {True, False}
+    assert s.search_library(rooms) == "faiss"
+    assert s.search_library([(small - 1, 1000)] * 4) == "numpy"
+    # the rows the average query meets: most queries go to one large room
+    assert s.search_library([(large, 100), (10, 1)]) == "faiss"
+    assert s.search_library([(large - 1, mid_q - 1)] * 3) == "numpy"
+
+
+def test_hierarchical_search_scores_every_room_with_one_library(monkeypatch):
+    import vprbench.search as search_module
+    from vprbench.localize import RoomIndex
+
+    rng = np.random.default_rng(9)
+    base = unit_rows(rng, 120, 8)
+    rooms = np.repeat(np.arange(4), 30)
+    queries = unit_rows(rng, 10, 8)
+    sent = [np.array([q % 4, (q + 1) % 4]) for q in range(10)]
+    monkeypatch.setattr(search_module, "SMALL_INDEX_ROWS", 10)
+    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 5)
+    seen = []
+    for name in ("_shortlist_faiss", "_shortlist_numpy"):
+        real = getattr(FlatIndex, name)
+        monkeypatch.setattr(
+            FlatIndex,
+            name,
+            lambda self, *a, real=real, name=name: seen.append(name) or real(self, *a),
+        )
+    index = RoomIndex(base, rooms, np.arange(4), "auto")
+    got = index.search(queries, sent, 3)
+    assert len(set(seen)) == 1 and len(seen) == 4  # 4 rooms, one library
+    # the same ranking as a forced library
+    seen.clear()
+    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 1000)
+    assert RoomIndex(base, rooms, np.arange(4), "numpy").search(queries, sent, 3).tolist() == (
+        got.tolist()
+    )
 
 
 def test_candidates_read_as_a_list_of_arrays_and_rerank_takes_either():

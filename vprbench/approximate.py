@@ -67,8 +67,10 @@ class ApproxIndex:
         self.nlist = ivf_lists(self.n, spec.nlist) if spec.kind == "ivf" else None
         self._index = _build(faiss, base32, spec, self.nlist) if self.n else None
 
-    def shortlist(self, queries: np.ndarray, k: int) -> Candidates:
-        """Per query, the (at most k) rows the index returns, ascending."""
+    def shortlist(self, queries: np.ndarray, k: int, library: str | None = None) -> Candidates:
+        """Per query, the (at most k) rows the index returns, ascending (``library`` is
+        the exact index's choice, :meth:`FlatIndex.shortlist`: an approximate index is
+        faiss's)."""
         q32 = np.ascontiguousarray(queries, dtype=np.float32)
         if self.n <= k:
             return Candidates.from_lists([np.arange(self.n)] * len(q32))

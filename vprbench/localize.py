@@ -35,7 +35,7 @@ import pandas as pd
 from vprbench.approximate import EXACT, IndexSpec, build_index, index_recall
 from vprbench.confidence import DEFAULT_KIND, confidence_rule, room_confidences
 from vprbench.errors import VPRBenchError
-from vprbench.search import Candidates, FlatIndex, ranks_within, rerank_many
+from vprbench.search import Candidates, FlatIndex, ranks_within, rerank_many, search_library
 
 
 def descriptor_distances(query: np.ndarray, ref: np.ndarray) -> np.ndarray:
@@ -128,9 +128,10 @@ class RoomIndex:
         slot_of = ranks_within(counts)
         room_of = np.concatenate(sent).astype(np.int64) if n_q else query_of
         query, slot, row = [query_of[:0]], [slot_of[:0]], [query_of[:0]]
-        for r in np.unique(room_of):
-            pick = np.flatnonzero(room_of == r)
-            found = self.indexes[r].shortlist(queries[query_of[pick]], k)
+        picks = {r: np.flatnonzero(room_of == r) for r in np.unique(room_of)}
+        library = search_library([(len(self.members[r]), len(p)) for r, p in picks.items()])
+        for r, pick in picks.items():
+            found = self.indexes[r].shortlist(queries[query_of[pick]], k, library)
             query.append(query_of[pick][found.query])
             slot.append(slot_of[pick][found.query])
             row.append(self.members[r][found.row])

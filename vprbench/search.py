@@ -3,8 +3,9 @@
 Two stages keep it fast and exact:
 
 1. Shortlist, in float32 batches: faiss ``IndexFlatIP`` or a numpy matmul scores every
-   row against a batch of queries (``auto`` picks per batch, by the index's rows and the
-   batch's queries: :func:`faiss_batch`). Each query keeps every row whose float32
+   row against a batch of queries (``auto`` picks one per search, by the index's rows and
+   the batch's queries: :func:`faiss_batch`, and :func:`search_library` for a search
+   over several indexes). Each query keeps every row whose float32
    score is within ``margin`` of its k-th best float32 score.
    ``margin`` is twice a worst-case bound on the float32 inner-product error (Higham's
    gamma_D for a D-term dot product, scaled by the norms), so the shortlist provably
@@ -79,6 +80,22 @@ def faiss_batch(rows: int, queries: int) -> bool:
     return rows >= LARGE_INDEX_ROWS or queries >= MID_INDEX_FAISS_QUERIES
 
 
+def search_library(work: list[tuple[int, int]]) -> str:
+    """The one library ``auto`` scores a search over several indexes with (the rooms of a
+    hierarchical map), from each index's (rows, queries sent to it): :func:`faiss_batch`
+    on the rows the average query meets and the queries the average index gets. One for
+    the whole search, because numpy's OpenBLAS and faiss's OpenMP threads each spin for
+    a while after a call, so alternating them per room makes each wait on the other
+    (1e6 rows in 16 rooms, 200 queries: 2.28 ms per query with a choice per room,
+    against 1.97 all numpy and 1.47 all faiss; docs/benchmarks.md)."""
+    work = [(rows, queries) for rows, queries in work if queries]
+    if not work:
+        return "numpy"
+    queries = sum(q for _, q in work)
+    rows = sum(r * q for r, q in work) / queries
+    return "faiss" if faiss_batch(round(rows), max(1, round(queries / len(work)))) else "numpy"
+
+
 def float32_margin(dim: int, query_norm: float, row_norm: float) -> float:
     """Twice the worst-case error of a float32 dot product of two D-vectors (and the
     float32 cast of float64 inputs), plus the float64 re-rank's own error."""
@@ -116,19 +133,24 @@ class FlatIndex:
             return max(1, min(self.batch_size, SCORE_BUDGET_BYTES // (4 * self.n)))
         return self.batch_size
 
-    def shortlist(self, queries: np.ndarray, k: int) -> Candidates:
-        """Per query, the row positions (ascending) that may be among its exact top k."""
+    def shortlist(self, queries: np.ndarray, k: int, library: str | None = None) -> Candidates:
+        """Per query, the row positions (ascending) that may be among its exact top k.
+        An ``auto`` index scores every batch of the call with one library: ``library``
+        (``faiss`` or ``numpy``; a search over several indexes picks one for all of them,
+        :func:`search_library`) or, when None, the one :func:`faiss_batch` picks for the
+        call's batch size."""
         q32 = np.ascontiguousarray(queries, dtype=np.float32)
         if self.n <= k:
             return Candidates.from_lists([np.arange(self.n)] * len(q32))
         margin = float32_margin(self.dim, _max_norm(queries), self.row_norm)
         parts: list[tuple[np.ndarray, np.ndarray]] = []
         step = self._batch_rows()
+        if library is None:  # one library for the call, chosen on its (first) batch's size
+            library = "faiss" if faiss_batch(self.n, min(len(q32), step)) else "numpy"
+        use_faiss = self._faiss is not None and (self.backend == "faiss" or library == "faiss")
         for start in range(0, len(q32), step):
             batch = q32[start : start + step]
-            if self._faiss is not None and (
-                self.backend == "faiss" or faiss_batch(self.n, len(batch))
-            ):
+            if use_faiss:
                 query, row = self._shortlist_faiss(batch, k, margin)
             else:
                 query, row = self._shortlist_numpy(batch, k, margin)
