@@ -196,3 +196,35 @@ def test_output_index_redraws_on_a_new_input_and_ignores_a_foreign_index(tmp_pat
     (tmp_path / INDEX_FILE).write_text('{"version": 999, "entries": {}}')
     OutputIndex(tmp_path).produce("t", "two", lambda: make("2"))
     assert drawn == ["1", "2", "2"]  # unknown index version: redrawn
+
+
+def test_a_level_that_is_the_identity_at_this_width_is_found_in_the_cache(tmp_path):
+    """A blur given at 512 px is none at 128 (kernel 3 -> 0.75 px): its cells share the
+    clean descriptors. Before the store knew its width without loading an image, a run
+    whose descriptors were all cached keyed such a level as blurred and described again."""
+    import shutil
+
+    from vprbench.plan import plan_protocol
+
+    raw = {
+        **TWO_CELLS,
+        "name": "identity-width",
+        "queries": {"conditions": ["cloudy"]},
+        "describers": ["raw"],
+        "sweep": {"perturbations": [
+            {"name": "motion_blur", "levels": [1, 3], "params": {"relative_to": 512},
+             "apply_to": "both"},
+        ]},
+    }  # fmt: skip
+    protocol = parse_protocol(raw)
+    first = run_protocol(protocol, results_root=tmp_path, progress=False)
+    clean = first.records["query_id"].nunique()  # the queries; the map comes on top
+    assert first.manifest["describers"]["raw"]["images"] > clean  # map and queries, once
+    shutil.rmtree(tmp_path / "identity-width" / "cells")
+    plan = plan_protocol(protocol, results_root=tmp_path, measure=False)
+    assert plan.to_describe == 0  # both levels are the clean images, already cached
+    again = run_protocol(protocol, results_root=tmp_path, progress=False)
+    assert again.manifest["describers"].get("raw", {}).get("images", 0) == 0
+    timing = [c for c in first.summary.columns if c.endswith("_ms_per_query")]
+    pd.testing.assert_frame_equal(again.summary.drop(columns=timing),
+                                  first.summary.drop(columns=timing))  # fmt: skip

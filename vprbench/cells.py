@@ -140,14 +140,19 @@ def add_timing(state: dict[str, Any], name: str, entry: dict[str, Any]) -> None:
         total["backend"] = entry["backend"]
 
 
-def perturbation_key(cell: Cell, which: str, meta: dict[str, Any] | None = None) -> str:
+def perturbation_key(
+    cell: Cell, which: str, meta: dict[str, Any] | None = None, width: int | None = None
+) -> str:
     """The perturbation part of a cell's descriptor block key for ``which`` image set
-    (``fingerprint|seed``, or ``none``), as :class:`CachedDescribe` keys it."""
+    (``fingerprint|seed``, or ``none``), as :class:`CachedDescribe` keys it: give the
+    images' ``width`` (:attr:`ImageStore.width`), as a level can be the identity at one
+    width only."""
     p = cell.perturbation
-    if not p.touches(which) or p.build().is_identity(None):
+    if not p.touches(which):
         return "none"
     # bound to the environment's camera as CachedDescribe binds it, so the cache keys agree
-    return f"{p.build().bind(meta or {}).fingerprint()}|{cell.seed}"
+    built = p.build().bind(meta or {})
+    return "none" if built.is_identity(width) else f"{built.fingerprint()}|{cell.seed}"
 
 
 class CachedDescribe:

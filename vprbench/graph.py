@@ -87,6 +87,7 @@ def build_graph(
         perturbation_key,
         subsample_map,
     )
+    from vprbench.data.store import ImageStore
     from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
     from vprbench.models import Models
 
@@ -99,6 +100,7 @@ def build_graph(
     for env, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == env]
         places, map_all, query_rows = load_environment(protocol, setting, cache_dir)
+        width = ImageStore(places, map_all).width  # a level's identity depends on it
         confs = {
             getattr(c.describers, s).label: getattr(c.describers, s)
             for c in cells
@@ -135,7 +137,8 @@ def build_graph(
                     model_id = f"trained:{directory.name}"
                     needs.append(train_key)
                 for which, rows in (("map", map_rows), ("queries", query_rows)):
-                    pfp, _, seed = perturbation_key(cell, which, places.meta).partition("|")
+                    pkey = perturbation_key(cell, which, places.meta, width)
+                    pfp, _, seed = pkey.partition("|")
                     block = block_key(
                         model_id, places.fingerprint, pfp, int(seed) if seed else None
                     )

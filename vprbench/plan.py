@@ -27,6 +27,7 @@ from vprbench.cells import (
     perturbation_key,
     subsample_map,
 )
+from vprbench.data.store import ImageStore
 from vprbench.estimate import load_rate, model_rates, perturb_rates
 from vprbench.finetune import checkpoint_dir, resolve_stage, split_validation
 from vprbench.matrix import SINGLE_STEP, Cell, cell_slug, expand
@@ -159,6 +160,7 @@ def plan_protocol(
     for env, setting in matrix.settings.items():
         cells = [c for c in matrix.cells if c.setting.environment == env]
         places, map_all, queries = load_environment(protocol, setting, cache_dir)
+        width = ImageStore(places, map_all).width  # a level's identity depends on it
         if measure:
             first, per_image = load_rate(places, map_all)
             load_seconds.append(per_image)
@@ -197,7 +199,7 @@ def plan_protocol(
                     ),
                 )
                 for rows, which in ((map_rows, "map"), (queries, "queries")):
-                    pkey = perturbation_key(cell, which, places.meta)
+                    pkey = perturbation_key(cell, which, places.meta, width)
                     model.images.update((i, pkey) for i in rows["id"])
                     if pkey != "none" and pkey not in perturbations:
                         built = cell.perturbation.build().bind(places.meta)

@@ -56,6 +56,12 @@ class ImageStore:
 
     @property
     def width(self) -> int | None:
+        """The images' width in pixels (None without rows). Known before any image is
+        needed, from one image, because a level's identity depends on it (a blur given
+        at 512 px is none at 128): a run whose descriptors are all cached must key them
+        as the run that described them did."""
+        if self._width is None and len(self.rows):
+            self._width = int(self.places.load(self.rows.iloc[:1]).shape[2])
         return self._width
 
     @classmethod
