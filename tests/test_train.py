@@ -344,13 +344,15 @@ def test_a_training_records_its_threads_and_cpu_and_says_when_a_resume_changes_t
     images, triplets = toy
     kw = {"batch_size": 8, "lr": 0.05, "checkpoint_every": 2}
     triplets = triplets[:48]  # 6 steps
-    cpu = checkpoint.cpu_info()["cpu"]
+    cpu, ext = checkpoint.cpu_info()["cpu"], checkpoint.cpu_info()["cpu_vector_extensions"]
     with _Lines() as records, pytest.raises(Interrupt):
         train(tiny_model(), images, triplets, build_loss("TL"), **kw,
               checkpoint_dir=tmp_path / "a", callback=stop_at(1))  # fmt: skip
     assert _resumes(records) == []
     saved = load_checkpoint(tmp_path / "a" / "step_000002.pt")
-    assert saved["trained_on"] == [{"from_step": 0, "threads": 1, "cpu": cpu, "device": "cpu"}]
+    assert saved["trained_on"] == [
+        {"from_step": 0, "threads": 1, "cpu": cpu, "cpu_vector_extensions": ext, "device": "cpu"}
+    ]
     torch.set_num_threads(2)  # another thread count than the module's one
     try:
         with _Lines() as records:
@@ -377,13 +379,26 @@ def test_a_training_records_its_threads_and_cpu_and_says_when_a_resume_changes_t
         train(tiny_model(), images, triplets, build_loss("TL"), **kw,
               checkpoint_dir=tmp_path / "b", callback=stop_at(3))  # fmt: skip
     assert _resumes(records) == []
-    monkeypatch.setattr(checkpoint, "cpu_info", lambda: {"cpu": "Other CPU 9000"})
+    other = {"cpu": "Other CPU 9000", "cpu_vector_extensions": ext}
+    monkeypatch.setattr(checkpoint, "cpu_info", lambda: other)
     with _Lines() as records:
         result = train(tiny_model(), images, triplets, build_loss("TL"), **kw,
                        checkpoint_dir=tmp_path / "b")  # fmt: skip
     (line,) = _resumes(records)
-    assert "step 4 with 1 thread(s) on Other CPU 9000" in line and f"on {cpu}" in line
+    assert "step 4 with 1 thread(s) on Other CPU 9000 (cpu)" in line and f"on {cpu}" in line
     assert [s["cpu"] for s in result.trained_on] == [cpu, "Other CPU 9000"]
+
+    # the same model name with other vector extensions is another machine too
+    with pytest.raises(Interrupt):
+        train(tiny_model(), images, triplets, build_loss("TL"), **kw,
+              checkpoint_dir=tmp_path / "c", callback=stop_at(1))  # fmt: skip
+    monkeypatch.setattr(checkpoint, "cpu_info", lambda: {**other, "cpu_vector_extensions": "avx"})
+    with _Lines() as records:
+        result = train(tiny_model(), images, triplets, build_loss("TL"), **kw,
+                       checkpoint_dir=tmp_path / "c")  # fmt: skip
+    (line,) = _resumes(records)
+    assert "on Other CPU 9000 with other vector extensions" in line
+    assert [s["cpu_vector_extensions"] for s in result.trained_on] == [ext, "avx"]
 
 
 def test_checkpoint_written_atomically(toy, tmp_path: Path, monkeypatch) -> None:

@@ -141,16 +141,25 @@ def set_rng_state(state: dict[str, torch.Tensor], device: torch.device) -> None:
         torch.cuda.set_rng_state(state["cuda"], device)
 
 
+#: what makes two trainings' float sums differ (a resumed training compares them)
+TRAINED_ON_KEYS = ("threads", "cpu", "cpu_vector_extensions", "device")
+
+
 def trained_on(step: int, device: torch.device) -> dict[str, Any]:
-    """Who trains from ``step`` on: torch's intra-op thread count, the CPU model, the device.
+    """Who trains from ``step`` on: torch's intra-op thread count, the CPU model and its
+    vector extensions, the device.
 
     Recorded because the thread count changes the order of float sums, and a training of
     thousands of steps amplifies those last bits into different weights (issue 23 saw one
-    cell several points apart between 1 and 2 threads)."""
+    cell several points apart between 1 and 2 threads). The extensions too: two CPUs
+    with the same model name ("AMD EPYC") but other extensions pick other kernels (one
+    BH training 2.4 points of room accuracy apart, docs/experiments.md)."""
+    cpu = cpu_info()
     return {
         "from_step": int(step),
         "threads": torch.get_num_threads(),
-        "cpu": cpu_info()["cpu"],
+        "cpu": cpu["cpu"],
+        "cpu_vector_extensions": cpu["cpu_vector_extensions"],
         "device": device.type,
     }
 
@@ -163,11 +172,13 @@ def extend_trained_on(
     if not history:
         return [now], None
     last = history[-1]
-    if all(last.get(k) == now[k] for k in ("threads", "cpu", "device")):
+    if all(last.get(k) == now.get(k) for k in TRAINED_ON_KEYS):
         return history, None
+    ext = last.get("cpu_vector_extensions") == now.get("cpu_vector_extensions")
     line = (
         f"train: resuming {where} at step {now['from_step']} with {now['threads']} "
-        f"thread(s) on {now['cpu']} ({now['device']}); its earlier steps ran with "
+        f"thread(s) on {now['cpu']}{'' if ext else ' with other vector extensions'} "
+        f"({now['device']}); its earlier steps ran with "
         f"{last.get('threads')} on {last.get('cpu')} ({last.get('device')}), so the weights "
         "may differ from an uninterrupted training's"
     )
