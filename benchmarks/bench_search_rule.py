@@ -31,16 +31,14 @@ from pathlib import Path
 
 import numpy as np
 
+# run as a script, so its folder is on the path: the shared helpers of bench_search.py
+from bench_search import K, numpy_topk, unit
+
 from vprbench.search import FlatIndex, rerank_many
 
-K = 5
 BAR = 1.1
 FIELDS = ("label", "rows", "queries", "faiss_ms", "numpy_ms", "auto_ms", "faiss_min",
           "numpy_min", "bare_faiss_ms", "bare_numpy_ms", "load1")  # fmt: skip
-
-
-def unit(x: np.ndarray) -> np.ndarray:
-    return (x / np.linalg.norm(x, axis=1, keepdims=True)).astype(np.float32)
 
 
 def per_call(fn, budget: float = 0.05):
@@ -69,16 +67,6 @@ def interleaved(fns: dict, rounds: int) -> dict:
             fns[name]()
             times[name].append(time.perf_counter() - start)
     return times
-
-
-def numpy_topk(queries: np.ndarray, base: np.ndarray, batch: int = 256) -> np.ndarray:
-    out = []
-    for s in range(0, len(queries), batch):
-        scores = queries[s : s + batch] @ base.T
-        part = np.argpartition(-scores, K, axis=1)[:, :K]
-        order = np.argsort(-np.take_along_axis(scores, part, 1), axis=1, kind="stable")
-        out.append(np.take_along_axis(part, order, 1))
-    return np.concatenate(out)
 
 
 def sweep(args: argparse.Namespace) -> None:
@@ -118,7 +106,7 @@ def sweep(args: argparse.Namespace) -> None:
                 "numpy": ours(with_numpy),
                 "auto": ours(auto),
                 "bare_faiss": lambda q=q, index=bare: index.search(q, K),
-                "bare_numpy": lambda q=q, b=base: numpy_topk(q, b),
+                "bare_numpy": lambda q=q, b=base: numpy_topk(q, b, 256),
             }
             reps = {}
             for name in list(fns):
