@@ -25,11 +25,19 @@ def rows(ids):
 def test_small_environment_loads_once_and_keeps():
     places = FakePlaces()
     store = ImageStore(places, rows(range(6)))
-    assert not store.streaming and store.width is None
+    assert not store.streaming
     a, b = store(rows([4, 1])), store(rows([0]))
     assert places.loaded == [[f"im{i}" for i in range(6)]]
     assert a[:, 0, 0, 0].tolist() == [4, 1] and b[:, 0, 0, 0].tolist() == [0]
-    assert store.width == 3
+    assert store.width == 3 and len(places.loaded) == 1  # from the images it holds
+
+
+def test_the_width_is_known_before_any_image_is_needed():
+    # a cached run keys a level by whether it is the identity at this width
+    places = FakePlaces()
+    store = ImageStore(places, rows(range(6)))
+    assert store.width == 3 and places.loaded == [["im0"]]  # one image, not the set
+    assert ImageStore(places, rows([])).width is None
 
 
 def test_large_environment_streams_only_the_rows_asked_for(monkeypatch):
