@@ -54,8 +54,8 @@ def faiss_available() -> bool:
 def resolve_backend(backend: str, rows: int | None = None) -> str:
     """The backend an index of ``rows`` rows is built for: ``auto`` builds a faiss index
     when faiss imports and the index is large enough for :func:`faiss_batch` to pick it
-    (then picks faiss or numpy per batch), numpy otherwise; ``faiss`` and ``numpy`` score
-    every batch with that one. All rank alike."""
+    (then picks faiss or numpy per search, :meth:`FlatIndex.shortlist`), numpy otherwise;
+    ``faiss`` and ``numpy`` score every batch with that one. All rank alike."""
     if backend not in BACKENDS:
         raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
     if backend == "auto":

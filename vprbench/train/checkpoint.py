@@ -174,10 +174,10 @@ def extend_trained_on(
     last = history[-1]
     if all(last.get(k) == now.get(k) for k in TRAINED_ON_KEYS):
         return history, None
-    ext = last.get("cpu_vector_extensions") == now.get("cpu_vector_extensions")
+    same_ext = last.get("cpu_vector_extensions") == now.get("cpu_vector_extensions")
     line = (
         f"train: resuming {where} at step {now['from_step']} with {now['threads']} "
-        f"thread(s) on {now['cpu']}{'' if ext else ' with other vector extensions'} "
+        f"thread(s) on {now['cpu']}{'' if same_ext else ' with other vector extensions'} "
         f"({now['device']}); its earlier steps ran with "
         f"{last.get('threads')} on {last.get('cpu')} ({last.get('device')}), so the weights "
         "may differ from an uninterrupted training's"
