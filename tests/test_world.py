@@ -381,7 +381,7 @@ def test_runs_record_which_renderer_made_them_and_old_ones_still_read(tmp_path):
     from vprbench.world import RENDERER_VERSION
 
     places = SYNTHETIC.load("synth-office-a", SMALL, tmp_path)
-    assert places.meta["renderer_version"] == RENDERER_VERSION == "3"
+    assert places.meta["renderer_version"] == RENDERER_VERSION == "4"
 
     def renderer(envs: dict) -> str | None:
         manifest = {"dataset": {"adapter": "synthetic", "environments": envs}}
@@ -392,7 +392,9 @@ def test_runs_record_which_renderer_made_them_and_old_ones_still_read(tmp_path):
     assert renderer({"synth-office-a": {"fingerprint": "x"}}) == "2 or older (not recorded)"
 
 
-def test_look_alike_offices_share_their_size_but_not_their_colours(office):
+def test_look_alike_offices_share_their_size_but_not_their_walls(office):
+    from vprbench.world.materials import WALL_COVERINGS
+
     plan = office.plan
     offices = [i for i, r in enumerate(plan.rooms) if r.kind == "office"]
     size = {
@@ -400,17 +402,42 @@ def test_look_alike_offices_share_their_size_but_not_their_colours(office):
     }
     twins = [(i, j) for i in offices for j in offices if i < j and (size[i] == size[j]).all()]
     assert twins, "every office building has a pair of look-alike offices"
-    paint: dict[int, set] = {}
-    feature: dict[int, set] = {}
+    walls: dict[int, set] = {}  # room -> {(material, colour)} of the wall faces it lights
     for seg in plan.segments:
         for face in (seg.left, seg.right):
-            if face is not None and face.material == "paint":
-                paint.setdefault(face.room, set()).add(face.color)
-                kinds = {d.kind: d.color for d in face.decals}
-                if "feature" in kinds:
-                    feature.setdefault(face.room, set()).add(kinds["feature"])
+            if face is not None and face.material in ("paint", *WALL_COVERINGS):
+                walls.setdefault(face.room, set()).add((face.material, face.color))
     for i, j in twins:
-        assert paint[i].isdisjoint(paint[j]) and feature[i].isdisjoint(feature[j])
-    # no two rooms of the building share a paint
-    firsts = [next(iter(paint[i])) for i in range(len(plan.rooms)) if i in paint]
+        (mi, ci), (mj, cj) = next(iter(walls[i])), next(iter(walls[j]))
+        assert mi != mj and ci != cj, "look-alike offices differ in pattern and colour"
+    # every room's walls are one covering, and no two rooms of the building share one
+    assert all(len(w) == 1 for w in walls.values()), walls
+    firsts = [next(iter(walls[i])) for i in range(len(plan.rooms)) if i in walls]
     assert len(set(firsts)) == len(firsts)
+    kinds = {plan.rooms[i].kind: next(iter(walls[i]))[0] for i in walls}
+    assert kinds["corridor"] == "paint" and kinds["office"] in WALL_COVERINGS
+
+
+def test_wall_coverings_follow_their_patterns():
+    # each covering is the room's colour on its pattern and a light tint of it elsewhere,
+    # both under paint's roller noise; checked at the centres of pattern cells
+    from vprbench.world import materials
+
+    color, seed = (0.6, 0.3, 0.2), 7
+    c, light = np.array(color), np.clip(np.array(color) * 0.45 + 0.5, 0, 1)
+    noise = materials.paint(np.array([[0.09, 0.27]]), np.array([[1.5, 1.5]]), (1, 1, 1), seed)
+    got = materials.stripes(np.array([[0.09, 0.27]]), np.array([[1.5, 1.5]]), color, seed)
+    np.testing.assert_allclose(got[0, 0], c * noise[0, 0], rtol=1e-5)  # 0.09 m: coloured half
+    np.testing.assert_allclose(got[0, 1], light * noise[0, 1], rtol=1e-5)  # 0.27 m: tint
+    u, z = np.array([[0.25, 0.75]]), np.array([[0.25, 0.25]])
+    got, noise = materials.checks(u, z, color, seed), materials.paint(u, z, (1, 1, 1), seed)
+    np.testing.assert_allclose(got[0], [c * noise[0, 0], light * noise[0, 1]], rtol=1e-5)
+    uu, zz = np.meshgrid(np.linspace(0, 3, 120), np.linspace(0, 2.6, 60))
+    looks = []
+    for name, covering in materials.WALL_COVERINGS.items():
+        out = covering(uu.astype(np.float32), zz.astype(np.float32), color, seed)
+        assert out.shape == (60, 120, 3) and out.dtype == np.float32, name
+        assert np.isfinite(out).all() and out.min() >= 0 and out.max() <= 1, name
+        assert out.std(axis=(0, 1)).max() > 0.03, f"{name} has no visible pattern"
+        looks.append(out)
+    assert all(not np.allclose(a, b) for i, a in enumerate(looks) for b in looks[i + 1 :])

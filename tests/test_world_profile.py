@@ -5,7 +5,8 @@ The profile is ``benchmarks/bench_world_profile.py``; it is loaded from its file
 benchmarks are scripts, not a package. The tests' usual size (32x128) is below the one
 the world is calibrated for: there the untrained CNN loses some 10 points at night and 19
 by sun in synth-office-a, against about 1 and 10 at 64x256 (measured while calibrating),
-so the rendered check runs at 64x256, where every experiment protocol runs.
+so the rendered check runs at 64x256, where every experiment protocol runs, on every
+query (one query is 0.35 points of a band there).
 """
 
 from __future__ import annotations
@@ -66,11 +67,12 @@ def test_recall_and_room_hits_by_definition(bench):
 
 
 @pytest.mark.slow
-def test_the_gate_world_meets_the_recall_bands_at_the_experiments_size(bench):
-    # synth-office-a is the gate's and Experiment 1's world; the other environments still
-    # miss a band (docs/datasets.md, the world profile), so they are not guarded yet
-    p = bench.profile(
-        "synth-office-a", ["raw", "hog", "efficientnet-lite0"], 0.5, (64, 256), 4, None
-    )
-    recall_bands = [(band, met) for band, met in bench.check_bands(p) if "room" not in band]
-    assert all(met for _, met in recall_bands), recall_bands
+@pytest.mark.parametrize("env", ["synth-office-a", "synth-lab-a"])
+def test_worlds_meet_every_band_at_the_experiments_size(bench, env):
+    # renderer 4 meets every band at 64x256 in these two; synth-office-b misses its weakest
+    # room by one query and the courtyard misses its day and night bands (docs/datasets.md,
+    # the world profile), so they are not guarded yet. Every query: at every 4th the
+    # sunny gap of synth-office-a moved from 12.6 to 18.1 points, noise larger than a band
+    p = bench.profile(env, ["raw", "hog", "efficientnet-lite0"], 0.5, (64, 256), 1, None)
+    bands = bench.check_bands(p)
+    assert len(bands) >= 5 and all(met for _, met in bands), bands

@@ -44,7 +44,7 @@ for _spec in (
         ("cloudy", "sunny"),
         True,
         "another office floor, other layout and paints (mirrors COLD Freiburg B)",
-        clutter=1.6,
+        clutter=2.0,
     ),
     EnvironmentSpec(
         "synth-lab-a",
@@ -53,6 +53,7 @@ for _spec in (
         ("cloudy", "night"),
         True,
         "labs and offices off a corridor ending in an entrance hall (mirrors COLD Saarbruecken A)",
+        clutter=1.6,
     ),
     EnvironmentSpec(
         "synth-courtyard",

@@ -1,7 +1,8 @@
 """Furnishing a layout: surfaces, doors, furniture, lamps and walls of every room.
 
-Rooms of one *style* share their size and door (``layouts.py``); paint, feature wall,
-floor and furniture arrangement are every room's own (renderer version 3). Walls are
+Rooms of one *style* share their size and door (``layouts.py``); wall covering (colour
+and pattern), floor tone and furniture arrangement are every room's own (renderer
+version 4). Walls are
 built last so that the decals placed by the furnishers land on the right segments.
 """
 
@@ -13,11 +14,11 @@ import numpy as np
 
 from vprbench.world import palette
 from vprbench.world.layouts import Layout
+from vprbench.world.materials import WALL_COVERINGS
 from vprbench.world.noise import stable_seed
 from vprbench.world.placement import Rect, RoomCtx
 from vprbench.world.plan import (
     RGB,
-    Decal,
     Door,
     EdgeDecal,
     Face,
@@ -30,6 +31,10 @@ from vprbench.world.plan import (
     neighbour_spans,
 )
 from vprbench.world.rooms import FLOORS, FURNISH
+
+#: room kinds whose walls are plainly painted: tiled bathrooms, and corridors, which
+#: every room opens onto
+PLAIN_WALLS = ("bathroom", "corridor")
 
 
 def _door_geometry(layout: Layout, i: int) -> Door:
@@ -68,17 +73,27 @@ def furnish_layout(layout: Layout, env_seed: int) -> Plan:
     """Turn a layout into a complete static plan (walls, furniture, lamps, surfaces)."""
     rooms: list[RoomPlan] = []
     wall_faces: list[Face] = []
-    # every room of a building gets its own paint and feature-wall colour (a permutation
-    # of the palettes), so look-alike rooms share size and furniture but not their colours
+    # every room of a building covers its walls in its own colour and pattern (a
+    # permutation of the palettes), so look-alike rooms share size and furniture but not
+    # their walls; corridors and bathrooms keep plain paint
     order = np.random.default_rng(stable_seed(env_seed, "paints"))
     paints = [palette.WALL_PAINTS[k] for k in order.permutation(len(palette.WALL_PAINTS))]
-    features = [palette.FEATURES[k] for k in order.permutation(len(palette.FEATURES))]
+    colours = [palette.FEATURES[k] for k in order.permutation(len(palette.FEATURES))]
+    names = list(WALL_COVERINGS)
+    coverings = [names[k] for k in order.permutation(len(names))]
+    floor_turn: dict[str, int] = {}
+    floor_orders: dict[str, np.ndarray] = {}
     for i, slot in enumerate(layout.slots):
         rng = np.random.default_rng(stable_seed(env_seed, "surfaces", slot.name))
         floor_mat, floor_cols = FLOORS[slot.kind]
+        # rooms with one floor material take its colours in turn, so that two wooden or
+        # carpeted rooms of a building differ in tone
+        nth = floor_turn.get(floor_mat, 0)
+        floor_turn[floor_mat] = nth + 1
+        tones = floor_orders.setdefault(floor_mat, order.permutation(len(floor_cols)))
         floor = Surface(
             floor_mat,
-            palette.pick(rng, floor_cols),
+            palette.pick(rng, [floor_cols[int(tones[nth % len(floor_cols)])]]),
             int(rng.integers(1 << 30)),
             palette.pick(rng, floor_cols),
         )
@@ -87,8 +102,12 @@ def furnish_layout(layout: Layout, env_seed: int) -> Plan:
             ceil_mat, palette.pick(rng, [(0.82, 0.82, 0.80)], 0.02), int(rng.integers(1 << 30))
         )
         rooms.append(RoomPlan(slot.name, slot.kind, slot.rect, floor, ceiling))
-        paint = palette.pick(rng, [paints[i % len(paints)]])
-        wall_faces.append(Face("paint", paint, int(rng.integers(1 << 30)), i))
+        if slot.kind in PLAIN_WALLS:
+            material, colour = "paint", paints[i % len(paints)]
+        else:
+            material, colour = coverings[i % len(coverings)], colours[i % len(colours)]
+        colour = palette.pick(rng, [colour], 0.02)
+        wall_faces.append(Face(material, colour, int(rng.integers(1 << 30)), i))
     doors = [_door_geometry(layout, i) for i, s in enumerate(layout.slots) if s.parent >= 0]
     segments: list[Segment] = []
     edge_decals: list[EdgeDecal] = []
@@ -125,7 +144,6 @@ def furnish_layout(layout: Layout, env_seed: int) -> Plan:
             door_zones.append((pts[:, 0].min(), pts[:, 1].min(), pts[:, 0].max(), pts[:, 1].max()))
         rng = np.random.default_rng(stable_seed(env_seed, "furnish", slot.name))
         ctx = RoomCtx(i, room, rng, sides, door_zones, door_spans)
-        _feature_wall(ctx, slot.kind, features[i % len(features)], env_seed, slot.name)
         FURNISH[slot.kind](ctx)
         room.clearance = (ctx.clearance[0], ctx.clearance[1], ctx.clearance[2], ctx.clearance[3])
         has_window = any(d.room == i and d.decal.kind == "window" for d in ctx.edge_decals)
@@ -153,23 +171,6 @@ def furnish_layout(layout: Layout, env_seed: int) -> Plan:
         footprints=footprints,
         footprint_caps=caps,
     )
-
-
-def _feature_wall(ctx: RoomCtx, kind: str, color: RGB, env_seed: int, name: str) -> None:
-    """One wall of the room painted in its own strong colour, under every other decal.
-
-    Like COLD's rooms, whose walls, cupboards and posters differ from office to office,
-    this tells rooms of one style apart at a glance; the wall is not marked as used, so
-    furniture and posters still go in front of it. Tiled rooms keep their tiles.
-    """
-    if kind in ("bathroom", "corridor"):
-        return
-    rng = np.random.default_rng(stable_seed(env_seed, "feature", name))
-    sides = ctx.sides_of("interior") or ctx.sides_of("exterior") or [0]
-    side = int(sides[int(rng.integers(len(sides)))])
-    length = ctx.room.edge_length(side)
-    decal = Decal("feature", 0.0, length, 0.0, 3.5, palette.pick(rng, [color], 0.02), 0)
-    ctx.edge_decals.append(EdgeDecal(ctx.index, side, decal))
 
 
 def _lamps(room: RoomPlan, index: int, kind: str) -> list[Lamp]:

@@ -211,6 +211,75 @@ def facade_windows(u: np.ndarray, z: np.ndarray) -> np.ndarray:
     )
 
 
+# --- wall coverings: a room's own colour in its own pattern (renderer 4, issue 24) -------
+
+
+def _covering(u, z, color: RGB, seed: int, mask: np.ndarray) -> np.ndarray:
+    """``color`` where ``mask``, a light tint of it elsewhere, over paint's roller noise."""
+    c = np.asarray(color, np.float32)
+    light = np.clip(c * 0.45 + 0.5, 0.0, 1.0)
+    base = np.where(mask[..., None], c, light)
+    return np.clip(base * paint(u, z, (1.0, 1.0, 1.0), seed), 0.0, 1.0).astype(np.float32)
+
+
+def _every(coord: np.ndarray, period: float, duty: float) -> np.ndarray:
+    return np.mod(coord, period) < duty * period
+
+
+def stripes(u, z, color, seed):
+    return _covering(u, z, color, seed, _every(u, 0.36, 0.5))
+
+
+def wainscot(u, z, color, seed):
+    return _covering(u, z, color, seed, (z > 1.05) | (np.abs(z - 1.0) < 0.03))
+
+
+def checks(u, z, color, seed):
+    return _covering(u, z, color, seed, (np.floor(u / 0.5) + np.floor(z / 0.5)) % 2 == 0)
+
+
+def bands(u, z, color, seed):
+    return _covering(u, z, color, seed, _every(z, 0.5, 0.5))
+
+
+def diagonal(u, z, color, seed):
+    return _covering(u, z, color, seed, _every(u + z, 0.5, 0.5))
+
+
+def grid(u, z, color, seed):
+    return _covering(u, z, color, seed, ~(_every(u, 0.3, 0.12) | _every(z, 0.3, 0.12)))
+
+
+def brick(u, z, color, seed):
+    row = np.floor(z / 0.09)
+    off = np.mod(row, 2) * 0.12
+    mortar = (np.mod(z, 0.09) < 0.012) | (np.mod(u + off, 0.24) < 0.012)
+    tone = 0.8 + 0.35 * hash2(np.floor((u + off) / 0.24), row, seed)
+    c = np.asarray(color, np.float32)
+    out = np.where(mortar[..., None], np.clip(c * 0.45 + 0.5, 0.0, 1.0), c * tone[..., None])
+    return out.astype(np.float32)
+
+
+def panels(u, z, color, seed):
+    seam = np.mod(u, 0.15) < 0.012
+    grain = 0.85 + 0.3 * fbm(u * 4.0, z * 0.3, 0.05, seed, 2)
+    c = np.asarray(color, np.float32)
+    return np.where(seam[..., None], c * 0.5, c * grain[..., None]).astype(np.float32)
+
+
+#: the coverings rooms draw their walls from, one per room of a building in turn
+WALL_COVERINGS: dict[str, Material] = {
+    "stripes": stripes,
+    "wainscot": wainscot,
+    "brick": brick,
+    "panels": panels,
+    "checks": checks,
+    "bands": bands,
+    "diagonal": diagonal,
+    "grid": grid,
+}
+
+
 MATERIALS: dict[str, Material] = {
     "paint": paint,
     "plaster": plaster,
@@ -236,6 +305,7 @@ MATERIALS: dict[str, Material] = {
     "bark": bark,
     "hedge": hedge,
     "facade": facade,
+    **WALL_COVERINGS,
 }
 
 

@@ -257,11 +257,11 @@ def _corridor(ctx: RoomCtx) -> None:
         if ctx.sides[side] != "exterior":
             continue
         w = length[side]
+        # a tall window at one end and a glazed exit at the other: glare along it by sun
         if k == 0:
-            ctx.decal(side, "window", w / 2 - 0.6, w / 2 + 0.6, 0.9, 2.25, (0.9, 0.9, 0.9))
-            ctx.decal(side, "radiator", w / 2 - 0.5, w / 2 + 0.5, 0.15, 0.7, (0.85, 0.85, 0.83))
+            ctx.decal(side, "window", w / 2 - 0.8, w / 2 + 0.8, 0.3, 2.4, (0.9, 0.9, 0.9))
         else:
-            ctx.decal(side, "firedoor", w / 2 - 0.8, w / 2 + 0.8, 0.0, 2.1, (0.55, 0.55, 0.5))
+            ctx.decal(side, "glassdoor", w / 2 - 0.8, w / 2 + 0.8, 0.0, 2.3, (0.55, 0.55, 0.5))
             ctx.decal(side, "sign", w / 2 - 0.2, w / 2 + 0.2, 2.2, 2.4, (0.1, 0.6, 0.25))
     for side in longs:
         # closed doors of rooms off the route: the same door again and again down the hall
@@ -300,7 +300,7 @@ FLOORS: dict[str, tuple[str, list[RGB]]] = {
     "office": ("carpet", palette.CARPETS),
     "terminal": ("carpet", palette.CARPETS),
     "meeting": ("wood", palette.WOODS),
-    "lounge": ("wood", palette.WOODS),
+    "lounge": ("carpet", palette.CARPETS),
     "kitchen": ("tiles", palette.TILES),
     "bathroom": ("smalltiles", palette.TILES),
     "stairs": ("stone", palette.TILES),

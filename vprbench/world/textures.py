@@ -25,7 +25,7 @@ from vprbench.world.materials import (
 from vprbench.world.plan import Face, Plan, Segment
 
 #: paint order: background layers first, door frames last
-_DECAL_ORDER = {"feature": -1, "tiles": 0, "baseboard": 1, "frame": 3}
+_DECAL_ORDER = {"tiles": 0, "baseboard": 1, "frame": 3}
 
 
 @dataclass

@@ -35,8 +35,10 @@ from vprbench.world.trajectories import sample_path
 #: (recorded in a run's manifest under dataset.environments.<env>.renderer_version from
 #: version 3 on; a synthetic run without it was made by version 2 or older)
 #: 2: lighting calibrated against COLD (issue 11); 3: rooms told apart, calibrated at
-#: 64x256 as well as 128x512, a lit outdoor night (issue 24)
-RENDERER_VERSION = "3"
+#: 64x256 as well as 128x512, a lit outdoor night (issue 24); 4: every room's walls in
+#: its own colour and pattern, floor tones in turn, glazed corridor ends, a sunny camera
+#: that exposes for the glare (issue 24)
+RENDERER_VERSION = "4"
 
 #: columns of ``World.records()``
 RECORD_COLUMNS = [
