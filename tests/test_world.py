@@ -441,3 +441,15 @@ def test_wall_coverings_follow_their_patterns():
         assert out.std(axis=(0, 1)).max() > 0.03, f"{name} has no visible pattern"
         looks.append(out)
     assert all(not np.allclose(a, b) for i, a in enumerate(looks) for b in looks[i + 1 :])
+
+
+def test_courtyard_facades_differ_and_their_windows_light_at_night(courtyard):
+    from vprbench.world.materials import FACADES
+    from vprbench.world.textures import paint_face
+
+    facades = [s for s in courtyard.plan.segments if s.kind == "facade"]
+    looks = [(s.left.material, s.left.color) for s in facades]  # the courtyard side
+    assert all(m in FACADES for m, _ in looks)
+    assert all(looks[k] != looks[(k + 1) % len(looks)] for k in range(len(looks)))
+    tex = paint_face(facades[0].left, facades[0], 0.1)
+    assert tex.nightwin is not None and 0 < tex.nightwin.mean() < 0.5

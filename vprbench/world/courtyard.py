@@ -3,7 +3,8 @@
 Facades are one closed counter-clockwise ring (interior on the left), so every ray ends
 on a facade; trees, benches, lamp posts, planters and a kiosk stand inside. The camera
 walks a loop a few metres in front of the facades. Repeated window grids on the facades
-are the outdoor counterpart of the office corridor's repeated doors.
+are the outdoor counterpart of the office corridor's repeated doors; every facade has its
+own colour and ground-floor covering (``materials.FACADES``), as every room has its walls.
 """
 
 from __future__ import annotations
@@ -13,17 +14,9 @@ import math
 import numpy as np
 
 from vprbench.world import palette
+from vprbench.world.materials import FACADES
 from vprbench.world.noise import stable_seed
 from vprbench.world.plan import Decal, Face, Plan, RoomPlan, Segment, Surface, box
-
-FACADE_COLORS = [
-    (0.72, 0.62, 0.50),
-    (0.60, 0.58, 0.55),
-    (0.75, 0.72, 0.62),
-    (0.55, 0.40, 0.32),
-    (0.66, 0.68, 0.70),
-    (0.70, 0.56, 0.40),
-]
 
 
 def _ring(
@@ -56,7 +49,8 @@ def courtyard_plan(env_seed: int) -> Plan:
         (w, h),
         (0.0, h),
     ]
-    colors = list(rng.permutation(len(FACADE_COLORS)))
+    colors = list(rng.permutation(len(palette.FEATURES)))
+    facades = [list(FACADES)[i] for i in rng.permutation(len(FACADES))]
     segments: list[Segment] = []
     heights = []
     for k in range(len(ring)):
@@ -64,9 +58,10 @@ def courtyard_plan(env_seed: int) -> Plan:
         length = math.hypot(b[0] - a[0], b[1] - a[1])
         height = float(rng.choice([9.6, 12.8, 16.0]))
         heights.append(height)
-        col = FACADE_COLORS[int(colors[k % len(colors)])]
+        col = palette.FEATURES[int(colors[k % len(colors)])]
+        material = facades[k % len(facades)]
         face = Face(
-            "facade", palette.pick(rng, [col], 0.02), int(rng.integers(1 << 30)), 0, texel_scale=3.0
+            material, palette.pick(rng, [col], 0.02), int(rng.integers(1 << 30)), 0, texel_scale=3.0
         )
         n_doors = int(length // 9)
         for j in range(n_doors):

@@ -280,6 +280,25 @@ WALL_COVERINGS: dict[str, Material] = {
 }
 
 
+def _covered_facade(covering: Material) -> Material:
+    """A facade whose ground floor is covered (shop fronts, cladding), in the facade's
+    colour, below storeys of plaster in a light tint of it."""
+
+    def material(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
+        light = tuple(float(v) for v in np.clip(np.asarray(color) * 0.45 + 0.5, 0.0, 1.0))
+        upper = facade(u, z, light, seed)
+        ground = (z < 2.9) & ~facade_windows(u, z)
+        return np.where(ground[..., None], covering(u, z, color, seed), upper)
+
+    return material
+
+
+#: facades of the courtyard, one per wall in turn (renderer 4)
+FACADES: dict[str, Material] = {
+    f"facade-{k}": _covered_facade(m) for k, m in WALL_COVERINGS.items()
+}
+
+
 MATERIALS: dict[str, Material] = {
     "paint": paint,
     "plaster": plaster,
@@ -306,6 +325,7 @@ MATERIALS: dict[str, Material] = {
     "hedge": hedge,
     "facade": facade,
     **WALL_COVERINGS,
+    **FACADES,
 }
 
 

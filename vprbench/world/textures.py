@@ -15,6 +15,7 @@ import numpy as np
 
 from vprbench.world.decals import DECALS
 from vprbench.world.materials import (
+    FACADES,
     MATERIALS,
     ceiling_material,
     facade_windows,
@@ -88,7 +89,7 @@ def _paint_fine(face: Face, seg: Segment, ts: float, k: int) -> FaceTexture:
         tex.screen = screen_emission(uu, zz, face.seed)
     elif face.material == "vending":
         tex.screen = vending_emission(uu, zz, face.seed)
-    elif face.material == "facade":
+    elif face.material == "facade" or face.material in FACADES:
         tex.nightwin = facade_windows(uu, zz).astype(np.float32)
         # by day the glass mirrors the sky, so windows are not simply dark holes
         tex.sky = tex.nightwin[..., None] * np.float32([0.32, 0.36, 0.42])
