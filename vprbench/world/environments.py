@@ -62,6 +62,7 @@ for _spec in (
         ("day", "night"),
         False,
         "open courtyard between building facades with trees and benches (global localization)",
+        clutter=0.5,
     ),
 ):
     ENVIRONMENTS.register(_spec.name, _spec)
