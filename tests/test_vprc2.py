@@ -77,10 +77,13 @@ def test_v1_fails_the_property_on_fog_and_pixelate_only():
 @pytest.mark.slow
 def test_every_v2_type_degrades_more_at_a_full_size_360loc_panorama():
     # 360Loc's 6144x3072 equirectangular size; the world renders at most 1024 rows, so
-    # one render is upscaled (the suite's values scale with the image, as in a run)
+    # the renders are upscaled (the suite's values scale with the image, as in a run).
+    # Two images, as at the other sizes: the measure is a mean over images, and one image
+    # alone can break it where every block is far above the texture's scale (renderer
+    # 4's first map image: pixelate's blocks of 120 and 144 px give 21.37 then 21.40 dB)
     assert CHECKED_SHAPES[-1] == (3072, 6144)
-    (image,) = _world_images((1024, 2048), 1)
-    big = cv2.resize(image, (6144, 3072), interpolation=cv2.INTER_CUBIC)[None]
+    images = _world_images((1024, 2048), 2)
+    big = np.stack([cv2.resize(im, (6144, 3072), interpolation=cv2.INTER_CUBIC) for im in images])
     assert _failures("vprc-2", big) == {}
 
 
