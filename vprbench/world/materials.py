@@ -214,11 +214,14 @@ def facade_windows(u: np.ndarray, z: np.ndarray) -> np.ndarray:
 # --- wall coverings: a room's own colour in its own pattern (renderer 4, issue 24) -------
 
 
-def _covering(u, z, color: RGB, seed: int, mask: np.ndarray) -> np.ndarray:
-    """``color`` where ``mask``, a light tint of it elsewhere, over paint's roller noise."""
-    c = np.asarray(color, np.float32)
-    light = np.clip(c * 0.45 + 0.5, 0.0, 1.0)
-    base = np.where(mask[..., None], c, light)
+def _light(color: RGB) -> np.ndarray:
+    """The pale tint of a covering's colour: its second tone, mortar, upper storeys."""
+    return np.clip(np.asarray(color, np.float32) * 0.45 + 0.5, 0.0, 1.0)
+
+
+def _covering(u: np.ndarray, z: np.ndarray, color: RGB, seed: int, mask: np.ndarray) -> np.ndarray:
+    """``color`` where ``mask``, its light tint elsewhere, over paint's roller noise."""
+    base = np.where(mask[..., None], np.asarray(color, np.float32), _light(color))
     return np.clip(base * paint(u, z, (1.0, 1.0, 1.0), seed), 0.0, 1.0).astype(np.float32)
 
 
@@ -226,41 +229,40 @@ def _every(coord: np.ndarray, period: float, duty: float) -> np.ndarray:
     return np.mod(coord, period) < duty * period
 
 
-def stripes(u, z, color, seed):
+def stripes(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, _every(u, 0.36, 0.5))
 
 
-def wainscot(u, z, color, seed):
+def wainscot(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, (z > 1.05) | (np.abs(z - 1.0) < 0.03))
 
 
-def checks(u, z, color, seed):
+def checks(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, (np.floor(u / 0.5) + np.floor(z / 0.5)) % 2 == 0)
 
 
-def bands(u, z, color, seed):
+def bands(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, _every(z, 0.5, 0.5))
 
 
-def diagonal(u, z, color, seed):
+def diagonal(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, _every(u + z, 0.5, 0.5))
 
 
-def grid(u, z, color, seed):
+def grid(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     return _covering(u, z, color, seed, ~(_every(u, 0.3, 0.12) | _every(z, 0.3, 0.12)))
 
 
-def brick(u, z, color, seed):
+def brick(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     row = np.floor(z / 0.09)
     off = np.mod(row, 2) * 0.12
     mortar = (np.mod(z, 0.09) < 0.012) | (np.mod(u + off, 0.24) < 0.012)
     tone = 0.8 + 0.35 * hash2(np.floor((u + off) / 0.24), row, seed)
     c = np.asarray(color, np.float32)
-    out = np.where(mortar[..., None], np.clip(c * 0.45 + 0.5, 0.0, 1.0), c * tone[..., None])
-    return out.astype(np.float32)
+    return np.where(mortar[..., None], _light(color), c * tone[..., None]).astype(np.float32)
 
 
-def panels(u, z, color, seed):
+def panels(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
     seam = np.mod(u, 0.15) < 0.012
     grain = 0.85 + 0.3 * fbm(u * 4.0, z * 0.3, 0.05, seed, 2)
     c = np.asarray(color, np.float32)
@@ -285,8 +287,8 @@ def _covered_facade(covering: Material) -> Material:
     colour, below storeys of plaster in a light tint of it."""
 
     def material(u: np.ndarray, z: np.ndarray, color: RGB, seed: int) -> np.ndarray:
-        light = tuple(float(v) for v in np.clip(np.asarray(color) * 0.45 + 0.5, 0.0, 1.0))
-        upper = facade(u, z, light, seed)
+        light = _light(color)
+        upper = facade(u, z, (float(light[0]), float(light[1]), float(light[2])), seed)
         ground = (z < 2.9) & ~facade_windows(u, z)
         return np.where(ground[..., None], covering(u, z, color, seed), upper)
 
