@@ -83,7 +83,9 @@ CONDITIONS: dict[str, Condition] = {
     # COLD's hardest condition: low sun through the windows, hard patches on floors and
     # walls that blow out, saturated windows with glare and a wide veiling flare, half the
     # blinds lowered, lamps on, a camera whose gain wobbles from frame to frame (FR-A
-    # baseline 81.41, 11 points under cloudy)
+    # baseline 81.41, 11 points under cloudy). Its auto-exposure compensates half of a
+    # glaring frame's brightness (renderer 4): at a quarter, as by cloudy day, whole sunlit
+    # rooms went white and one representative could not find them
     "sunny": Condition(
         "sunny",
         sky=5.0,

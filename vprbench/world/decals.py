@@ -87,18 +87,6 @@ def door(lu, lz, w, h, color, seed) -> DecalPaint:
     return DecalPaint(out)
 
 
-def firedoor(lu, lz, w, h, color, seed) -> DecalPaint:
-    out = _rgb(color, lu.shape) * (1.0 + 0.04 * fbm(lu, lz, 0.3, seed))[..., None]
-    gap = np.abs(lu - w / 2) < 0.01
-    bar = (np.abs(lz - 1.0) < 0.03) & (np.abs(lu - w / 2) > 0.1) & (np.abs(lu - w / 2) < 0.6)
-    glass = (lz > 1.35) & (lz < 1.85) & (np.abs(np.abs(lu - w / 2) - 0.4) < 0.12)
-    out = np.where(gap[..., None], np.float32(0.1), out)
-    out = np.where(bar[..., None], np.float32(0.75), out)
-    out = np.where(glass[..., None], np.float32([0.2, 0.24, 0.26]), out)
-    edge = _border(lu, lz, w, h + 1.0, 0.06)
-    return DecalPaint(np.where(edge[..., None], np.float32(0.35), out))
-
-
 def poster(lu, lz, w, h, color, seed) -> DecalPaint:
     rng_vals = hash2(np.arange(8), np.zeros(8), seed)
     bg = np.float32([0.9, 0.9, 0.86]) if rng_vals[0] < 0.5 else np.asarray(color, np.float32)
@@ -226,7 +214,6 @@ DECALS: dict[str, DecalFn] = {
     "radiator": radiator,
     "frame": frame,
     "door": door,
-    "firedoor": firedoor,
     "poster": poster,
     "whiteboard": whiteboard,
     "board": board,

@@ -2,8 +2,8 @@
 
 Rooms of one *style* share their size and door (``layouts.py``); wall covering (colour
 and pattern), floor tone and furniture arrangement are every room's own (renderer
-version 4). Walls are
-built last so that the decals placed by the furnishers land on the right segments.
+version 4). Walls are built last so that the decals placed by the furnishers land on
+the right segments.
 """
 
 from __future__ import annotations
@@ -88,9 +88,12 @@ def furnish_layout(layout: Layout, env_seed: int) -> Plan:
         floor_mat, floor_cols = FLOORS[slot.kind]
         # rooms with one floor material take its colours in turn, so that two wooden or
         # carpeted rooms of a building differ in tone
+        # (a permutation is drawn for every room and kept at a material's first room: the
+        # draws fix renderer 4's tones)
         nth = floor_turn.get(floor_mat, 0)
         floor_turn[floor_mat] = nth + 1
-        tones = floor_orders.setdefault(floor_mat, order.permutation(len(floor_cols)))
+        drawn = order.permutation(len(floor_cols))
+        tones = floor_orders.setdefault(floor_mat, drawn)
         floor = Surface(
             floor_mat,
             palette.pick(rng, [floor_cols[int(tones[nth % len(floor_cols)])]]),
