@@ -1,14 +1,22 @@
-"""Why the courtyard's night is hard for the untrained CNN: night queries under other light.
+"""Why the courtyard's night is hard for the untrained CNN: each night factor alone.
 
     python benchmarks/bench_courtyard_night.py [--size 64x256] [--env synth-courtyard]
 
 Localizes the courtyard's night queries (single-step, error < 0.5 m, untrained
-efficientnet-lite0 against the day map, as ``bench_world_profile.py`` does) with the
-night sequence rendered under variants of the lighting: the real night, the day's
-lighting, the day's sun under a dark sky, the day's sky without its sun, and the night
-with sensor noise as low as the day's. Each variant renders the same positions, headings
-and movable objects; only the condition changes. Also prints how far the day queries'
-estimates miss (near misses or aliasing).
+efficientnet-lite0, as ``bench_world_profile.py`` does) rendered under variants of the
+lighting. Each variant renders the same positions, headings and movable objects; only
+the condition changes.
+
+1. Against the day map: the night as rendered, the day's lighting (the night sequence's
+   own difficulty), then the day's lighting with one of the night's factors at a time:
+   no sun, the dark sky, the lit windows (the night flag with the lamps off: lit facade
+   windows and the night sky's colours at the day's brightness), the lamp posts and the
+   night's ambient light in place of the sun, the night's white balance, its sensor noise.
+2. Against a map rendered without sun (an overcast day, ambient 1.2): the day queries,
+   the night queries with that overcast light, and the night as rendered: whether the
+   night is hard only because the map's shadows are missing from it.
+
+Also prints how far the day queries' estimates miss (near misses or aliasing).
 """
 
 from __future__ import annotations
@@ -26,22 +34,39 @@ from vprbench.world import get_world
 from vprbench.world.conditions import CONDITIONS, OUTDOOR_NIGHT, Condition, condition_for
 
 DAY = CONDITIONS["day"]
-VARIANTS: dict[str, Condition] = {
-    "night (as rendered)": OUTDOOR_NIGHT,
-    "day's lighting": dataclasses.replace(DAY, name="night"),
-    "day's sun, dark sky": dataclasses.replace(DAY, name="night", sky=OUTDOOR_NIGHT.sky),
-    "day's sky, no sun": dataclasses.replace(DAY, name="night", sun=0.0, ambient=1.2),
-    "night, day's sensor noise": dataclasses.replace(OUTDOOR_NIGHT, noise=DAY.noise),
+NIGHT = OUTDOOR_NIGHT
+AS_DAY = dataclasses.replace(DAY, name="night")
+#: the day without its sun; ambient 1.2 keeps the frame about as bright before exposure
+OVERCAST = dataclasses.replace(DAY, sun=0.0, ambient=1.2)
+FACTORS: dict[str, Condition] = {
+    "night (as rendered)": NIGHT,
+    "day's lighting": AS_DAY,
+    "  + no sun": dataclasses.replace(AS_DAY, sun=0.0, ambient=1.2),
+    "  + dark sky": dataclasses.replace(AS_DAY, sky=NIGHT.sky),
+    "  + lit windows": dataclasses.replace(AS_DAY, night=True),
+    "  + lamp posts, night ambient": dataclasses.replace(
+        AS_DAY,
+        night=True,
+        sun=0.0,
+        ambient=NIGHT.ambient,
+        sky_color=NIGHT.sky_color,
+        lamp_power=NIGHT.lamp_power,
+        lamp_color=NIGHT.lamp_color,
+    ),
+    "  + night white balance": dataclasses.replace(AS_DAY, white_balance=NIGHT.white_balance),
+    "  + night sensor noise": dataclasses.replace(AS_DAY, noise=NIGHT.noise),
 }
 
 
 @contextmanager
-def night_as(cond: Condition):
-    """Render every outdoor night image under ``cond`` (the world looks conditions up here)."""
+def lit_as(day: Condition, night: Condition):
+    """Render every outdoor image under ``day`` or ``night`` (the world looks them up here)."""
     original = world_module.condition_for
 
     def lookup(name: str, outdoor: bool) -> Condition:
-        return cond if (outdoor and name == "night") else condition_for(name, outdoor)
+        if outdoor and name in ("day", "night"):
+            return day if name == "day" else night
+        return condition_for(name, outdoor)
 
     world_module.condition_for = lookup
     try:
@@ -56,36 +81,58 @@ def hits(desc, ref, map_xy, truth_xy, d=0.5) -> tuple[float, np.ndarray]:
     return float(100.0 * np.mean(err < d)), err
 
 
+class Bench:
+    def __init__(self, env: str, size: tuple[int, int]) -> None:
+        self.env, self.params = env, {"height": size[0], "width": size[1]}
+        self.table = get_world(env, self.params).records()
+        self.cnn = build_describer("efficientnet-lite0")
+
+    def rows(self, role: str, cond: str | None = None):
+        t = self.table
+        return t[(t["role"] == role) & ((t["condition"] == cond) if cond else True)]
+
+    def describe(self, day: Condition, night: Condition, keys: list[str]) -> np.ndarray:
+        with lit_as(day, night):  # a fresh world: a world bakes each condition once
+            world = get_world(self.env, self.params)
+            return describe_images(self.cnn, world.render_many(keys))
+
+    def recall(self, map_day: Condition, day: Condition, night: Condition, cond: str):
+        maps, queries = self.rows("map"), self.rows("query", cond)
+        ref = self.describe(map_day, night, list(maps["key"]))
+        desc = self.describe(day, night, list(queries["key"]))
+        truth = queries[["x", "y"]].to_numpy(float)
+        recall, err = hits(desc, ref, maps[["x", "y"]].to_numpy(float), truth)
+        return recall, err, len(queries)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="synth-courtyard")
     parser.add_argument("--size", default="64x256")
     args = parser.parse_args()
-    h, w = map(int, args.size.split("x"))
-    world = get_world(args.env, {"height": h, "width": w})
-    table = world.records()
-    maps = table[table["role"] == "map"]
-    cnn = build_describer("efficientnet-lite0")
-    ref = describe_images(cnn, world.render_many(list(maps["key"])))
-    map_xy = maps[["x", "y"]].to_numpy(float)
-    print(f"{args.env} at {args.size}: Recall@1 (%) of the queries against the day map")
-    for cond in ("day", "night"):
-        queries = table[(table["role"] == "query") & (table["condition"] == cond)]
-        truth = queries[["x", "y"]].to_numpy(float)
-        variants = VARIANTS if cond == "night" else {"day (as rendered)": DAY}
-        for label, variant in variants.items():
-            with night_as(variant):  # a fresh world: a world bakes each condition once
-                fresh = get_world(args.env, {"height": h, "width": w})
-                desc = describe_images(cnn, fresh.render_many(list(queries["key"])))
-            recall, err = hits(desc, ref, map_xy, truth)
-            print(f"  {cond} queries, {label:<28} {recall:6.1f}  (n={len(queries)})")
-            if cond == "day":
-                edges = [0.5, 1.0, 2.0, 5.0, np.inf]
-                counts = np.histogram(err[err >= 0.5], edges)[0]
-                bins = ", ".join(
-                    f"{a:g}-{b:g} m: {n}" for a, b, n in zip(edges, edges[1:], counts, strict=False)
-                )
-                print(f"    day misses by error: {bins}")
+    bench = Bench(args.env, tuple(map(int, args.size.split("x"))))
+    print(f"{args.env} at {args.size}: Recall@1 (%) of the queries, untrained CNN")
+    print("against the day map:")
+    recall, err, n = bench.recall(DAY, DAY, NIGHT, "day")
+    print(f"  day queries, {'day (as rendered)':<32} {recall:6.1f}  (n={n})")
+    edges = [0.5, 1.0, 2.0, 5.0, np.inf]
+    counts = np.histogram(err[err >= 0.5], edges)[0]
+    bins = ", ".join(
+        f"{a:g}-{b:g} m: {c}" for a, b, c in zip(edges, edges[1:], counts, strict=False)
+    )
+    print(f"    day misses by error: {bins}")
+    for label, night in FACTORS.items():
+        recall, _, n = bench.recall(DAY, DAY, night, "night")
+        print(f"  night queries, {label:<30} {recall:6.1f}  (n={n})")
+    print("against a map without sun (overcast, ambient 1.2):")
+    recall, _, n = bench.recall(OVERCAST, OVERCAST, NIGHT, "day")
+    print(f"  day queries, {'overcast':<32} {recall:6.1f}  (n={n})")
+    for label, night in (
+        ("overcast", dataclasses.replace(OVERCAST, name="night")),
+        ("night (as rendered)", NIGHT),
+    ):
+        recall, _, n = bench.recall(OVERCAST, OVERCAST, night, "night")
+        print(f"  night queries, {label:<30} {recall:6.1f}  (n={n})")
 
 
 if __name__ == "__main__":

@@ -11,7 +11,10 @@ distance lower than 0.5 m"). Room accuracy is the coarse stage's: the room of th
 room representative (one map image per room, the one nearest the room's centre, as the
 hierarchical localizer picks it), overall and per room, for the CNN describer. The paper's
 untrained FR-A baseline is printed beside synth-office-a, which mirrors FR-A. Each
-environment ends with its calibration bands (issues 11 and 24) and whether they hold.
+environment ends with its calibration bands (issues 11 and 24) and whether they hold,
+each of the CNN's with a 95% interval (Wilson's for a rate, Newcombe's for the difference
+of two conditions' rates): a miss whose interval reaches the band is inside the sampling
+error of that many queries.
 ``--stride k`` scores every k-th query (quick iterations); the map is always complete.
 """
 
@@ -23,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+from scipy.stats import binomtest
 
 from vprbench.data import representatives
 from vprbench.describe import build_describer, describe_images
@@ -59,6 +63,7 @@ class Profile:
     counts: dict[str, int]
     room: dict[str, dict[str, float]] = field(default_factory=dict)  # describer -> cond -> %
     per_room: dict[str, dict[str, float]] = field(default_factory=dict)  # CNN: cond -> room -> %
+    room_counts: dict[str, dict[str, int]] = field(default_factory=dict)  # cond -> room -> n
     seconds: float = 0.0
 
 
@@ -120,8 +125,41 @@ def profile(
                 out.per_room[c] = {
                     r: float(100.0 * hits[truth == r].mean()) for r in sorted(set(truth))
                 }
+                out.room_counts[c] = {r: int((truth == r).sum()) for r in sorted(set(truth))}
     out.seconds = time.perf_counter() - start
     return out
+
+
+def wilson(k: int, n: int, level: float = 0.95) -> tuple[float, float]:
+    """Wilson's score interval (%) of a rate of ``k`` in ``n``."""
+    ci = binomtest(k, n).proportion_ci(confidence_level=level, method="wilson")
+    return 100.0 * float(ci.low), 100.0 * float(ci.high)
+
+
+def newcombe(k1: int, n1: int, k2: int, n2: int, level: float = 0.95) -> tuple[float, float]:
+    """Newcombe's hybrid score interval (%) of ``k1/n1 - k2/n2``, independent samples
+    (his method 10: the two rates' Wilson intervals combined)."""
+    p1, p2 = k1 / n1, k2 / n2
+    l1, u1 = (v / 100.0 for v in wilson(k1, n1, level))
+    l2, u2 = (v / 100.0 for v in wilson(k2, n2, level))
+    d = p1 - p2
+    lo = d - np.sqrt((p1 - l1) ** 2 + (u2 - p2) ** 2)
+    hi = d + np.sqrt((u1 - p1) ** 2 + (p2 - l2) ** 2)
+    return 100.0 * float(lo), 100.0 * float(hi)
+
+
+def _hits(rate: float, n: int) -> int:
+    return round(rate * n / 100.0)
+
+
+def _interval(ci: tuple[float, float] | None, band: tuple[float, float], met: bool) -> str:
+    """The interval, and for a miss whether it reaches the band (inside sampling error)."""
+    if ci is None:  # query counts unknown
+        return ""
+    text = f" (95%: {ci[0]:.1f} to {ci[1]:.1f})"
+    if not met and ci[1] >= band[0] and ci[0] <= band[1]:
+        text += ", inside the sampling error"
+    return text
 
 
 def check_bands(p: Profile) -> list[tuple[str, bool]]:
@@ -130,23 +168,24 @@ def check_bands(p: Profile) -> list[tuple[str, bool]]:
         return []
     cnn = p.recall[CNN]
     base = p.conditions[0]
-    out = [
-        (
-            f"{base} {cnn[base]:.1f} in {MAP_BAND[0]:g}-{MAP_BAND[1]:g}",
-            MAP_BAND[0] <= cnn[base] <= MAP_BAND[1],
-        )
-    ]
+    n0 = p.counts.get(base, 0)
+    k0 = _hits(cnn[base], n0)
+    met = MAP_BAND[0] <= cnn[base] <= MAP_BAND[1]
+    ci = _interval(wilson(k0, n0) if n0 else None, MAP_BAND, met)
+    out = [(f"{base} {cnn[base]:.1f} in {MAP_BAND[0]:g}-{MAP_BAND[1]:g}{ci}", met)]
     for c in p.conditions[1:]:
         drop = cnn[base] - cnn[c]
+        n = p.counts.get(c, 0)
+        diff = newcombe(k0, n0, _hits(cnn[c], n), n) if n0 and n else None
         if c == "sunny":
-            out.append(
-                (
-                    f"sunny {drop:.1f} below, {SUNNY_DROP[0]:g}-{SUNNY_DROP[1]:g}",
-                    SUNNY_DROP[0] <= drop <= SUNNY_DROP[1],
-                )
-            )
+            met = SUNNY_DROP[0] <= drop <= SUNNY_DROP[1]
+            ci = _interval(diff, SUNNY_DROP, met)
+            text = f"sunny {drop:.1f} below, {SUNNY_DROP[0]:g}-{SUNNY_DROP[1]:g}{ci}"
         else:
-            out.append((f"{c} within {NIGHT_GAP:g} ({drop:+.1f} below)", abs(drop) <= NIGHT_GAP))
+            met = abs(drop) <= NIGHT_GAP
+            ci = _interval(diff, (-NIGHT_GAP, NIGHT_GAP), met)
+            text = f"{c} within {NIGHT_GAP:g} ({drop:+.1f} below){ci}"
+        out.append((text, met))
     others = p.conditions[1:]
     cnn_loss = float(np.mean([cnn[base] - cnn[c] for c in others])) if others else 0.0
     losses = {
@@ -171,11 +210,12 @@ def check_bands(p: Profile) -> list[tuple[str, bool]]:
         )
     if p.per_room:
         worst = min((v, r, c) for c, rooms in p.per_room.items() for r, v in rooms.items())
+        met = worst[0] >= ROOM_FLOOR
+        n = p.room_counts.get(worst[2], {}).get(worst[1])
+        rate = wilson(_hits(worst[0], n), n) if n else None
+        ci = _interval(rate, (ROOM_FLOOR, 100.0), met)
         out.append(
-            (
-                f"weakest room {worst[1]} ({worst[2]}) {worst[0]:.1f} >= {ROOM_FLOOR:g}",
-                worst[0] >= ROOM_FLOOR,
-            )
+            (f"weakest room {worst[1]} ({worst[2]}) {worst[0]:.1f} >= {ROOM_FLOOR:g}{ci}", met)
         )
     return out
 

@@ -55,6 +55,27 @@ def test_bands_hand_computed(bench):
     assert "office-1 (cloudy) 49.0" in bands[-1][0]
 
 
+def test_intervals_against_published_values(bench):
+    # Wilson: 0 of 10 gives 0 to 27.75% (Newcombe 1998, Table I); Newcombe's method 10 for
+    # 56/70 - 48/80 gives 0.0524 to 0.3339 (Newcombe 1998, the worked example)
+    lo, hi = bench.wilson(0, 10)
+    assert lo == pytest.approx(0.0, abs=1e-9) and hi == pytest.approx(27.75, abs=0.01)
+    lo, hi = bench.newcombe(56, 70, 48, 80)
+    assert lo == pytest.approx(5.24, abs=0.01) and hi == pytest.approx(33.39, abs=0.01)
+
+
+def test_a_miss_inside_the_sampling_error_says_so(bench):
+    # cloudy 97.0 of 100 queries misses 85-96, but its Wilson interval (91.5 to 99.0)
+    # reaches 96; night 30 points below cannot be within 4 of it at any sampling error
+    cnn = {"cloudy": 97.0, "night": 67.0}
+    p = _profile(bench, cnn, {"cloudy": 99.0, "night": 60.0})
+    p.counts = {"cloudy": 100, "night": 100}
+    bands = bench.check_bands(p)
+    assert not bands[0][1] and "inside the sampling error" in bands[0][0]
+    assert not bands[1][1] and "sampling error" not in bands[1][0]
+    assert "95%: 91.5 to 99.0" in bands[0][0]
+
+
 def test_recall_and_room_hits_by_definition(bench):
     truth = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]])
     est = np.array([[0.49, 0.0], [1.0, 0.5], [2.0, -0.7]])  # errors 0.49, 0.5 (not < d), 0.7
