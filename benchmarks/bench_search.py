@@ -35,6 +35,11 @@ Where faiss and numpy cross, and the thresholds of ``auto``'s rule fitted to it:
 
 from __future__ import annotations
 
+# first, as in a run: vprbench sets numpy's BLAS idle-thread timeout before numpy loads
+import vprbench
+
+# isort: split
+
 import argparse
 import os
 import threading
@@ -274,7 +279,8 @@ def main() -> None:
     load = ", ".join(f"{v:.2f}" for v in os.getloadavg())
     print(f"{os.cpu_count()} CPUs, load average {load} (1, 5, 15 min, at the start); faiss "
           f"threads {args.threads}; OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
-          f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
+          f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
+          f", OPENBLAS_THREAD_TIMEOUT={vprbench.blas_thread_timeout()}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")  # fmt: skip
     rows = []
     for size in (int(s) for s in args.sizes.split(",")):

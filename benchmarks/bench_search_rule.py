@@ -3,6 +3,7 @@
     python benchmarks/bench_search_rule.py sweep --out quiet.csv [--label quiet]
         [--sizes 1000,...] [--queries 1,2,...] [--rounds 7] [--threads 2]
     python benchmarks/bench_search_rule.py fit quiet.csv busy.csv ...
+    python benchmarks/bench_search_rule.py compare base.csv other.csv ...
 
 ``sweep`` builds one exact index (vprbench.search.FlatIndex: the whole map, or one room of
 a hierarchical map, which is the same index with the queries sent to that room as its
@@ -13,14 +14,25 @@ path forced (``faiss``, ``numpy``), ``auto``, and the bare baselines (faiss
 for about 50 ms. It prints ms per query (median, min) and writes one CSV row per cell.
 
 ``fit`` reads one or more sweeps (say one quiet, one with the other core busy) and scores
-every rule of :func:`vprbench.search.faiss_batch`'s shape over a grid of its three
+every rule of :func:`vprbench.search.faiss_batch`'s shape over a grid of its four
 thresholds: a cell counts against a rule when the path it picks has a median above
 1.1x the faster path's; ties go to the smaller excess (the sum of log(picked / faster)).
 It prints the best rules and the one vprbench.search holds now; ``--stat min`` compares
 the minima over the rounds instead of the medians.
+
+``compare`` sets sweeps made under different settings (say OpenBLAS idle-thread timeouts)
+side by side on the cells they share: per sweep, the geometric mean over the cells of
+each path's median and of the faster path's, relative to the first sweep, and in how
+many cells ``auto`` and the forced path it runs (the same code, in the same rounds)
+differ by more than the bar, which is how finely the sweep resolves 1.1x.
 """
 
 from __future__ import annotations
+
+# first, as in a run: vprbench sets numpy's BLAS idle-thread timeout before numpy loads
+import vprbench
+
+# isort: split
 
 import argparse
 import csv
@@ -38,7 +50,7 @@ from vprbench.search import FlatIndex, rerank_many
 
 BAR = 1.1
 FIELDS = ("label", "rows", "queries", "faiss_ms", "numpy_ms", "auto_ms", "faiss_min",
-          "numpy_min", "bare_faiss_ms", "bare_numpy_ms", "load1")  # fmt: skip
+          "numpy_min", "bare_faiss_ms", "bare_numpy_ms", "load1", "auto_path")  # fmt: skip
 
 
 def per_call(fn, budget: float = 0.05):
@@ -80,7 +92,8 @@ def sweep(args: argparse.Namespace) -> None:
     counts = [int(v) for v in args.queries.split(",")]
     print(f"{os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.2f} at the start; faiss "
           f"threads {args.threads}; OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
-          f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; "
+          f", OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}"
+          f", OPENBLAS_THREAD_TIMEOUT={vprbench.blas_thread_timeout()}; "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; D = {args.dim}, k = {K}, "
           f"{args.rounds} interleaved rounds, ms per query (median, min)")  # fmt: skip
     print()
@@ -124,7 +137,7 @@ def sweep(args: argparse.Namespace) -> None:
                 "label": args.label, "rows": size, "queries": n_q,
                 **{f"{n}_ms": f"{med[n]:.6g}" for n in med},
                 "faiss_min": f"{min(ms['faiss']):.6g}", "numpy_min": f"{min(ms['numpy']):.6g}",
-                "load1": f"{os.getloadavg()[0]:.2f}",
+                "load1": f"{os.getloadavg()[0]:.2f}", "auto_path": pick,
             })  # fmt: skip
         bare.reset()  # frees its copy of the map before the next size
     if args.out:
@@ -135,12 +148,12 @@ def sweep(args: argparse.Namespace) -> None:
         print(f"\nwrote {len(out)} cells to {args.out}")
 
 
-def rule(rows: int, queries: int, small: int, large: int, mid: int, single: int) -> bool:
-    """faiss_batch's shape: numpy under ``single`` queries and under ``small`` rows; faiss
-    from ``mid`` queries up to ``large`` rows and from ``single`` queries above."""
-    if queries < single or rows < small:
+def rule(rows: int, queries: int, single: int, tiny: int, small: int, many: int) -> bool:
+    """faiss_batch's shape: numpy under ``single`` queries and under ``tiny`` rows, and for
+    ``many`` queries or more under ``small`` rows; faiss otherwise."""
+    if queries < single or rows < tiny:
         return False
-    return rows >= large or queries >= mid
+    return rows >= small or queries < many
 
 
 def score(cells: list[dict], thresholds: tuple) -> tuple[int, float]:
@@ -172,13 +185,13 @@ def fit(args: argparse.Namespace) -> None:
     row_cuts = [*sizes, sizes[-1] + 1]  # a threshold above every size: that branch never fires
     query_cuts = [*counts, counts[-1] + 1]
     grid = [
-        (s, lg, m, q)
-        for s, lg, m, q in itertools.product(row_cuts, row_cuts, query_cuts, query_cuts)
-        if s <= lg and q <= m
+        (q, t, sm, m)
+        for q, t, sm, m in itertools.product(query_cuts, row_cuts, row_cuts, query_cuts)
+        if t <= sm and q <= m
     ]
     ranked = sorted(grid, key=lambda t: score(cells, t))
-    now = (search.SMALL_INDEX_ROWS, search.LARGE_INDEX_ROWS, search.MID_INDEX_FAISS_QUERIES,
-           search.FAISS_MIN_QUERIES)  # fmt: skip
+    now = (search.FAISS_MIN_QUERIES, search.FAISS_MIN_ROWS, search.SMALL_INDEX_ROWS,
+           search.SMALL_INDEX_NUMPY_QUERIES)  # fmt: skip
     labels = sorted({c["label"] for c in cells})
     stat = "median" if args.stat == "ms" else "min"
     print(
@@ -187,7 +200,7 @@ def fit(args: argparse.Namespace) -> None:
     )
     print()
     print(
-        "| rule | small rows | large rows | mid queries | min queries | cells above "
+        "| rule | min queries | min rows | small rows | numpy from queries | cells above "
         f"{BAR}x | " + " | ".join(labels) + " | excess |"
     )
     print("|---|--:|--:|--:|--:|--:|" + "--:|" * len(labels) + "--:|")
@@ -196,7 +209,7 @@ def fit(args: argparse.Namespace) -> None:
         above, excess = score(cells, t)
         per = [score([c for c in cells if c["label"] == lab], t)[0] for lab in labels]
         print(
-            f"| {name} | {t[0]:,} | {t[1]:,} | {t[2]} | {t[3]} | {above} of {len(cells)} | "
+            f"| {name} | {t[0]} | {t[1]:,} | {t[2]:,} | {t[3]} | {above} of {len(cells)} | "
             + " | ".join(str(p) for p in per)
             + f" | {excess:.2f} |"
         )
@@ -210,6 +223,44 @@ def fit(args: argparse.Namespace) -> None:
                 f"  {c['label']}: {c['rows']:,} rows, {c['queries']} queries: {ratio:.2f} "
                 f"(faiss {c['faiss_ms']:.4g}, numpy {c['numpy_ms']:.4g} ms)"
             )
+
+
+def _cells(path: str) -> dict:
+    with open(path, newline="") as f:
+        return {(int(r["rows"]), int(r["queries"])): r for r in csv.DictReader(f)}
+
+
+def compare(args: argparse.Namespace) -> None:
+    from vprbench.search import faiss_batch
+
+    sweeps = {path: _cells(path) for path in args.files}
+    shared = sorted(set.intersection(*(set(c) for c in sweeps.values())))
+    base = sweeps[args.files[0]]
+
+    def geomean(cells: dict, of) -> float:
+        return float(np.exp(np.mean([np.log(of(cells[k]) / of(base[k])) for k in shared])))
+
+    def faster(c: dict) -> float:
+        return min(float(c["faiss_ms"]), float(c["numpy_ms"]))
+
+    print(f"{len(shared)} cells in every sweep; geometric means relative to {args.files[0]}")
+    print()
+    print("| sweep | faiss path | numpy path | faster path | auto vs its own path above "
+          f"{BAR}x |")  # fmt: skip
+    print("|---|--:|--:|--:|--:|")
+    for path, cells in sweeps.items():
+        apart = 0
+        for k in shared:
+            # the path auto ran when the sweep was made (sweeps without it: the rule now)
+            path = cells[k].get("auto_path") or ("faiss" if faiss_batch(*k) else "numpy")
+            own = float(cells[k][f"{path}_ms"])
+            ratio = float(cells[k]["auto_ms"]) / own
+            apart += max(ratio, 1 / ratio) > BAR
+        print(
+            f"| {Path(path).stem} | {geomean(cells, lambda c: float(c['faiss_ms'])):.2f} | "
+            f"{geomean(cells, lambda c: float(c['numpy_ms'])):.2f} | "
+            f"{geomean(cells, faster):.2f} | {apart} of {len(shared)} |"
+        )
 
 
 def main() -> None:
@@ -230,8 +281,10 @@ def main() -> None:
         "--stat", choices=("ms", "min"), default="ms",
         help="compare the paths' medians (ms, the bar) or their minima over the rounds",
     )  # fmt: skip
+    c = sub.add_parser("compare", help="sweeps under different settings, side by side")
+    c.add_argument("files", nargs="+")
     args = parser.parse_args()
-    sweep(args) if args.command == "sweep" else fit(args)
+    {"sweep": sweep, "fit": fit, "compare": compare}[args.command](args)
 
 
 if __name__ == "__main__":

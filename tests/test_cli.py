@@ -99,6 +99,11 @@ def test_run_writes_every_output(tmp_path, root, capsys):
     ):
         assert key in manifest
     assert manifest["versions"]["torch"] and manifest["dataset"]["fingerprint"]
+    import vprbench
+
+    # numpy loaded before vprbench in this process: None, as the run really had it
+    timeout = manifest["execution"]["openblas_thread_timeout"]
+    assert timeout == vprbench.blas_thread_timeout()
     from vprbench.results import code_sha256
 
     assert manifest["code_sha256"] == code_sha256()  # the package that made it

@@ -187,15 +187,15 @@ def test_candidates_padded_keeps_each_querys_rows_in_order():
 def test_auto_builds_a_faiss_index_only_where_a_batch_can_use_it(monkeypatch):
     import vprbench.search as s
 
-    small = s.SMALL_INDEX_ROWS
-    # under SMALL_INDEX_ROWS no batch goes to faiss, so no faiss copy of the map is made
-    assert s.resolve_backend("auto", small - 1) == "numpy"
-    assert s.resolve_backend("auto", small) == "auto" and s.resolve_backend("auto") == "auto"
+    tiny = s.FAISS_MIN_ROWS
+    # under FAISS_MIN_ROWS no batch goes to faiss, so no faiss copy of the map is made
+    assert s.resolve_backend("auto", tiny - 1) == "numpy"
+    assert s.resolve_backend("auto", tiny) == "auto" and s.resolve_backend("auto") == "auto"
     assert s.resolve_backend("numpy", 10**7) == "numpy"
     assert s.resolve_backend("faiss", 10) == "faiss"
     assert FlatIndex(np.eye(3, dtype=np.float32))._faiss is None
     assert FlatIndex(np.eye(3, dtype=np.float32), "faiss")._faiss is not None
-    monkeypatch.setattr(s, "SMALL_INDEX_ROWS", 3)
+    monkeypatch.setattr(s, "FAISS_MIN_ROWS", 3)
     assert FlatIndex(np.eye(3, dtype=np.float32))._faiss is not None
     assert FlatIndex(np.eye(3, dtype=np.float32), "numpy")._faiss is None
 
@@ -211,20 +211,21 @@ def test_auto_falls_back_to_numpy_without_faiss(monkeypatch):
 
 def test_which_path_auto_scores_a_batch_with():
     """The measured rule (docs/benchmarks.md): numpy under FAISS_MIN_QUERIES queries at any
-    size and for any batch on a small index; faiss from MID_INDEX_FAISS_QUERIES queries on
-    a mid-size index (a room of a large map) and from FAISS_MIN_QUERIES on a large one."""
+    size, for any batch on an index under FAISS_MIN_ROWS rows and for batches of
+    SMALL_INDEX_NUMPY_QUERIES or more on one under SMALL_INDEX_ROWS; faiss otherwise."""
     import vprbench.search as s
 
-    small, large, mid_q, min_q, faiss_batch = (
-        s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES,
-        s.FAISS_MIN_QUERIES, s.faiss_batch,
+    min_q, tiny, small, many, faiss_batch = (
+        s.FAISS_MIN_QUERIES, s.FAISS_MIN_ROWS, s.SMALL_INDEX_ROWS,
+        s.SMALL_INDEX_NUMPY_QUERIES, s.faiss_batch,
     )  # fmt: skip
-    assert small <= large and 1 <= min_q <= mid_q
-    for rows in (10, small, large, 10**6):
+    assert tiny <= small and 1 <= min_q <= many
+    for rows in (10, tiny, small, 10**6):
         assert not faiss_batch(rows, min_q - 1)
-    assert not faiss_batch(small - 1, 1000) and faiss_batch(small, 1000)
-    assert not faiss_batch(large - 1, mid_q - 1) and faiss_batch(large - 1, mid_q)
-    assert faiss_batch(large, min_q) and faiss_batch(10**6, 1000)
+    assert not faiss_batch(tiny - 1, min_q) and faiss_batch(tiny, min_q)
+    assert faiss_batch(small - 1, many - 1) and not faiss_batch(small - 1, many)
+    assert not faiss_batch(tiny, 1000) and faiss_batch(small, many)
+    assert faiss_batch(small, 1000) and faiss_batch(10**6, min_q)
     # 1e6 rows in 16 rooms, 200 queries: 62,500 rows per room, ~12 queries each -> faiss
     assert faiss_batch(10**6 // 16, 12)
 
@@ -242,8 +243,8 @@ def test_every_path_ranks_alike_and_auto_follows_its_rule(n_queries, monkeypatch
     monkeypatch.setattr(
         FlatIndex, "_shortlist_faiss", lambda self, *a: calls.append(len(a[0])) or real(self, *a)
     )
-    monkeypatch.setattr(search_module, "SMALL_INDEX_ROWS", 100)  # the 180 rows: "mid-size"
-    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 3)
+    monkeypatch.setattr(search_module, "FAISS_MIN_ROWS", 100)  # the 180 rows: "small"
+    monkeypatch.setattr(search_module, "SMALL_INDEX_NUMPY_QUERIES", 3)
     for backend in ("auto", "faiss", "numpy"):
         calls.clear()
         assert search(queries, base, 7, backend=backend, batch_size=4).tolist() == want
@@ -257,17 +258,18 @@ def test_every_path_ranks_alike_and_auto_follows_its_rule(n_queries, monkeypatch
 def test_a_search_over_several_indexes_uses_one_library():
     import vprbench.search as s
 
-    small, large, mid_q = s.SMALL_INDEX_ROWS, s.LARGE_INDEX_ROWS, s.MID_INDEX_FAISS_QUERIES
+    tiny, small, many = s.FAISS_MIN_ROWS, s.SMALL_INDEX_ROWS, s.SMALL_INDEX_NUMPY_QUERIES
     assert s.search_library([]) == "numpy" and s.search_library([(10**6, 0)]) == "numpy"
-    # 1e6 rows in 16 rooms, 200 queries: rooms of 62,500 rows get 11-14 queries each,
-    # which faiss_batch alone would split between the two libraries
-    rooms = [(10**6 // 16, q) for q in [11, 14] * 8]
+    # rooms of 5,000 rows getting 40-60 queries each, which faiss_batch alone would
+    # split between the two libraries: the average room gets 50 -> numpy
+    rooms = [(small // 2, q) for q in [many - 10, many + 10] * 8]
     assert {s.faiss_batch(r, q) for r, q in rooms} == {True, False}
-    assert s.search_library(rooms) == "faiss"
-    assert s.search_library([(small - 1, 1000)] * 4) == "numpy"
+    assert s.search_library(rooms) == "numpy"
+    assert s.search_library([(small // 2, q) for q in [many - 10, many + 8] * 8]) == "faiss"
+    assert s.search_library([(tiny - 1, 10)] * 4) == "numpy"
     # the rows the average query meets: most queries go to one large room
-    assert s.search_library([(large, 100), (10, 1)]) == "faiss"
-    assert s.search_library([(large - 1, mid_q - 1)] * 3) == "numpy"
+    assert s.search_library([(10 * small, 100), (10, 1)]) == "faiss"
+    assert s.search_library([(10**6, 1)] * 3) == "numpy"
 
 
 def test_hierarchical_search_scores_every_room_with_one_library(monkeypatch):
@@ -279,8 +281,7 @@ def test_hierarchical_search_scores_every_room_with_one_library(monkeypatch):
     rooms = np.repeat(np.arange(4), 30)
     queries = unit_rows(rng, 10, 8)
     sent = [np.array([q % 4, (q + 1) % 4]) for q in range(10)]
-    monkeypatch.setattr(search_module, "SMALL_INDEX_ROWS", 10)
-    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 5)
+    monkeypatch.setattr(search_module, "FAISS_MIN_ROWS", 10)
     seen = []
     for name in ("_shortlist_faiss", "_shortlist_numpy"):
         real = getattr(FlatIndex, name)
@@ -294,7 +295,7 @@ def test_hierarchical_search_scores_every_room_with_one_library(monkeypatch):
     assert len(set(seen)) == 1 and len(seen) == 4  # 4 rooms, one library
     # the same ranking as a forced library
     seen.clear()
-    monkeypatch.setattr(search_module, "MID_INDEX_FAISS_QUERIES", 1000)
+    monkeypatch.setattr(search_module, "FAISS_MIN_ROWS", 1000)
     assert RoomIndex(base, rooms, np.arange(4), "numpy").search(queries, sent, 3).tolist() == (
         got.tolist()
     )
@@ -322,3 +323,32 @@ def test_ranks_within_runs():
 
     assert ranks_within(np.array([2, 0, 3])).tolist() == [0, 1, 0, 1, 2]
     assert ranks_within(np.array([], dtype=np.int64)).tolist() == []
+
+
+def _timeout_seen(code: str, env: dict) -> list[str]:
+    import os
+    import subprocess
+    import sys
+
+    clean = {k: v for k, v in os.environ.items() if k != "OPENBLAS_THREAD_TIMEOUT"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], env={**clean, **env}, capture_output=True, text=True
+    )
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_numpy_blas_idle_threads_sleep_soon_when_vprbench_loads_first():
+    # imported before numpy, vprbench sets the OpenBLAS idle-thread timeout numpy loads
+    # with (so its threads stop spinning on faiss's cores); a user's value wins; numpy
+    # loaded first keeps OpenBLAS's default, and the run records None
+    code = (
+        "import os, {first}, {second}, vprbench; "
+        "print(os.environ['OPENBLAS_THREAD_TIMEOUT'], vprbench.blas_thread_timeout())"
+    )
+    first = code.format(first="vprbench", second="numpy")
+    assert _timeout_seen(first, {}) == ["20", "20"]
+    assert _timeout_seen(first, {"OPENBLAS_THREAD_TIMEOUT": "24"}) == ["24", "24"]
+    late = code.format(first="numpy", second="vprbench")
+    assert _timeout_seen(late, {}) == ["20", "None"]
+    assert _timeout_seen(late, {"OPENBLAS_THREAD_TIMEOUT": "24"}) == ["24", "24"]

@@ -30,6 +30,7 @@ from typing import Any
 import pandas as pd
 import yaml
 
+from vprbench import blas_thread_timeout
 from vprbench import cells as cell_steps
 from vprbench.cache import DescriptorCache
 from vprbench.describe.backend import thread_count, tune_allocator
@@ -219,7 +220,8 @@ def _run(
     manifest = build_manifest(
         protocol, matrix, state, out_dir, cache, timer,
         source=source, profile=profile, overrides=overrides, started=started,
-        execution={"threads": threads, "glibc_no_mmap": allocator}, resumed=resumed,
+        execution={"threads": threads, "glibc_no_mmap": allocator,
+                   "openblas_thread_timeout": blas_thread_timeout()}, resumed=resumed,
     )  # fmt: skip
     invocation = {k: manifest[k] for k in RUN_ONLY if k in manifest}
     kept = None if state["ran"] else unchanged_manifest(out_dir / "manifest.json", manifest)

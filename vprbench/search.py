@@ -31,15 +31,15 @@ from vprbench.errors import VPRBenchError
 BACKENDS = ("auto", "faiss", "numpy")
 SCORE_BUDGET_BYTES = 64 * 2**20  # numpy backend: score matrix of one batch at most
 #: ``auto``'s rule (:func:`faiss_batch`): the thresholds that ``bench_search_rule.py fit``
-#: (benchmarks/) scores best over seven sweeps on two instances of the 2-core development
-#: VM, quiet and with the other core busy (docs/benchmarks.md, "Exact search"): numpy
-#: for batches under FAISS_MIN_QUERIES queries and for indexes under SMALL_INDEX_ROWS rows;
-#: faiss from MID_INDEX_FAISS_QUERIES queries up to LARGE_INDEX_ROWS rows, from
-#: FAISS_MIN_QUERIES above.
-SMALL_INDEX_ROWS = 10_000
-LARGE_INDEX_ROWS = 300_000
-MID_INDEX_FAISS_QUERIES = 12
+#: (benchmarks/) scores best over five sweeps on the 2-core development VM, quiet and
+#: with the other core busy (docs/benchmarks.md, "Exact search"): numpy for batches
+#: under FAISS_MIN_QUERIES queries and for indexes under FAISS_MIN_ROWS rows, and for
+#: batches of SMALL_INDEX_NUMPY_QUERIES queries or more on an index under
+#: SMALL_INDEX_ROWS rows; faiss for every other batch.
 FAISS_MIN_QUERIES = 2
+FAISS_MIN_ROWS = 300
+SMALL_INDEX_ROWS = 10_000
+SMALL_INDEX_NUMPY_QUERIES = 50
 _UNIT = 2.0**-24  # float32 unit roundoff
 
 
@@ -59,7 +59,7 @@ def resolve_backend(backend: str, rows: int | None = None) -> str:
     if backend not in BACKENDS:
         raise VPRBenchError(f"unknown search backend {backend!r} (expected one of {BACKENDS})")
     if backend == "auto":
-        if rows is not None and rows < SMALL_INDEX_ROWS:
+        if rows is not None and rows < FAISS_MIN_ROWS:
             return "numpy"  # no batch would go to faiss: its copy of the map is waste
         return "auto" if faiss_available() else "numpy"
     if backend == "faiss" and not faiss_available():
@@ -69,15 +69,14 @@ def resolve_backend(backend: str, rows: int | None = None) -> str:
 
 def faiss_batch(rows: int, queries: int) -> bool:
     """Whether ``auto`` scores a batch of ``queries`` against an index of ``rows`` rows
-    with faiss (else numpy; the same shortlist either way). Faiss scans a batch of
-    fewer than 20 queries without BLAS, splitting the queries over its threads: one
-    query runs on one core while numpy's matrix-vector product uses both (numpy 2.3x
-    faster at 1e6 rows), and on a small index the two libraries' thread pools wait on
-    each other and on a busy core; from a dozen queries on a mid-size index, and a few
-    on a large one, faiss's single pass is faster than numpy's matmul."""
-    if queries < FAISS_MIN_QUERIES or rows < SMALL_INDEX_ROWS:
+    with faiss (else numpy; the same shortlist either way). Faiss scans a single query
+    without BLAS on one core, while numpy's matrix-vector product uses both (numpy 1.8x
+    faster at 1e6 rows); from two queries faiss's pass is faster, except on a small
+    index with a large batch, where numpy's matrix product wins (up to 1.6x at 3,000
+    rows and 200 queries), and on a tiny one, where the two are within noise."""
+    if queries < FAISS_MIN_QUERIES or rows < FAISS_MIN_ROWS:
         return False
-    return rows >= LARGE_INDEX_ROWS or queries >= MID_INDEX_FAISS_QUERIES
+    return rows >= SMALL_INDEX_ROWS or queries < SMALL_INDEX_NUMPY_QUERIES
 
 
 def search_library(work: list[tuple[int, int]]) -> str:
