@@ -86,6 +86,7 @@ class Bench:
         self.env, self.params = env, {"height": size[0], "width": size[1]}
         self.table = get_world(env, self.params).records()
         self.cnn = build_describer("efficientnet-lite0")
+        self._maps: dict[Condition, np.ndarray] = {}
 
     def rows(self, role: str, cond: str | None = None):
         t = self.table
@@ -96,9 +97,16 @@ class Bench:
             world = get_world(self.env, self.params)
             return describe_images(self.cnn, world.render_many(keys))
 
+    def map_descriptors(self, map_day: Condition) -> np.ndarray:
+        """The map described once per map lighting (the map is all day images)."""
+        if map_day not in self._maps:
+            keys = list(self.rows("map")["key"])
+            self._maps[map_day] = self.describe(map_day, map_day, keys)
+        return self._maps[map_day]
+
     def recall(self, map_day: Condition, day: Condition, night: Condition, cond: str):
         maps, queries = self.rows("map"), self.rows("query", cond)
-        ref = self.describe(map_day, night, list(maps["key"]))
+        ref = self.map_descriptors(map_day)
         desc = self.describe(day, night, list(queries["key"]))
         truth = queries[["x", "y"]].to_numpy(float)
         recall, err = hits(desc, ref, maps[["x", "y"]].to_numpy(float), truth)
