@@ -4,6 +4,7 @@
         [--sizes 1000,...] [--queries 1,2,...] [--rounds 7] [--threads 2]
     python benchmarks/bench_search_rule.py fit quiet.csv busy.csv ...
     python benchmarks/bench_search_rule.py compare base.csv other.csv ...
+    python benchmarks/bench_search_rule.py cells quiet.csv,quiet-1e6.csv busy.csv ...
 
 ``sweep`` builds one exact index (vprbench.search.FlatIndex: the whole map, or one room of
 a hierarchical map, which is the same index with the queries sent to that room as its
@@ -25,6 +26,10 @@ side by side on the cells they share: per sweep, the geometric mean over the cel
 each path's median and of the faster path's, relative to the first sweep, and in how
 many cells ``auto`` and the forced path it runs (the same code, in the same rounds)
 differ by more than the bar, which is how finely the sweep resolves 1.1x.
+
+``cells`` prints, per cell, the path the rule now picks and, per column (one sweep, or
+several joined by commas, the first that has a cell giving it), both paths' medians and
+the picked path's over the faster path's, above the bar in bold.
 """
 
 from __future__ import annotations
@@ -263,6 +268,29 @@ def compare(args: argparse.Namespace) -> None:
         )
 
 
+def cells(args: argparse.Namespace) -> None:
+    from vprbench.search import faiss_batch
+
+    columns = []
+    for spec in args.columns:
+        joined: dict = {}
+        for path in reversed(spec.split(",")):  # the first file named wins a cell
+            joined.update(_cells(path))
+        columns.append(joined)
+    for key in sorted(set().union(*columns)):
+        pick = "faiss" if faiss_batch(*key) else "numpy"
+        parts = []
+        for column in columns:
+            if key not in column:
+                parts += ["", ""]
+                continue
+            faiss_ms, numpy_ms = float(column[key]["faiss_ms"]), float(column[key]["numpy_ms"])
+            ratio = (faiss_ms if pick == "faiss" else numpy_ms) / min(faiss_ms, numpy_ms)
+            parts += [f"{faiss_ms:.3g} / {numpy_ms:.3g}",
+                      f"**{ratio:.2f}**" if ratio > BAR else f"{ratio:.2f}"]  # fmt: skip
+        print(f"| {key[0]:,} | {key[1]} | {pick} | " + " | ".join(parts) + " |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
@@ -283,8 +311,10 @@ def main() -> None:
     )  # fmt: skip
     c = sub.add_parser("compare", help="sweeps under different settings, side by side")
     c.add_argument("files", nargs="+")
+    t = sub.add_parser("cells", help="per cell, the rule's pick against the faster path")
+    t.add_argument("columns", nargs="+", help="one sweep per column, or several joined by ,")
     args = parser.parse_args()
-    {"sweep": sweep, "fit": fit, "compare": compare}[args.command](args)
+    {"sweep": sweep, "fit": fit, "compare": compare, "cells": cells}[args.command](args)
 
 
 if __name__ == "__main__":
