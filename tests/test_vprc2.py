@@ -43,9 +43,11 @@ def _world_images(shape: tuple[int, int], n: int = 2) -> np.ndarray:
     return world.render_many(keys)
 
 
-def _failures(version: str, images: np.ndarray) -> dict[str, list[float]]:
+def _failures(
+    version: str, images: np.ndarray, kinds: list[str] | None = None
+) -> dict[str, list[float]]:
     bad = {}
-    for kind in SUITES[version]:
+    for kind in SUITES[version] if kinds is None else kinds:
         measure, values = severity_curve(version, kind, images)
         if not grows_strictly(measure, values):
             bad[kind] = values
@@ -81,10 +83,17 @@ def test_every_v2_type_degrades_more_at_a_full_size_360loc_panorama():
     # Two images, as at the other sizes: the measure is a mean over images, and one image
     # alone can break it where every block is far above the texture's scale (renderer
     # 4's first map image: pixelate's blocks of 120 and 144 px give 21.37 then 21.40 dB)
+    # The Gaussian blur is checked on the first image only: a wider Gaussian attenuates
+    # every spatial frequency more (its transfer function exp(-sigma^2 w^2 / 2) falls with
+    # sigma at every w), so its PSNR falls on any image and the second adds no check, but
+    # 90 s (sigma 288 px at severity 5, a 2,017-tap kernel, is half of this test)
     assert CHECKED_SHAPES[-1] == (3072, 6144)
     images = _world_images((1024, 2048), 2)
     big = np.stack([cv2.resize(im, (6144, 3072), interpolation=cv2.INTER_CUBIC) for im in images])
-    assert _failures("vprc-2", big) == {}
+    per_image = ["gaussian_blur"]
+    rest = [kind for kind in SUITES["vprc-2"] if kind not in per_image]
+    assert _failures("vprc-2", big, rest) == {}
+    assert _failures("vprc-2", big[:1], per_image) == {}
 
 
 # ----------------------------------------------------------------------------- fog
