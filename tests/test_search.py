@@ -7,7 +7,14 @@ import pytest
 
 from vprbench.errors import VPRBenchError
 from vprbench.localize import localize_global, localize_hierarchical, room_confidences
-from vprbench.search import Candidates, FlatIndex, float32_margin, search
+from vprbench.search import (
+    Candidates,
+    FlatIndex,
+    float32_margin,
+    float32_ranked,
+    rerank_many,
+    search,
+)
 
 BACKENDS = ["faiss", "numpy"]
 
@@ -75,6 +82,46 @@ def test_near_ties_below_float32_resolution_follow_float64():
     for backend in BACKENDS:
         assert search(query, base, 1, backend=backend).tolist() == [[1]]
         assert search(query, base, 3, backend=backend).tolist() == [brute_topk(query[0], base, 3)]
+
+
+def _without_scores(found: Candidates) -> Candidates:
+    return Candidates(found.query, found.row, found.n_queries)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_queries_ranked_by_their_float32_scores_rank_as_the_float64_rerank(backend):
+    # separated scores (random rows) take the float32 order; copies (exact ties), rows
+    # within the margin and queries not of unit norm (distances clip to 0) are re-ranked
+    rng = np.random.default_rng(7)
+    base = np.concatenate([unit_rows(rng, 300, 32), tied_map(rng, 20, 32, 3)])
+    near = base[:5].astype(np.float64) + 1e-7 * rng.normal(size=(5, 32))
+    base = np.concatenate([base, near.astype(np.float32)])
+    queries = np.concatenate([unit_rows(rng, 40, 32), base[300:310], base[:5], 3 * base[5:8]])
+    index = FlatIndex(base, backend)
+    found = index.shortlist(queries, 5)
+    topk = np.full((len(queries), 5), -1, dtype=np.int64)
+    ranked = float32_ranked(found, 5, topk)
+    assert ranked[:40].sum() >= 20  # random queries, unless a copy is in their top 6
+    assert not ranked[40:].any()  # exact ties, near copies, scores above 1
+    expected = rerank_many(queries, _without_scores(found), index.base, 5)
+    np.testing.assert_array_equal(topk[ranked], expected[ranked])
+    np.testing.assert_array_equal(rerank_many(queries, found, index.base, 5), expected)
+    # (the search is exact for unit queries, as descriptors are: not the last three)
+    assert expected[:-3].tolist() == [brute_topk(q, base, 5) for q in queries[:-3]]
+
+
+def test_a_score_that_is_not_known_leaves_its_query_to_the_rerank():
+    found = Candidates(
+        np.array([0, 0, 1, 1]),
+        np.array([0, 1, 0, 1]),
+        2,
+        np.array([0.9, 0.1, 0.9, np.nan], np.float32),
+        np.array([1e-6, 1e-6]),
+    )
+    topk = np.full((2, 1), -1, dtype=np.int64)
+    assert float32_ranked(found, 1, topk).tolist() == [True, False]
+    assert topk.tolist() == [[0], [-1]]
+    assert not float32_ranked(_without_scores(found), 1, topk).any()
 
 
 def test_fewer_rows_than_k_pads_with_minus_one():

@@ -128,6 +128,8 @@ class RoomIndex:
         slot_of = ranks_within(counts)
         room_of = np.concatenate(sent).astype(np.int64) if n_q else query_of
         query, slot, row = [query_of[:0]], [slot_of[:0]], [query_of[:0]]
+        score = [np.zeros(0, np.float32)]
+        bound = np.full(n_q, -np.inf)  # a query's bound: the largest of its rooms'
         picks = {r: np.flatnonzero(room_of == r) for r in np.unique(room_of)}
         library = search_library([(len(self.members[r]), len(p)) for r, p in picks.items()])
         for r, pick in picks.items():
@@ -135,10 +137,13 @@ class RoomIndex:
             query.append(query_of[pick][found.query])
             slot.append(slot_of[pick][found.query])
             row.append(self.members[r][found.row])
-        query, slot, row = (np.concatenate(a) for a in (query, slot, row))
+            score.append(found.score)
+            np.maximum.at(bound, query_of[pick], found.bound)
+        query, slot, row, score = (np.concatenate(a) for a in (query, slot, row, score))
         # rooms in the order they were sent on, each in map order: the tie-break
         order = np.lexsort((row, slot, query))
-        return rerank_many(queries, Candidates(query[order], row[order], n_q), self.map_fine, k)
+        found = Candidates(query[order], row[order], n_q, score[order], bound)
+        return rerank_many(queries, found, self.map_fine, k)
 
 
 def search_hierarchical(

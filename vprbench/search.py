@@ -12,6 +12,10 @@ Two stages keep it fast and exact:
    contains the exact top k whatever order BLAS or faiss summed in.
 2. Re-rank the shortlist in float64: elementwise products (exact for float32 inputs)
    summed row by row, distance sqrt(2 - 2 s), stable sort on the candidate's position.
+   A query whose top k float32 scores are each more than ``margin`` apart (and from the
+   next, and below 1 - margin, where no distance clips to 0) is already in that order:
+   each float32 score is within ``margin / 2`` of its float64 value, so their order is
+   the float64 one and its re-rank is skipped (:func:`float32_ranked`).
 
 Stage 2 computes the same value for equal rows wherever they sit, so ties break by
 position (the lowest map index, or the first room sent to the fine stage) on both
@@ -142,7 +146,7 @@ class FlatIndex:
         if self.n <= k:
             return Candidates.from_lists([np.arange(self.n)] * len(q32))
         margin = float32_margin(self.dim, _max_norm(queries), self.row_norm)
-        parts: list[tuple[np.ndarray, np.ndarray]] = []
+        parts: list[tuple[np.ndarray, ...]] = []
         step = self._batch_rows()
         if library is None:  # one library for the call, chosen on its (first) batch's size
             library = "faiss" if faiss_batch(self.n, min(len(q32), step)) else "numpy"
@@ -150,24 +154,24 @@ class FlatIndex:
         for start in range(0, len(q32), step):
             batch = q32[start : start + step]
             if use_faiss:
-                query, row = self._shortlist_faiss(batch, k, margin)
+                query, row, score = self._shortlist_faiss(batch, k, margin)
             else:
-                query, row = self._shortlist_numpy(batch, k, margin)
-            parts.append((query + start, row))
-        return Candidates.concat(parts, len(q32))
+                query, row, score = self._shortlist_numpy(batch, k, margin)
+            parts.append((query + start, row, score))
+        return Candidates.concat(parts, len(q32), np.full(len(q32), margin))
 
     def _shortlist_numpy(
         self, batch: np.ndarray, k: int, margin: float
-    ) -> tuple[np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         scores = batch @ self.base32.T
         kth = np.partition(scores, self.n - k, axis=1)[:, self.n - k]
         query, row = np.nonzero(scores >= (kth - margin)[:, None])  # row-major: sorted
-        return query.astype(np.int64), row.astype(np.int64)
+        return query.astype(np.int64), row.astype(np.int64), scores[query, row]
 
     def _shortlist_faiss(
         self, batch: np.ndarray, k: int, margin: float
-    ) -> tuple[np.ndarray, np.ndarray]:
-        parts: list[tuple[np.ndarray, np.ndarray]] = []
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         todo = np.arange(len(batch))
         depth = min(self.n, k + 16)
         while len(todo):
@@ -177,36 +181,59 @@ class FlatIndex:
             # (nothing unreturned can reach it) or every row was returned
             done = (scores[:, -1] < floor) | (depth >= self.n)
             keep = scores[done] >= floor[done, None]
-            rows = np.sort(np.where(keep, labels[done], self.n), axis=1)  # misses last
+            labels = np.where(keep, labels[done], self.n)
+            by_row = np.argsort(labels, axis=1, kind="stable")  # misses last
+            rows = np.take_along_axis(labels, by_row, axis=1)
             query, col = np.nonzero(rows < self.n)
-            parts.append((todo[done][query], rows[query, col]))
+            score = np.take_along_axis(scores[done], by_row, axis=1)[query, col]
+            parts.append((todo[done][query], rows[query, col], score))
             todo = todo[~done]
             depth = min(self.n, depth * 4)
-        query = np.concatenate([q for q, _ in parts])
+        query = np.concatenate([q for q, _, _ in parts])
         order = np.argsort(query, kind="stable")
-        row = np.concatenate([r for _, r in parts])
-        return query[order].astype(np.int64), row[order].astype(np.int64)
+        row = np.concatenate([r for _, r, _ in parts])
+        score = np.concatenate([s for _, _, s in parts])
+        return query[order].astype(np.int64), row[order].astype(np.int64), score[order]
 
 
 class Candidates:
     """Per query, the map rows to re-rank, in tie-break order: ``row[query == q]``.
 
     Stored flat (``query`` non-decreasing, ``row`` the positions), so shortlists of any
-    lengths stay whole arrays, never one Python object per query.
+    lengths stay whole arrays, never one Python object per query. ``score``: each row's
+    float32 score as the shortlist computed it (NaN: not known), ``bound``: per query,
+    the shortlist's margin on those scores (inf: not known); :func:`float32_ranked`.
     """
 
-    def __init__(self, query: np.ndarray, row: np.ndarray, n_queries: int) -> None:
+    def __init__(
+        self,
+        query: np.ndarray,
+        row: np.ndarray,
+        n_queries: int,
+        score: np.ndarray | None = None,
+        bound: np.ndarray | None = None,
+    ) -> None:
         self.query, self.row, self.n_queries = query, row, n_queries
         self.lengths = np.bincount(query.astype(np.int64), minlength=n_queries)
         self.starts = np.concatenate([[0], np.cumsum(self.lengths)[:-1]]).astype(np.int64)
+        self.score = np.full(len(row), np.nan, np.float32) if score is None else score
+        self.bound = np.full(n_queries, np.inf) if bound is None else bound
 
     @classmethod
-    def concat(cls, parts: list[tuple[np.ndarray, np.ndarray]], n_queries: int) -> Candidates:
-        """Join parts whose queries come in increasing blocks (one part per batch)."""
+    def concat(
+        cls, parts: list[tuple[np.ndarray, ...]], n_queries: int, bound: np.ndarray | None = None
+    ) -> Candidates:
+        """Join parts (query, row[, score]) whose queries come in increasing blocks (one
+        part per batch)."""
         if not parts:
             return cls(np.zeros(0, np.int64), np.zeros(0, np.int64), n_queries)
+        scored = all(len(p) == 3 for p in parts)
         return cls(
-            np.concatenate([q for q, _ in parts]), np.concatenate([r for _, r in parts]), n_queries
+            np.concatenate([p[0] for p in parts]),
+            np.concatenate([p[1] for p in parts]),
+            n_queries,
+            np.concatenate([p[2] for p in parts]) if scored else None,
+            bound if scored else None,
         )
 
     @classmethod
@@ -276,6 +303,34 @@ def exact_rerank(query: np.ndarray, rows: np.ndarray, k: int) -> tuple[np.ndarra
     return order, dist[order]
 
 
+def float32_ranked(candidates: Candidates, k: int, topk: np.ndarray) -> np.ndarray:
+    """Which queries' float32 scores already give their exact top k; writes those top k
+    into ``topk``.
+
+    A query qualifies when every score it has is known, its best is below 1 - bound (no
+    float64 distance clips to 0 and ties there), and each of its k best is more than
+    ``bound`` above the next: every float32 score is within bound / 2 of its float64
+    value (float32_margin), so the two orders agree and no two are tied.
+    """
+    c = candidates
+    n_q = c.n_queries
+    has = c.lengths > 0
+    ok = has & (np.bincount(c.query, np.isnan(c.score), minlength=n_q) == 0)
+    if not ok.any():
+        return ok
+    order = np.lexsort((-c.score, c.query))  # best first within each query, stably
+    score = c.score[order].astype(np.float64)
+    query = c.query[order]
+    rank = ranks_within(c.lengths)
+    ok[has] &= score[c.starts[has]] < 1.0 - c.bound[has]
+    gapped = np.flatnonzero((rank >= 1) & (rank <= k))
+    close = score[gapped - 1] - score[gapped] <= c.bound[query[gapped]]
+    ok &= np.bincount(query[gapped[close]], minlength=n_q) == 0
+    take = (rank < k) & ok[query]
+    topk[query[take], rank[take]] = c.row[order][take]
+    return ok
+
+
 def rerank_many(
     queries: np.ndarray, candidates: Candidates | list[np.ndarray], base: np.ndarray, k: int
 ) -> np.ndarray:
@@ -289,11 +344,13 @@ def rerank_many(
     if not isinstance(candidates, Candidates):
         candidates = Candidates.from_lists(list(candidates))
     topk = np.full((candidates.n_queries, k), -1, dtype=np.int64)
+    ranked = float32_ranked(candidates, k, topk)
     lengths = candidates.lengths
     dim = base.shape[1] if base.ndim == 2 else 0
+    todo = (lengths > 0) & ~ranked
     bucket = np.ceil(np.log2(np.maximum(lengths, 1))).astype(np.int64)
-    for b in np.unique(bucket[lengths > 0]):
-        group = np.flatnonzero((bucket == b) & (lengths > 0))
+    for b in np.unique(bucket[todo]):
+        group = np.flatnonzero((bucket == b) & todo)
         width = int(lengths[group].max())
         chunk = max(1, SCORE_BUDGET_BYTES // (8 * width * max(dim, 1)))
         for start in range(0, len(group), chunk):
