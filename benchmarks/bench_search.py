@@ -167,30 +167,37 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
     names = np.array([f"r{r}" for r in range(args.rooms)])
     xy = np.zeros((size, 2))
 
-    again: list[tuple[int, object, int]] = []  # (row, fn, n): timed again in later rounds
+    # (row, fn, n) timed again in later rounds, in two groups interleaved apart: the
+    # methods that allocate the map's size or more per call (an index built per call, a
+    # full score matrix), and the searches on built indexes with their baselines, which
+    # the ratio tables compare: beside the first group's page faults and frees (GBs per
+    # call at 1e6 rows), one code path timed as auto and as faiss read 13% apart
+    again: dict[bool, list[tuple[int, object, int]]] = {True: [], False: []}
 
-    def add(mode, method, fn, n=n_q, rounds=True):
+    def add(mode, method, fn, n=n_q, rounds=True, allocates=False):
         """Time ``fn`` now (its memory too); the later rounds come after every method of
-        this size has had its first, interleaved."""
+        this size has had its first, interleaved within its group."""
         out, sec, mb = measured(fn)
         rows.append([size, mode, method, [sec * 1e3 / n], mb, ""])
         if rounds:
-            again.append((len(rows) - 1, fn, n))
+            again[allocates].append((len(rows) - 1, fn, n))
         return out
 
     def more_rounds():
-        for r in range(1, args.rounds):
-            for row, fn, n in again[r % len(again) :] + again[: r % len(again)]:
-                start = time.perf_counter()
-                fn()
-                rows[row][3].append((time.perf_counter() - start) * 1e3 / n)
-        again.clear()
+        for group in (g for g in again.values() if g):
+            for r in range(1, args.rounds):
+                for row, fn, n in group[r % len(group) :] + group[: r % len(group)]:
+                    start = time.perf_counter()
+                    fn()
+                    rows[row][3].append((time.perf_counter() - start) * 1e3 / n)
+            group.clear()
 
     exact = None
     for backend in ("faiss", "numpy"):
         pred = add("global", f"vprbench ({backend})",
                    lambda b=backend: localize_global(qf, base, xy, k=K, backend=b,
-                                                     batch_size=args.batch))  # fmt: skip
+                                                     batch_size=args.batch),
+                   allocates=True)  # fmt: skip
         exact = pred.topk
     for backend in ("auto", "faiss", "numpy"):  # the part a run times as search_ms
         built = FlatIndex(base, backend, args.batch)
@@ -200,7 +207,7 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
     index = faiss.IndexFlatIP(args.dim)
     index.add(base)
     add("global", "faiss flat", lambda: index.search(qf, K))
-    add("global", "numpy matmul", lambda: numpy_topk(qf, base, args.batch))
+    add("global", "numpy matmul", lambda: numpy_topk(qf, base, args.batch), allocates=True)
     n_one = min(n_q, 50)
     add("global", "vprbench one query", one_at_a_time(FlatIndex(base, "faiss"), qf[:n_one]),
         n=n_one)  # fmt: skip
@@ -212,7 +219,7 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
                 d = descriptor_distances(qf[q : q + 1], base)[0]
                 np.argsort(d, kind="stable")[:K]
 
-        add("global", "per-query float64 (before)", per_query_float64, n=n_old)
+        add("global", "per-query float64 (before)", per_query_float64, n=n_old, allocates=True)
     # the global modes' rounds end here, so their indexes are freed before the hierarchical
     # ones are built (all of one size at once: about 24 GB at 1e6 rows)
     more_rounds()
@@ -221,7 +228,8 @@ def bench_size(size: int, args: argparse.Namespace, rng: np.random.Generator) ->
         add("hierarchical", f"vprbench ({backend})",
             lambda b=backend: localize_hierarchical(
                 qc, qf, reps, names, base, names[rooms], xy, k=K, backend=b,
-                batch_size=args.batch))  # fmt: skip
+                batch_size=args.batch),
+            allocates=True)  # fmt: skip
     for backend in ("auto", "faiss", "numpy"):  # the part a run times as search_ms
         built = RoomIndex(base, names[rooms], names, backend, args.batch)
         add("hierarchical", f"vprbench ({backend}), index prebuilt",

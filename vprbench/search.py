@@ -44,6 +44,8 @@ FAISS_MIN_QUERIES = 2
 FAISS_MIN_ROWS = 300
 SMALL_INDEX_ROWS = 10_000
 SMALL_INDEX_NUMPY_QUERIES = 50
+#: rows past the k-th that faiss's first pass returns (more pass again, 4x as deep)
+FAISS_EXTRA_DEPTH = 16
 _UNIT = 2.0**-24  # float32 unit roundoff
 
 
@@ -173,7 +175,7 @@ class FlatIndex:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         parts: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         todo = np.arange(len(batch))
-        depth = min(self.n, k + 16)
+        depth = min(self.n, k + FAISS_EXTRA_DEPTH)
         while len(todo):
             scores, labels = self._faiss.search(batch[todo], depth)
             floor = scores[:, k - 1] - margin
