@@ -10,7 +10,8 @@ rerun that changes nothing (every cell finished: nothing is computed, and no out
 rewritten, figures and report included). Prints each run's
 stage timings (this invocation's, ``RunResult.invocation``), its wall time in this
 process, its share of the cold run, how many output files it rewrote, per-describer
-extraction speed, localization time per query and peak memory.
+extraction speed, localization time per query (against the paper's 7 ms on a GPU, with the
+device `auto` resolved to) and peak memory.
 """
 
 from __future__ import annotations
@@ -22,9 +23,15 @@ import tempfile
 import time
 from pathlib import Path
 
+import torch
+
+from vprbench.device import resolve_device
 from vprbench.run import run_protocol
 from vprbench.validate import load_protocol
 
+#: The paper's localization time per query, capture to pose, on a GeForce 3090 (Sec. 4.2,
+#: Experiment 1), milliseconds
+PAPER_MS_PER_QUERY = 7.0
 #: Rewritten by every invocation by design (the run's own log and the folder lock).
 PER_INVOCATION = {"run.log", ".vprbench.lock", ".vprbench.lock.holder"}
 
@@ -87,6 +94,15 @@ def main() -> None:
         )
         print("\nper query (ms), mean over conditions")
         print(summary.round(3).to_string())
+        # issue 30, point 6: on a GPU the CNN cell's time per query is the one the paper
+        # quotes (about 7 ms from capture to pose on a GeForce 3090)
+        device = resolve_device("auto")
+        name = torch.cuda.get_device_name(device) if device.type == "cuda" else "no CUDA"
+        backends = {n: info.get("backend", "") for n, info in manifest["describers"].items()}
+        print(f"\ndevice (`device: auto`): {device} ({name}); describer backends: {backends}")
+        for cell, ms in summary["localization_ms_per_query"].items():
+            print(f"{cell}: {ms:.2f} ms per query, {ms / PAPER_MS_PER_QUERY:.2f}x the paper's "
+                  f"{PAPER_MS_PER_QUERY:g} ms")  # fmt: skip
         print(f"\npeak memory: {manifest['peak_memory']}")
     finally:
         shutil.rmtree(root, ignore_errors=True)
