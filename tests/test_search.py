@@ -110,17 +110,17 @@ def test_queries_ranked_by_their_float32_scores_rank_as_the_float64_rerank(backe
     assert expected[:-3].tolist() == [brute_topk(q, base, 5) for q in queries[:-3]]
 
 
-def test_a_score_that_is_not_known_leaves_its_query_to_the_rerank():
+def test_a_score_not_known_or_not_finite_leaves_its_query_to_the_rerank():
     found = Candidates(
-        np.array([0, 0, 1, 1]),
-        np.array([0, 1, 0, 1]),
-        2,
-        np.array([0.9, 0.1, 0.9, np.nan], np.float32),
-        np.array([1e-6, 1e-6]),
+        np.array([0, 0, 1, 1, 2, 2]),
+        np.array([0, 1, 0, 1, 0, 1]),
+        3,
+        np.array([0.9, 0.1, 0.9, np.nan, 0.9, -np.inf], np.float32),
+        np.array([1e-6, 1e-6, 1e-6]),
     )
-    topk = np.full((2, 1), -1, dtype=np.int64)
-    assert float32_ranked(found, 1, topk).tolist() == [True, False]
-    assert topk.tolist() == [[0], [-1]]
+    topk = np.full((3, 1), -1, dtype=np.int64)
+    assert float32_ranked(found, 1, topk).tolist() == [True, False, False]
+    assert topk.tolist() == [[0], [-1], [-1]]
     assert not float32_ranked(_without_scores(found), 1, topk).any()
 
 

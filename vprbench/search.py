@@ -309,15 +309,15 @@ def float32_ranked(candidates: Candidates, k: int, topk: np.ndarray) -> np.ndarr
     """Which queries' float32 scores already give their exact top k; writes those top k
     into ``topk``.
 
-    A query qualifies when every score it has is known, its best is below 1 - bound (no
-    float64 distance clips to 0 and ties there), and each of its k best is more than
-    ``bound`` above the next: every float32 score is within bound / 2 of its float64
-    value (float32_margin), so the two orders agree and no two are tied.
+    A query qualifies when every score it has is known and finite, its best is below
+    1 - bound (no float64 distance clips to 0 and ties there), and each of its k best
+    is more than ``bound`` above the next: every float32 score is within bound / 2 of
+    its float64 value (float32_margin), so the two orders agree and no two are tied.
     """
     c = candidates
     n_q = c.n_queries
     has = c.lengths > 0
-    ok = has & (np.bincount(c.query, np.isnan(c.score), minlength=n_q) == 0)
+    ok = has & (np.bincount(c.query, ~np.isfinite(c.score), minlength=n_q) == 0)
     if not ok.any():
         return ok
     order = np.lexsort((-c.score, c.query))  # best first within each query, stably
@@ -339,9 +339,10 @@ def rerank_many(
     """``exact_rerank`` of every query's candidate rows of ``base``, as (Q, k) row
     indices padded with -1.
 
-    Queries are ranked together, those with shortlists of about the same length (within
-    a factor of two) in one padded block, a bounded chunk at a time; every row is still
-    summed alone, so the result equals the one-query path.
+    Queries whose float32 scores already settle their top k take it from them
+    (:func:`float32_ranked`); the others are ranked together, those with shortlists of
+    about the same length (within a factor of two) in one padded block, a bounded chunk
+    at a time; every row is still summed alone, so the result equals the one-query path.
     """
     if not isinstance(candidates, Candidates):
         candidates = Candidates.from_lists(list(candidates))
