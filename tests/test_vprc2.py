@@ -83,14 +83,17 @@ def test_every_v2_type_degrades_more_at_a_full_size_360loc_panorama():
     # Two images, as at the other sizes: the measure is a mean over images, and one image
     # alone can break it where every block is far above the texture's scale (renderer
     # 4's first map image: pixelate's blocks of 120 and 144 px give 21.37 then 21.40 dB)
-    # The Gaussian blur is checked on the first image only: a wider Gaussian attenuates
-    # every spatial frequency more (its transfer function exp(-sigma^2 w^2 / 2) falls with
-    # sigma at every w), so its PSNR falls on any image and the second adds no check, but
-    # 90 s (sigma 288 px at severity 5, a 2,017-tap kernel, is half of this test)
+    # Gaussian blur and the three noises are checked on the first image only. A wider
+    # Gaussian attenuates every spatial frequency more (its transfer function
+    # exp(-sigma^2 w^2 / 2) falls with sigma at every w), and a noise of larger spread
+    # moves every pixel further in expectation (clipping included), which 56 million
+    # pixels estimate to within 0.01%: so their PSNR falls on any image, and a second
+    # image adds no check but 90 s for the blur (sigma 288 px at severity 5, a 2,017-tap
+    # kernel) and 40 s for the noises
     assert CHECKED_SHAPES[-1] == (3072, 6144)
     images = _world_images((1024, 2048), 2)
     big = np.stack([cv2.resize(im, (6144, 3072), interpolation=cv2.INTER_CUBIC) for im in images])
-    per_image = ["gaussian_blur"]
+    per_image = ["gaussian_blur", "gaussian_noise", "shot_noise", "iso_noise"]
     rest = [kind for kind in SUITES["vprc-2"] if kind not in per_image]
     assert _failures("vprc-2", big, rest) == {}
     assert _failures("vprc-2", big[:1], per_image) == {}
