@@ -13,8 +13,11 @@ the condition changes.
    windows and the night sky's colours at the day's brightness), the lamp posts and the
    night's ambient light in place of the sun, the night's white balance, its sensor noise.
 2. Against a map rendered without sun (an overcast day, ambient 1.2): the day queries,
-   the night queries with that overcast light, and the night as rendered: whether the
-   night is hard only because the map's shadows are missing from it.
+   the night queries with that overcast light, then with only what every outdoor night
+   changes (a dark sky, and facade glass that no longer mirrors a bright one; then the
+   lit windows too, lamp posts off), and the night as rendered: whether the night is
+   hard only because the map's shadows are missing from it, and how close any night
+   with a dark sky can come to the day.
 
 Also prints how far the day queries' estimates miss (near misses or aliasing).
 """
@@ -55,6 +58,22 @@ FACTORS: dict[str, Condition] = {
     ),
     "  + night white balance": dataclasses.replace(AS_DAY, white_balance=NIGHT.white_balance),
     "  + night sensor noise": dataclasses.replace(AS_DAY, noise=NIGHT.noise),
+}
+
+AS_OVERCAST = dataclasses.replace(OVERCAST, name="night")
+#: against the overcast map: the two changes no outdoor night can leave out. The facade
+#: glass mirrors the sky (its radiance is ``sky * view``), so the sky and the glass darken
+#: one at a time, then together, then with the night's lit windows and its sky's colours
+#: (lamp posts off, the day's ambient light, white balance and noise)
+OVERCAST_FACTORS: dict[str, Condition] = {
+    "overcast": AS_OVERCAST,
+    "  + dark sky, glass as by day": dataclasses.replace(
+        AS_OVERCAST, sky=NIGHT.sky, view=DAY.sky / NIGHT.sky
+    ),
+    "  + dark glass, sky as by day": dataclasses.replace(AS_OVERCAST, view=NIGHT.sky / DAY.sky),
+    "  + dark sky and glass": dataclasses.replace(AS_OVERCAST, sky=NIGHT.sky),
+    "  + lit windows, night sky": dataclasses.replace(AS_OVERCAST, sky=NIGHT.sky, night=True),
+    "night (as rendered)": NIGHT,
 }
 
 
@@ -135,10 +154,7 @@ def main() -> None:
     print("against a map without sun (overcast, ambient 1.2):")
     recall, _, n = bench.recall(OVERCAST, OVERCAST, NIGHT, "day")
     print(f"  day queries, {'overcast':<32} {recall:6.1f}  (n={n})")
-    for label, night in (
-        ("overcast", dataclasses.replace(OVERCAST, name="night")),
-        ("night (as rendered)", NIGHT),
-    ):
+    for label, night in OVERCAST_FACTORS.items():
         recall, _, n = bench.recall(OVERCAST, OVERCAST, night, "night")
         print(f"  night queries, {label:<30} {recall:6.1f}  (n={n})")
 
