@@ -19,7 +19,9 @@ the condition changes.
    hard only because the map's shadows are missing from it, and how close any night
    with a dark sky can come to the day.
 
-Also prints how far the day queries' estimates miss (near misses or aliasing).
+Each variant's difference from the first variant of its block (the day's lighting, the
+overcast light) comes with a paired bootstrap 95% interval: the same queries, resampled
+together. Also prints how far the day queries' estimates miss (near misses or aliasing).
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ import numpy as np
 import vprbench.world.world as world_module
 from vprbench.describe import build_describer, describe_images
 from vprbench.localize import localize_global
+from vprbench.stats import paired_bootstrap_diff_ci
 from vprbench.world import get_world
 from vprbench.world.conditions import CONDITIONS, OUTDOOR_NIGHT, Condition, condition_for
 
@@ -148,15 +151,24 @@ def main() -> None:
         f"{a:g}-{b:g} m: {c}" for a, b, c in zip(edges, edges[1:], counts, strict=False)
     )
     print(f"    day misses by error: {bins}")
-    for label, night in FACTORS.items():
-        recall, _, n = bench.recall(DAY, DAY, night, "night")
-        print(f"  night queries, {label:<30} {recall:6.1f}  (n={n})")
+    print_factors(bench, DAY, FACTORS, "day's lighting")
     print("against a map without sun (overcast, ambient 1.2):")
     recall, _, n = bench.recall(OVERCAST, OVERCAST, NIGHT, "day")
     print(f"  day queries, {'overcast':<32} {recall:6.1f}  (n={n})")
-    for label, night in OVERCAST_FACTORS.items():
-        recall, _, n = bench.recall(OVERCAST, OVERCAST, night, "night")
-        print(f"  night queries, {label:<30} {recall:6.1f}  (n={n})")
+    print_factors(bench, OVERCAST, OVERCAST_FACTORS, "overcast")
+
+
+def print_factors(bench: Bench, map_day: Condition, factors: dict, reference: str) -> None:
+    """Each night variant's Recall@1, and its paired difference from ``reference``'s."""
+    base = bench.recall(map_day, map_day, factors[reference], "night")[1] < 0.5
+    for label, night in factors.items():
+        recall, err, n = bench.recall(map_day, map_day, night, "night")
+        line = f"  night queries, {label:<30} {recall:6.1f}  (n={n})"
+        if label != reference:
+            lo, hi = paired_bootstrap_diff_ci(base, err < 0.5, n_boot=10000)
+            delta = 100.0 * ((err < 0.5).mean() - base.mean())
+            line += f"  {delta:+6.1f} vs {reference} (95%: {lo:+.1f} to {hi:+.1f})"
+        print(line)
 
 
 if __name__ == "__main__":
