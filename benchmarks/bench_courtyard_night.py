@@ -160,9 +160,9 @@ def main() -> None:
 
 def print_factors(bench: Bench, map_day: Condition, factors: dict, reference: str) -> None:
     """Each night variant's Recall@1, and its paired difference from ``reference``'s."""
-    base = bench.recall(map_day, map_day, factors[reference], "night")[1] < 0.5
-    for label, night in factors.items():
-        recall, err, n = bench.recall(map_day, map_day, night, "night")
+    results = {label: bench.recall(map_day, map_day, factors[label], "night") for label in factors}
+    base = results[reference][1] < 0.5
+    for label, (recall, err, n) in results.items():
         line = f"  night queries, {label:<30} {recall:6.1f}  (n={n})"
         if label != reference:
             lo, hi = paired_bootstrap_diff_ci(base, err < 0.5, n_boot=10000)
