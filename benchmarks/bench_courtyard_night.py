@@ -97,7 +97,11 @@ def lit_as(day: Condition, night: Condition):
         world_module.condition_for = original
 
 
-def hits(desc, ref, map_xy, truth_xy, d=0.5) -> tuple[float, np.ndarray]:
+#: success radius (m), as bench_world_profile.py and the paper's Sec. 4.2 use
+SUCCESS_M = 0.5
+
+
+def hits(desc, ref, map_xy, truth_xy, d=SUCCESS_M) -> tuple[float, np.ndarray]:
     est = localize_global(desc, ref, map_xy, k=1).table[["x_est", "y_est"]].to_numpy(float)
     err = np.hypot(*(est - truth_xy).T)
     return float(100.0 * np.mean(err < d)), err
@@ -145,8 +149,8 @@ def main() -> None:
     print("against the day map:")
     recall, err, n = bench.recall(DAY, DAY, NIGHT, "day")
     print(f"  day queries, {'day (as rendered)':<32} {recall:6.1f}  (n={n})")
-    edges = [0.5, 1.0, 2.0, 5.0, np.inf]
-    counts = np.histogram(err[err >= 0.5], edges)[0]
+    edges = [SUCCESS_M, 1.0, 2.0, 5.0, np.inf]
+    counts = np.histogram(err[err >= SUCCESS_M], edges)[0]
     bins = ", ".join(
         f"{a:g}-{b:g} m: {c}" for a, b, c in zip(edges, edges[1:], counts, strict=False)
     )
@@ -161,12 +165,12 @@ def main() -> None:
 def print_factors(bench: Bench, map_day: Condition, factors: dict, reference: str) -> None:
     """Each night variant's Recall@1, and its paired difference from ``reference``'s."""
     results = {label: bench.recall(map_day, map_day, factors[label], "night") for label in factors}
-    base = results[reference][1] < 0.5
+    base = results[reference][1] < SUCCESS_M
     for label, (recall, err, n) in results.items():
         line = f"  night queries, {label:<30} {recall:6.1f}  (n={n})"
         if label != reference:
-            lo, hi = paired_bootstrap_diff_ci(base, err < 0.5, n_boot=10000)
-            delta = 100.0 * ((err < 0.5).mean() - base.mean())
+            lo, hi = paired_bootstrap_diff_ci(base, err < SUCCESS_M, n_boot=10000)
+            delta = 100.0 * ((err < SUCCESS_M).mean() - base.mean())
             line += f"  {delta:+6.1f} vs {reference} (95%: {lo:+.1f} to {hi:+.1f})"
         print(line)
 
